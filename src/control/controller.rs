@@ -1,0 +1,75 @@
+//! The homography-based controller: desired trajectory + input–output-linearising law
+//! (SPEC §7–§9). It sees [`Measurement`]s only.
+
+use serde::Serialize;
+
+use super::law::{control_law, Gains, LawError, LawModel};
+use super::trajectory::{Case, Desired, DesiredTrajectory, SeedTrajectory, TrajectoryError};
+use crate::measurement::Measurement;
+use crate::robot::Command;
+
+/// Everything the controller is configured with: gains, its estimates of αx and nz/d, and the
+/// times of the seed's desired trajectories.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ControllerConfig {
+    /// Gains k13, k33.
+    pub gains: Gains,
+    /// The controller's estimates of αx and nz/d.
+    pub model: LawModel,
+    /// T1 in seconds (end of the first step in case 2).
+    pub t1: f64,
+    /// T2 in seconds (when h13ᵈ = 0 and h33ᵈ = 1 are reached).
+    pub t2: f64,
+}
+
+/// Why the controller cannot produce a command.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControlError {
+    /// The desired trajectory could not be evaluated.
+    #[error(transparent)]
+    Trajectory(#[from] TrajectoryError),
+    /// The control law could not be evaluated.
+    #[error(transparent)]
+    Law(#[from] LawError),
+}
+
+/// The closed-loop controller of SPEC §8 with the seed's trajectories of SPEC §9.
+pub struct Controller {
+    config: ControllerConfig,
+    trajectory: Box<dyn DesiredTrajectory>,
+}
+
+impl Controller {
+    /// A controller initialised from the first measurement (the case test and h13(0), h33(0),
+    /// ψ(0) of SPEC §9 are taken from it).
+    pub fn new(config: ControllerConfig, m0: &Measurement) -> Result<Self, ControlError> {
+        let trajectory = SeedTrajectory::new(config.t1, config.t2, m0)?;
+        Ok(Controller {
+            config,
+            trajectory: Box::new(trajectory),
+        })
+    }
+
+    /// The command for the measurement taken at time `t`, with the desired values it tracked.
+    pub fn update(&mut self, t: f64, m: &Measurement) -> Result<(Command, Desired), ControlError> {
+        let desired = self.trajectory.evaluate(t, m)?;
+        let cmd = control_law(
+            m.h13(),
+            m.h33(),
+            &desired,
+            &self.config.gains,
+            &self.config.model,
+        )?;
+        Ok((cmd, desired))
+    }
+
+    /// The case of SPEC §9 the start fell into.
+    pub fn case(&self) -> Case {
+        self.trajectory.case()
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.config
+    }
+}

@@ -1,0 +1,13 @@
+//! The controller: outputs and decoupling matrix (SPEC §7), the input–output-linearising law
+//! (SPEC §8) and the desired trajectories (SPEC §9).
+//!
+//! The controller consumes [`Measurement`](crate::measurement::Measurement)s only — h13, h33,
+//! ψ and the epipoles — never the robot's true pose.
+
+pub mod controller;
+pub mod law;
+pub mod trajectory;
+
+pub use controller::{ControlError, Controller, ControllerConfig};
+pub use law::{control_law, decoupling_matrix, Gains, LawError, LawModel};
+pub use trajectory::{Case, Desired, DesiredTrajectory, SeedTrajectory, TrajectoryError};

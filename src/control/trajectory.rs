@@ -1,0 +1,229 @@
+//! Desired trajectories of the outputs h13 and h33 (SPEC §9, thesis §5.3.3, following
+//! Sagüés and López-Nicolás).
+
+use serde::Serialize;
+
+use crate::measurement::Measurement;
+
+/// Smallest |ψ| by which the seed's trajectory may divide (SPEC §12: ψ(0) = 0 is a division by
+/// zero in case 1).
+pub const PSI_MIN: f64 = 1e-9;
+
+/// Desired values of the outputs and their time derivatives at one instant.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Desired {
+    /// h13ᵈ.
+    pub h13: f64,
+    /// ḣ13ᵈ, 1/s.
+    pub h13_dot: f64,
+    /// h33ᵈ.
+    pub h33: f64,
+    /// ḣ33ᵈ, 1/s.
+    pub h33_dot: f64,
+}
+
+impl Desired {
+    /// The goal: h13ᵈ = 0, h33ᵈ = 1, at rest.
+    pub const GOAL: Desired = Desired {
+        h13: 0.0,
+        h13_dot: 0.0,
+        h33: 1.0,
+        h33_dot: 0.0,
+    };
+
+    /// Whether all four values are finite.
+    pub fn is_finite(&self) -> bool {
+        [self.h13, self.h13_dot, self.h33, self.h33_dot]
+            .iter()
+            .all(|v| v.is_finite())
+    }
+}
+
+/// The seed's case test on the signs of the epipoles at the start (SPEC §9).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Case {
+    /// e_cx(0)·e_tx(0) ≤ 0: h13ᵈ follows ψ directly.
+    #[serde(rename = "two-step")]
+    TwoStep,
+    /// e_cx(0)·e_tx(0) > 0: first turn to h13ᵈ(T1) = −(2/3) h13(0), then follow ψ.
+    #[serde(rename = "three-step")]
+    ThreeStep,
+}
+
+impl Case {
+    /// The name used in summaries: `"two-step"` or `"three-step"`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Case::TwoStep => "two-step",
+            Case::ThreeStep => "three-step",
+        }
+    }
+
+    /// The case from the x coordinates of the current and target epipoles at the start.
+    pub fn from_epipoles(e_cx: f64, e_tx: f64) -> Case {
+        if e_cx * e_tx <= 0.0 {
+            Case::TwoStep
+        } else {
+            Case::ThreeStep
+        }
+    }
+}
+
+/// Why a desired trajectory cannot be evaluated.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrajectoryError {
+    /// The measurement carries no ψ (epipole undetermined) where the trajectory needs it.
+    #[error("ψ is not available from the measurement at t = {t:.3} s")]
+    PsiUndefined {
+        /// Time of the measurement.
+        t: f64,
+    },
+    /// The seed's trajectory divides by ψ(0) or ψ(T1) and it is zero (SPEC §12).
+    #[error(
+        "ψ({at}) = {psi:.3e} is zero: the seed's ψ-proportional h13ᵈ divides by it (SPEC §12)"
+    )]
+    PsiZero {
+        /// "0" or "T1".
+        at: &'static str,
+        /// The value of ψ there.
+        psi: f64,
+    },
+    /// The epipole x coordinates at the start are not available for the case test.
+    #[error("the epipoles at the start are undetermined: the case test of SPEC §9 needs them")]
+    EpipolesUndefined,
+    /// T1 and T2 are not 0 < T1 < T2.
+    #[error("trajectory times must satisfy 0 < T1 < T2 (got T1 = {t1}, T2 = {t2})")]
+    BadTimes {
+        /// T1 in s.
+        t1: f64,
+        /// T2 in s.
+        t2: f64,
+    },
+}
+
+/// A desired trajectory for (h13, h33), evaluated on-line from the measurements.
+pub trait DesiredTrajectory: Send {
+    /// The desired values and derivatives at time `t` given the measurement taken at `t`.
+    /// Called once per control period with non-decreasing `t`.
+    fn evaluate(&mut self, t: f64, m: &Measurement) -> Result<Desired, TrajectoryError>;
+
+    /// Which case of SPEC §9 the start fell into.
+    fn case(&self) -> Case;
+}
+
+/// The seed's desired trajectories (SPEC §9):
+/// h33ᵈ(t) = (h33(0)+1)/2 + (h33(0)−1)/2 · cos(πt/T2) for t ≤ T2, 1 after; h13ᵈ by the case test:
+/// two steps h13(0) ψ(t)/ψ(0) up to T2, or three steps, a cosine from h13(0) to −(2/3) h13(0)
+/// up to T1 then h13(T1) ψ(t)/ψ(T1) up to T2; 0 after T2. ψ̇ is a backward difference of
+/// consecutive measurements, as in the seed.
+#[derive(Debug, Clone)]
+pub struct SeedTrajectory {
+    t1: f64,
+    t2: f64,
+    h13_0: f64,
+    h33_0: f64,
+    case: Case,
+    /// (h13, ψ) at the start of the ψ-proportional phase: (h13(0), ψ(0)) in case 1, set at the
+    /// first sample after T1 in case 2.
+    anchor: Option<(f64, f64)>,
+    last_psi: Option<(f64, f64)>,
+}
+
+impl SeedTrajectory {
+    /// Builds the trajectory from the first measurement (t = 0).
+    pub fn new(t1: f64, t2: f64, m0: &Measurement) -> Result<Self, TrajectoryError> {
+        if !(t1 > 0.0 && t2 > t1 && t2.is_finite()) {
+            return Err(TrajectoryError::BadTimes { t1, t2 });
+        }
+        let (e_cx, e_tx) = match (m0.e_cx(), m0.e_tx()) {
+            (Some(c), Some(t)) => (c, t),
+            _ => return Err(TrajectoryError::EpipolesUndefined),
+        };
+        let case = Case::from_epipoles(e_cx, e_tx);
+        let anchor = match case {
+            Case::TwoStep => {
+                let psi0 = m0.psi.ok_or(TrajectoryError::PsiUndefined { t: 0.0 })?;
+                if psi0.abs() < PSI_MIN {
+                    return Err(TrajectoryError::PsiZero { at: "0", psi: psi0 });
+                }
+                Some((m0.h13(), psi0))
+            }
+            Case::ThreeStep => None,
+        };
+        Ok(SeedTrajectory {
+            t1,
+            t2,
+            h13_0: m0.h13(),
+            h33_0: m0.h33(),
+            case,
+            anchor,
+            last_psi: None,
+        })
+    }
+
+    /// h33ᵈ and ḣ33ᵈ (SPEC §9).
+    fn h33(&self, t: f64) -> (f64, f64) {
+        if t > self.t2 {
+            return (1.0, 0.0);
+        }
+        let w = std::f64::consts::PI / self.t2;
+        let half = 0.5 * (self.h33_0 - 1.0);
+        (
+            0.5 * (self.h33_0 + 1.0) + half * (w * t).cos(),
+            -half * w * (w * t).sin(),
+        )
+    }
+
+    /// The first step of case 2: a cosine from h13(0) to −(2/3) h13(0) in T1.
+    fn h13_turn(&self, t: f64) -> (f64, f64) {
+        let end = -2.0 / 3.0 * self.h13_0;
+        let w = std::f64::consts::PI / self.t1;
+        let half = 0.5 * (self.h13_0 - end);
+        (
+            0.5 * (self.h13_0 + end) + half * (w * t).cos(),
+            -half * w * (w * t).sin(),
+        )
+    }
+}
+
+impl DesiredTrajectory for SeedTrajectory {
+    fn evaluate(&mut self, t: f64, m: &Measurement) -> Result<Desired, TrajectoryError> {
+        let psi_dot = match (m.psi, self.last_psi) {
+            (Some(p), Some((t_prev, p_prev))) if t > t_prev => (p - p_prev) / (t - t_prev),
+            _ => 0.0,
+        };
+        if let Some(p) = m.psi {
+            self.last_psi = Some((t, p));
+        }
+        let (h33, h33_dot) = self.h33(t);
+        let (h13, h13_dot) = if t > self.t2 {
+            (0.0, 0.0)
+        } else if self.case == Case::ThreeStep && t <= self.t1 {
+            self.h13_turn(t)
+        } else {
+            let psi = m.psi.ok_or(TrajectoryError::PsiUndefined { t })?;
+            let (h13_a, psi_a) = match self.anchor {
+                Some(a) => a,
+                None => {
+                    if psi.abs() < PSI_MIN {
+                        return Err(TrajectoryError::PsiZero { at: "T1", psi });
+                    }
+                    let a = (m.h13(), psi);
+                    self.anchor = Some(a);
+                    a
+                }
+            };
+            (h13_a * psi / psi_a, h13_a * psi_dot / psi_a)
+        };
+        Ok(Desired {
+            h13,
+            h13_dot,
+            h33,
+            h33_dot,
+        })
+    }
+
+    fn case(&self) -> Case {
+        self.case
+    }
+}

@@ -1,0 +1,179 @@
+//! The figures of one run, in the style of the seed's figures 6.2–6.4: pose and commands, the
+//! nine homography entries with the desired h13 and h33, and the pose error.
+
+use crate::plot::{colors, Figure, Panel, Series};
+use crate::scenario::Scenario;
+use crate::sim::Sample;
+
+/// Most points drawn per series; longer logs are thinned by a regular stride (the last sample
+/// is always kept).
+pub const MAX_PLOT_POINTS: usize = 2500;
+
+fn thinned(samples: &[Sample]) -> Vec<&Sample> {
+    let stride = samples.len().div_ceil(MAX_PLOT_POINTS).max(1);
+    let mut out: Vec<&Sample> = samples.iter().step_by(stride).collect();
+    if let Some(last) = samples.last() {
+        if !std::ptr::eq(*out.last().unwrap_or(&last), last) {
+            out.push(last);
+        }
+    }
+    out
+}
+
+fn panel(title: &str, y_label: &str, series: Vec<Series>) -> Panel {
+    Panel {
+        title: title.into(),
+        x_label: "time [s]".into(),
+        y_label: y_label.into(),
+        series,
+        equal_aspect: false,
+    }
+}
+
+fn over_time(s: &[&Sample], f: impl Fn(&Sample) -> f64) -> Vec<(f64, f64)> {
+    s.iter().map(|x| (x.t, f(x))).collect()
+}
+
+/// Figure 6.2 of the seed: x, z, φ against time, the path in the x–z plane with the start and
+/// the target marked, v and ω against time.
+pub fn state_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
+    let s = thinned(samples);
+    let path: Vec<(f64, f64)> = s.iter().map(|x| (x.pose.x, x.pose.z)).collect();
+    let panels = vec![
+        panel(
+            "lateral position x",
+            "x [m]",
+            vec![Series::line("", over_time(&s, |x| x.pose.x), colors::BLUE)],
+        ),
+        panel(
+            "depth z",
+            "z [m]",
+            vec![Series::line("", over_time(&s, |x| x.pose.z), colors::BLUE)],
+        ),
+        panel(
+            "orientation φ",
+            "φ [deg]",
+            vec![Series::line(
+                "",
+                over_time(&s, |x| x.pose.phi.to_degrees()),
+                colors::BLUE,
+            )],
+        ),
+        Panel {
+            title: "path in the x–z plane".into(),
+            x_label: "x [m]".into(),
+            y_label: "z [m]".into(),
+            series: vec![
+                Series::line("path", path, colors::BLUE),
+                Series::marker("start", (scenario.start.x, scenario.start.z), colors::GREY),
+                Series::marker(
+                    "target",
+                    (scenario.target.x, scenario.target.z),
+                    colors::RED,
+                ),
+            ],
+            equal_aspect: true,
+        },
+        panel(
+            "forward speed v",
+            "v [m/s]",
+            vec![Series::line("", over_time(&s, |x| x.cmd.v), colors::BLUE)],
+        ),
+        panel(
+            "turn rate ω",
+            "ω [deg/s]",
+            vec![Series::line(
+                "",
+                over_time(&s, |x| x.cmd.omega.to_degrees()),
+                colors::BLUE,
+            )],
+        ),
+    ];
+    Figure {
+        title: format!("{}: pose and commands", scenario.name),
+        rows: 2,
+        cols: 3,
+        panels,
+        size: (1500, 900),
+    }
+}
+
+/// Figure 6.3 of the seed: the nine homography entries against time, with h13ᵈ and h33ᵈ.
+pub fn homography_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
+    let s = thinned(samples);
+    let mut panels = Vec::with_capacity(9);
+    for r in 0..3 {
+        for c in 0..3 {
+            let name = format!("h{}{}", r + 1, c + 1);
+            let unit = match (r, c) {
+                (0, 2) => " [px]",
+                (2, 0) | (2, 1) => " [1/px]",
+                _ => "",
+            };
+            let mut series = vec![Series::line(
+                if (r, c) == (0, 2) || (r, c) == (2, 2) {
+                    "measured"
+                } else {
+                    ""
+                },
+                over_time(&s, |x| x.h[(r, c)]),
+                colors::BLUE,
+            )];
+            if (r, c) == (0, 2) {
+                series.push(Series::dashed(
+                    "desired",
+                    over_time(&s, |x| x.desired.h13),
+                    colors::RED,
+                ));
+            }
+            if (r, c) == (2, 2) {
+                series.push(Series::dashed(
+                    "desired",
+                    over_time(&s, |x| x.desired.h33),
+                    colors::RED,
+                ));
+            }
+            panels.push(panel(&name, &format!("{name}{unit}"), series));
+        }
+    }
+    Figure {
+        title: format!("{}: homography entries (centred, h22 = 1)", scenario.name),
+        rows: 3,
+        cols: 3,
+        panels,
+        size: (1500, 1050),
+    }
+}
+
+/// Figure 6.4 of the seed: the pose error (pose relative to the target) against time.
+pub fn error_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
+    let s = thinned(samples);
+    let panels = vec![
+        panel(
+            "error in lateral position x",
+            "x [m]",
+            vec![Series::line("", over_time(&s, |x| x.error.x), colors::BLUE)],
+        ),
+        panel(
+            "error in depth z",
+            "z [m]",
+            vec![Series::line("", over_time(&s, |x| x.error.z), colors::BLUE)],
+        ),
+        panel(
+            "error in orientation φ",
+            "φ [deg]",
+            vec![Series::line(
+                "",
+                over_time(&s, |x| x.error.phi.to_degrees()),
+                colors::BLUE,
+            )],
+        ),
+    ];
+    Figure {
+        title: format!("{}: pose error relative to the target", scenario.name),
+        rows: 1,
+        cols: 3,
+        panels,
+        size: (1500, 450),
+    }
+}

@@ -1,0 +1,10 @@
+//! Two-view geometry of planar motion: the scene plane, the homography from a pose (SPEC §4)
+//! and the epipoles and the angle ψ (SPEC §6).
+
+pub mod epipole;
+pub mod homography;
+pub mod plane;
+
+pub use epipole::{current_epipole, psi_from_epipole, psi_from_pose, target_epipole};
+pub use homography::{homography_centred, homography_entries, homography_pixel, normalise_h22};
+pub use plane::Plane;

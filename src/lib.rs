@@ -1,0 +1,29 @@
+//! # homing — homography-based visual homing of a unicycle robot with one camera
+//!
+//! The method of `SPEC.md` (Tepe 2010, after Sagüés, López-Nicolás and Guerrero): the
+//! homography between the target image and the current image is measured, its entries h13 and
+//! h33 are driven along desired trajectories by an exactly input–output-linearised controller,
+//! and the angle ψ to the goal comes from the target epipole.
+//!
+//! Modules follow the data flow:
+//! [`camera`] and [`pose`] (SPEC §2–§3) → [`geometry`] (homography and epipoles, SPEC §4–§6) →
+//! [`measurement`] (what the controller is given) → [`control`] (SPEC §7–§9) →
+//! [`robot`] (unicycle kinematics) → [`sim`] (the closed loop). [`scenario`] reads run
+//! descriptions, [`report`] writes summaries and logs, [`plot`] draws figures.
+
+pub mod camera;
+pub mod control;
+pub mod figures;
+pub mod geometry;
+pub mod measurement;
+pub mod plot;
+pub mod pose;
+pub mod report;
+pub mod rng;
+pub mod robot;
+pub mod scenario;
+pub mod sim;
+
+pub use camera::Camera;
+pub use pose::Pose;
+pub use scenario::Scenario;

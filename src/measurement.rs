@@ -1,0 +1,217 @@
+//! Measurements: what the controller is given each control period (SPEC §4–§6), and the
+//! sensors that produce them.
+//!
+//! A [`Sensor`] turns the robot's situation into a [`Measurement`]. The analytic sensor here
+//! computes the pixel-space homography and epipoles from the true pose, the true camera and the
+//! true plane, exactly as a perfect vision front end would measure them; the shared
+//! [`Measurement::from_pixel`] step then interprets them with the *controller's* camera model
+//! (centring on its assumed principal point, h22 = 1, ψ from its assumed αx), so calibration
+//! errors act as they would on real images.
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::camera::Camera;
+use crate::geometry::{
+    current_epipole, homography_pixel, normalise_h22, psi_from_epipole, target_epipole, Plane,
+};
+use crate::pose::Pose;
+use crate::rng::Rng;
+
+/// One measurement for the controller: the homography in centred coordinates scaled so that
+/// h22 = 1 (SPEC §4–§5), the epipoles in homogeneous centred coordinates (SPEC §6), and ψ.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Measurement {
+    /// H, target image → current image, centred coordinates, h22 = 1.
+    pub h: Matrix3<f64>,
+    /// Target epipole e_t (homogeneous, centred), `None` where undetermined.
+    pub e_target: Option<Vector3<f64>>,
+    /// Current epipole e_c (homogeneous, centred), `None` where undetermined.
+    pub e_current: Option<Vector3<f64>>,
+    /// ψ = −arctan(e_tx/αx) in radians (SPEC §6, 6.1), `None` where the epipole is undetermined.
+    pub psi: Option<f64>,
+}
+
+/// Why a sensor produced no measurement.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MeasureError {
+    /// The homography has h22 = 0 or non-finite entries and cannot be scaled (SPEC §4).
+    #[error("homography cannot be normalised to h22 = 1 (h22 = {h22:.3e})")]
+    Unnormalisable {
+        /// The raw h22.
+        h22: f64,
+    },
+}
+
+impl Measurement {
+    /// h13, the first output (SPEC §7).
+    pub fn h13(&self) -> f64 {
+        self.h[(0, 2)]
+    }
+
+    /// h33, the second output (SPEC §7).
+    pub fn h33(&self) -> f64 {
+        self.h[(2, 2)]
+    }
+
+    /// x coordinate of the target epipole in centred pixels, e_tx, where finite.
+    pub fn e_tx(&self) -> Option<f64> {
+        self.e_target.and_then(inhomogeneous_x)
+    }
+
+    /// x coordinate of the current epipole in centred pixels, e_cx, where finite.
+    pub fn e_cx(&self) -> Option<f64> {
+        self.e_current.and_then(inhomogeneous_x)
+    }
+
+    /// Interprets pixel-space estimates with the controller's camera model: H_c = T H T⁻¹ with
+    /// T the centring on the assumed principal point, scaled to h22 = 1; epipoles centred; ψ
+    /// from the centred target epipole and the assumed αx (SPEC §3–§6).
+    pub fn from_pixel(
+        h_pixel: &Matrix3<f64>,
+        e_target_pixel: Option<Vector3<f64>>,
+        e_current_pixel: Option<Vector3<f64>>,
+        camera: &Camera,
+    ) -> Result<Measurement, MeasureError> {
+        let t = camera.centring();
+        let t_inv = Matrix3::new(1.0, 0.0, camera.x0, 0.0, 1.0, camera.y0, 0.0, 0.0, 1.0);
+        let h_c = t * h_pixel * t_inv;
+        let h = normalise_h22(&h_c).ok_or(MeasureError::Unnormalisable { h22: h_c[(1, 1)] })?;
+        let e_target = e_target_pixel.map(|e| t * e).filter(|e| e.norm() > 0.0);
+        let e_current = e_current_pixel.map(|e| t * e).filter(|e| e.norm() > 0.0);
+        let psi = e_target.and_then(|e| psi_from_epipole(&e, camera.alpha_x));
+        Ok(Measurement {
+            h,
+            e_target,
+            e_current,
+            psi,
+        })
+    }
+}
+
+fn inhomogeneous_x(e: Vector3<f64>) -> Option<f64> {
+    let x = e.x / e.z;
+    x.is_finite().then_some(x)
+}
+
+/// A source of measurements for the closed loop. `pose` is the robot's true pose relative to
+/// the target: the world that a sensor observes, never passed on to the controller.
+pub trait Sensor {
+    /// The measurement at time `t` with the robot at `pose`.
+    fn measure(&mut self, t: f64, pose: &Pose) -> Result<Measurement, MeasureError>;
+}
+
+/// White Gaussian noise added to h13 and h33 after normalisation, as in the seed's study (SPEC §10).
+#[derive(Debug, Clone)]
+pub struct OutputNoise {
+    /// Standard deviation σ, the same on h13 and h33.
+    pub sigma: f64,
+    rng: Rng,
+}
+
+impl OutputNoise {
+    /// Noise of standard deviation `sigma` from the generator seeded with `seed`.
+    pub fn new(sigma: f64, seed: u64) -> Self {
+        OutputNoise {
+            sigma,
+            rng: Rng::new(seed),
+        }
+    }
+}
+
+/// The analytic measurement: the homography and epipoles that the true camera would see of the
+/// true plane from the true pose (SPEC §4, §6), interpreted with the controller's camera model
+/// and optionally corrupted by [`OutputNoise`].
+#[derive(Debug, Clone)]
+pub struct AnalyticSensor {
+    true_camera: Camera,
+    plane: Plane,
+    controller_camera: Camera,
+    noise: Option<OutputNoise>,
+}
+
+impl AnalyticSensor {
+    /// A sensor for the true camera and plane, read through the controller's camera model.
+    pub fn new(
+        true_camera: Camera,
+        plane: Plane,
+        controller_camera: Camera,
+        noise: Option<OutputNoise>,
+    ) -> Self {
+        AnalyticSensor {
+            true_camera,
+            plane,
+            controller_camera,
+            noise: noise.filter(|n| n.sigma > 0.0),
+        }
+    }
+
+    /// The measurement without noise (used also for the "true" columns of image-based runs).
+    pub fn exact(&self, pose: &Pose) -> Result<Measurement, MeasureError> {
+        let h = homography_pixel(pose, &self.plane, &self.true_camera);
+        let e_t = target_epipole(pose, &self.true_camera);
+        let e_c = current_epipole(pose, &self.true_camera);
+        Measurement::from_pixel(&h, Some(e_t), Some(e_c), &self.controller_camera)
+    }
+}
+
+impl Sensor for AnalyticSensor {
+    fn measure(&mut self, _t: f64, pose: &Pose) -> Result<Measurement, MeasureError> {
+        let mut m = self.exact(pose)?;
+        if let Some(noise) = self.noise.as_mut() {
+            m.h[(0, 2)] += noise.sigma * noise.rng.gaussian();
+            m.h[(2, 2)] += noise.sigma * noise.rng.gaussian();
+        }
+        Ok(m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{homography_entries, psi_from_pose};
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn exact_camera_model_gives_spec_entries() {
+        let cam = Camera::seed();
+        let s = AnalyticSensor::new(cam, Plane::seed(), cam, None);
+        let q = Pose::from_degrees(-5.0, -15.0, 5.0);
+        let m = s.exact(&q).unwrap();
+        let h = homography_entries(&q, &Plane::seed(), 800.0, 800.0);
+        assert_relative_eq!(m.h, h, epsilon = 1e-9);
+        assert_relative_eq!(m.psi.unwrap(), psi_from_pose(&q), epsilon = 1e-12);
+        let (s_, c_) = q.phi.sin_cos();
+        let ecx = 800.0 * (q.x * c_ + q.z * s_) / (-q.x * s_ + q.z * c_);
+        assert_relative_eq!(m.e_cx().unwrap(), ecx, epsilon = 1e-9);
+        assert_relative_eq!(m.e_tx().unwrap(), 800.0 * q.x / q.z, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn wrong_principal_point_changes_the_measurement() {
+        let cam = Camera::seed();
+        let mut wrong = cam;
+        wrong.x0 += 30.0;
+        let q = Pose::from_degrees(-5.0, -15.0, 5.0);
+        let a = AnalyticSensor::new(cam, Plane::seed(), cam, None)
+            .exact(&q)
+            .unwrap();
+        let b = AnalyticSensor::new(cam, Plane::seed(), wrong, None)
+            .exact(&q)
+            .unwrap();
+        assert!((a.h13() - b.h13()).abs() > 1.0);
+        assert_relative_eq!(b.h[(1, 1)], 1.0);
+    }
+
+    #[test]
+    fn noise_is_seeded() {
+        let cam = Camera::seed();
+        let q = Pose::from_degrees(-5.0, -15.0, 0.0);
+        let mk =
+            |seed| AnalyticSensor::new(cam, Plane::seed(), cam, Some(OutputNoise::new(0.3, seed)));
+        let (mut a, mut b, mut c) = (mk(1), mk(1), mk(2));
+        let ma = a.measure(0.0, &q).unwrap();
+        assert_eq!(ma, b.measure(0.0, &q).unwrap());
+        assert_ne!(ma, c.measure(0.0, &q).unwrap());
+        assert_relative_eq!(ma.h[(0, 0)], a.exact(&q).unwrap().h[(0, 0)]);
+    }
+}

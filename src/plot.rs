@@ -1,0 +1,277 @@
+//! Figures as PNG and SVG (plotters, with DejaVu Sans embedded so that text renders on a
+//! machine without system fonts).
+//!
+//! A [`Figure`] is a grid of [`Panel`]s, each a set of [`Series`] with axis labels; the same
+//! description is drawn once to PNG and once to SVG.
+
+use std::path::Path;
+use std::sync::Once;
+
+use anyhow::{anyhow, Context};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+/// DejaVu Sans (Bitstream Vera licence, see `assets/fonts/DejaVu-LICENSE.txt`).
+const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+const FAMILY: &str = "sans-serif";
+
+static REGISTER_FONT: Once = Once::new();
+
+fn register_font() {
+    REGISTER_FONT.call_once(|| {
+        // The embedded font is valid by construction; a failure here would only lose text.
+        let _ = plotters::style::register_font(FAMILY, FontStyle::Normal, FONT);
+    });
+}
+
+/// How a series is drawn.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Style {
+    /// A solid line.
+    Line,
+    /// A dashed line (desired values, references).
+    Dashed,
+    /// Filled dots of the given radius in pixels.
+    Points(u32),
+    /// A cross marker of the given size with its label drawn beside it (the target, say).
+    Marker(u32),
+}
+
+/// One series of (x, y) points; non-finite points are skipped.
+#[derive(Debug, Clone)]
+pub struct Series {
+    /// Legend label (empty: no legend entry).
+    pub label: String,
+    /// The points.
+    pub points: Vec<(f64, f64)>,
+    /// Colour.
+    pub color: RGBColor,
+    /// Drawing style.
+    pub style: Style,
+}
+
+impl Series {
+    /// A solid line.
+    pub fn line(label: &str, points: Vec<(f64, f64)>, color: RGBColor) -> Self {
+        Series {
+            label: label.into(),
+            points,
+            color,
+            style: Style::Line,
+        }
+    }
+
+    /// A dashed line.
+    pub fn dashed(label: &str, points: Vec<(f64, f64)>, color: RGBColor) -> Self {
+        Series {
+            label: label.into(),
+            points,
+            color,
+            style: Style::Dashed,
+        }
+    }
+
+    /// A labelled marker at one point.
+    pub fn marker(label: &str, at: (f64, f64), color: RGBColor) -> Self {
+        Series {
+            label: label.into(),
+            points: vec![at],
+            color,
+            style: Style::Marker(8),
+        }
+    }
+}
+
+/// One chart of a figure.
+#[derive(Debug, Clone, Default)]
+pub struct Panel {
+    /// Title above the chart.
+    pub title: String,
+    /// x axis label with unit.
+    pub x_label: String,
+    /// y axis label with unit.
+    pub y_label: String,
+    /// The series.
+    pub series: Vec<Series>,
+    /// Use the same scale on both axes (paths in the plane).
+    pub equal_aspect: bool,
+}
+
+/// A grid of panels.
+#[derive(Debug, Clone)]
+pub struct Figure {
+    /// Title over the whole figure.
+    pub title: String,
+    /// Grid rows.
+    pub rows: usize,
+    /// Grid columns.
+    pub cols: usize,
+    /// Panels, row by row.
+    pub panels: Vec<Panel>,
+    /// Size in pixels.
+    pub size: (u32, u32),
+}
+
+/// Seed-figure-like colours.
+pub mod colors {
+    use plotters::style::RGBColor;
+    /// Blue, the measured or actual value.
+    pub const BLUE: RGBColor = RGBColor(31, 119, 180);
+    /// Red, the desired value.
+    pub const RED: RGBColor = RGBColor(214, 39, 40);
+    /// Green.
+    pub const GREEN: RGBColor = RGBColor(44, 160, 44);
+    /// Orange.
+    pub const ORANGE: RGBColor = RGBColor(255, 127, 14);
+    /// Purple.
+    pub const PURPLE: RGBColor = RGBColor(148, 103, 189);
+    /// Black.
+    pub const BLACK: RGBColor = RGBColor(0, 0, 0);
+    /// Grey.
+    pub const GREY: RGBColor = RGBColor(127, 127, 127);
+}
+
+/// Writes `dir/stem.png` and `dir/stem.svg`.
+pub fn save(fig: &Figure, dir: &Path, stem: &str) -> anyhow::Result<()> {
+    register_font();
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create output folder '{}'", dir.display()))?;
+    let png = dir.join(format!("{stem}.png"));
+    {
+        let root = BitMapBackend::new(&png, fig.size).into_drawing_area();
+        draw(&root, fig).with_context(|| format!("cannot draw '{}'", png.display()))?;
+        root.present()
+            .map_err(|e| anyhow!("cannot write '{}': {e}", png.display()))?;
+    }
+    let svg = dir.join(format!("{stem}.svg"));
+    {
+        let root = SVGBackend::new(&svg, fig.size).into_drawing_area();
+        draw(&root, fig).with_context(|| format!("cannot draw '{}'", svg.display()))?;
+        root.present()
+            .map_err(|e| anyhow!("cannot write '{}': {e}", svg.display()))?;
+    }
+    Ok(())
+}
+
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> anyhow::Result<()> {
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("{e}");
+    root.fill(&WHITE).map_err(err)?;
+    let body = root
+        .titled(&fig.title, (FAMILY, 22).into_font())
+        .map_err(err)?;
+    let areas = body.split_evenly((fig.rows, fig.cols));
+    for (area, panel) in areas.iter().zip(&fig.panels) {
+        draw_panel(area, panel).map_err(err)?;
+    }
+    Ok(())
+}
+
+/// Data range of all finite points, padded; a flat range is widened so that it can be drawn.
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let span = hi - lo;
+    let pad = if span > 1e-12 * (1.0 + hi.abs().max(lo.abs())) {
+        0.05 * span
+    } else {
+        0.5 * (1.0 + lo.abs()) * 0.1
+    };
+    (lo - pad, hi + pad)
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    panel: &Panel,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let all = || panel.series.iter().flat_map(|s| s.points.iter());
+    let (mut x0, mut x1) = range(all().map(|p| p.0));
+    let (mut y0, mut y1) = range(all().map(|p| p.1));
+    if panel.equal_aspect {
+        let (w, h) = area.dim_in_pixel();
+        let (w, h) = (f64::from(w.max(1)), f64::from(h.max(1)));
+        let scale = ((x1 - x0) / w).max((y1 - y0) / h);
+        let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+        x0 = cx - 0.5 * scale * w;
+        x1 = cx + 0.5 * scale * w;
+        y0 = cy - 0.5 * scale * h;
+        y1 = cy + 0.5 * scale * h;
+    }
+    let mut chart = ChartBuilder::on(area)
+        .caption(&panel.title, (FAMILY, 16).into_font())
+        .margin(8)
+        .x_label_area_size(36)
+        .y_label_area_size(58)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    chart
+        .configure_mesh()
+        .x_desc(&panel.x_label)
+        .y_desc(&panel.y_label)
+        .label_style((FAMILY, 12).into_font())
+        .axis_desc_style((FAMILY, 13).into_font())
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()?;
+    let mut any_label = false;
+    for s in &panel.series {
+        let pts: Vec<(f64, f64)> = s
+            .points
+            .iter()
+            .copied()
+            .filter(|p| p.0.is_finite() && p.1.is_finite())
+            .collect();
+        let color = s.color;
+        let ann = match s.style {
+            Style::Line => chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?,
+            Style::Dashed => {
+                chart.draw_series(DashedLineSeries::new(pts, 8, 5, color.stroke_width(2)))?
+            }
+            Style::Points(r) => chart.draw_series(
+                pts.into_iter()
+                    .map(move |p| Circle::new(p, r, color.filled())),
+            )?,
+            Style::Marker(size) => {
+                let label = s.label.clone();
+                chart.draw_series(pts.into_iter().map(move |p| {
+                    EmptyElement::at(p)
+                        + Cross::new((0, 0), size, color.stroke_width(3))
+                        + Text::new(label.clone(), (10, -14), (FAMILY, 13).into_font())
+                }))?
+            }
+        };
+        if !s.label.is_empty() && !matches!(s.style, Style::Marker(_)) {
+            any_label = true;
+            ann.label(s.label.clone()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
+        }
+    }
+    if any_label {
+        chart
+            .configure_series_labels()
+            .label_font((FAMILY, 12).into_font())
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK.mix(0.3))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges_are_padded_and_safe() {
+        let (lo, hi) = range([1.0, 3.0, f64::NAN].into_iter());
+        assert!(lo < 1.0 && hi > 3.0);
+        let (lo, hi) = range([2.0, 2.0].into_iter());
+        assert!(lo < 2.0 && hi > 2.0);
+        assert_eq!(range(std::iter::empty()), (-1.0, 1.0));
+    }
+}

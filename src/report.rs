@@ -1,0 +1,220 @@
+//! Run outputs: `summary.json` and `trajectory.csv`.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::pose::Pose;
+use crate::scenario::Scenario;
+use crate::sim::{Run, Sample};
+
+/// A planar pose error in report units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PoseReport {
+    /// Lateral, m.
+    pub x_m: f64,
+    /// Forward, m.
+    pub z_m: f64,
+    /// Heading, degrees.
+    pub phi_deg: f64,
+}
+
+impl From<Pose> for PoseReport {
+    fn from(p: Pose) -> Self {
+        PoseReport {
+            x_m: p.x,
+            z_m: p.z,
+            phi_deg: p.phi.to_degrees(),
+        }
+    }
+}
+
+/// The contents of `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// Scenario name.
+    pub scenario: String,
+    /// `"ok"` or why the run stopped early.
+    pub status: String,
+    /// `"two-step"` or `"three-step"` (SPEC §9), null if the controller could not start.
+    pub case: Option<&'static str>,
+    /// Final pose relative to the target.
+    pub final_error: PoseReport,
+    /// Final distance to the target, m.
+    pub final_distance_m: f64,
+    /// h13 at t = 0.
+    pub h13_0: f64,
+    /// h33 at t = 0.
+    pub h33_0: f64,
+    /// ψ at t = 0, degrees.
+    pub psi_0_deg: Option<f64>,
+    /// ψ at T2, degrees: where it is not 0 the seed's h13ᵈ jumps at T2 (SPEC §12).
+    pub psi_t2_deg: Option<f64>,
+    /// Largest |v|, m/s.
+    pub max_abs_v_mps: f64,
+    /// Largest |ω|, deg/s.
+    pub max_abs_omega_dps: f64,
+    /// Largest change of ω from one command to the next, deg/s.
+    pub max_omega_step_dps: f64,
+    /// When that change happened, s.
+    pub max_omega_step_t_s: f64,
+    /// Configured duration, s.
+    pub duration_s: f64,
+    /// Integration step, s.
+    pub dt_s: f64,
+    /// Control period, s.
+    pub control_period_s: f64,
+    /// Time actually simulated, s.
+    pub simulated_s: f64,
+    /// Start pose (world).
+    pub start: PoseReport,
+    /// Target pose (world).
+    pub target: PoseReport,
+}
+
+impl Summary {
+    /// The summary of `run` of `scenario`.
+    pub fn new(scenario: &Scenario, run: &Run) -> Summary {
+        let s = &run.summary;
+        Summary {
+            scenario: scenario.name.clone(),
+            status: s.status.describe(),
+            case: s.case.map(|c| c.name()),
+            final_error: s.final_error.into(),
+            final_distance_m: s.final_error.x.hypot(s.final_error.z),
+            h13_0: s.h13_0,
+            h33_0: s.h33_0,
+            psi_0_deg: s.psi_0.map(f64::to_degrees),
+            psi_t2_deg: s.psi_t2.map(f64::to_degrees),
+            max_abs_v_mps: s.max_abs_v,
+            max_abs_omega_dps: s.max_abs_omega.to_degrees(),
+            max_omega_step_dps: s.max_omega_step.to_degrees(),
+            max_omega_step_t_s: s.max_omega_step_t,
+            duration_s: scenario.sim.duration,
+            dt_s: scenario.sim.dt,
+            control_period_s: scenario.sim.control_period,
+            simulated_s: s.simulated,
+            start: scenario.start.into(),
+            target: scenario.target.into(),
+        }
+    }
+
+    /// A few lines for a person.
+    pub fn human(&self) -> String {
+        let mut o = String::new();
+        let e = &self.final_error;
+        let _ = writeln!(o, "scenario      {}", self.scenario);
+        let _ = writeln!(o, "status        {}", self.status);
+        let _ = writeln!(o, "case          {}", self.case.unwrap_or("-"));
+        let _ = writeln!(
+            o,
+            "final error   x = {:+.4} m, z = {:+.4} m, φ = {:+.3}°  (distance {:.4} m)",
+            e.x_m, e.z_m, e.phi_deg, self.final_distance_m
+        );
+        let _ = writeln!(
+            o,
+            "start         h13 = {:.2}, h33 = {:.4}, ψ = {}",
+            self.h13_0,
+            self.h33_0,
+            fmt_deg(self.psi_0_deg)
+        );
+        let _ = writeln!(
+            o,
+            "peaks         |v| = {:.3} m/s, |ω| = {:.2}°/s, largest ω step {:.2}°/s at t = {:.2} s",
+            self.max_abs_v_mps,
+            self.max_abs_omega_dps,
+            self.max_omega_step_dps,
+            self.max_omega_step_t_s
+        );
+        let _ = writeln!(o, "ψ(T2)         {}", fmt_deg(self.psi_t2_deg));
+        let _ = write!(
+            o,
+            "time          {:.2} s of {:.2} s, dt = {} s, control period = {} s",
+            self.simulated_s, self.duration_s, self.dt_s, self.control_period_s
+        );
+        o
+    }
+}
+
+fn fmt_deg(v: Option<f64>) -> String {
+    v.map(|d| format!("{d:+.3}°"))
+        .unwrap_or_else(|| "undetermined".into())
+}
+
+/// The header of `trajectory.csv`.
+pub const CSV_HEADER: &str = "t_s,x_m,z_m,phi_deg,v_mps,omega_dps,h11,h12,h13,h21,h22,h23,h31,h32,h33,h13d,h33d,psi_deg,err_x_m,err_z_m,err_phi_deg";
+
+/// `trajectory.csv`: one row per sample (world pose, command, the nine measured entries, the
+/// desired h13 and h33, ψ, and the pose error relative to the target).
+pub fn trajectory_csv(samples: &[Sample]) -> String {
+    let mut o = String::with_capacity(samples.len() * 220 + 200);
+    o.push_str(CSV_HEADER);
+    o.push('\n');
+    for s in samples {
+        let _ = write!(
+            o,
+            "{:.4},{:.6},{:.6},{:.6},{:.6},{:.6}",
+            s.t,
+            s.pose.x,
+            s.pose.z,
+            s.pose.phi.to_degrees(),
+            s.cmd.v,
+            s.cmd.omega.to_degrees()
+        );
+        for r in 0..3 {
+            for c in 0..3 {
+                let _ = write!(o, ",{:.9e}", s.h[(r, c)]);
+            }
+        }
+        let psi = s
+            .psi
+            .map(|p| format!("{:.6}", p.to_degrees()))
+            .unwrap_or_default();
+        let _ = writeln!(
+            o,
+            ",{:.9e},{:.9e},{},{:.6},{:.6},{:.6}",
+            s.desired.h13,
+            s.desired.h33,
+            psi,
+            s.error.x,
+            s.error.z,
+            s.error.phi.to_degrees()
+        );
+    }
+    o
+}
+
+/// Writes `contents` to `dir/name`, creating `dir`; the error names the file.
+pub fn write_file(dir: &Path, name: &str, contents: &str) -> anyhow::Result<()> {
+    use anyhow::Context;
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create output folder '{}'", dir.display()))?;
+    let path = dir.join(name);
+    std::fs::write(&path, contents).with_context(|| format!("cannot write '{}'", path.display()))
+}
+
+/// Writes everything `homing simulate` produces into `dir`: `summary.json`, `trajectory.csv`
+/// and the figures `state`, `homography` and `error` as PNG and SVG. Returns the summary.
+pub fn write_run_outputs(dir: &Path, scenario: &Scenario, run: &Run) -> anyhow::Result<Summary> {
+    let summary = Summary::new(scenario, run);
+    let json = serde_json::to_string_pretty(&summary)?;
+    write_file(dir, "summary.json", &(json + "\n"))?;
+    write_file(dir, "trajectory.csv", &trajectory_csv(&run.samples))?;
+    crate::plot::save(
+        &crate::figures::state_figure(scenario, &run.samples),
+        dir,
+        "state",
+    )?;
+    crate::plot::save(
+        &crate::figures::homography_figure(scenario, &run.samples),
+        dir,
+        "homography",
+    )?;
+    crate::plot::save(
+        &crate::figures::error_figure(scenario, &run.samples),
+        dir,
+        "error",
+    )?;
+    Ok(summary)
+}

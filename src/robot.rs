@@ -1,0 +1,126 @@
+//! Unicycle (differential-drive) kinematics and its integrator (SPEC §2, thesis 5.10).
+//!
+//! ẋ = −v sin φ, ż = v cos φ, φ̇ = ω.
+//!
+//! **Integrator.** The controller is digital: it holds (v, ω) constant between two commands
+//! (zero-order hold), as a real robot's velocity loop does. For constant inputs the unicycle's
+//! motion over a step is an exact circular arc, so the integrator here is that exact
+//! discretisation ([`step`]): it adds no truncation error at any step size, keeps the heading
+//! and the position consistent, and costs one `sin_cos` per step. Tests compare it with a
+//! fine RK4 integration of the same ODE.
+
+use crate::pose::{wrap_angle, Pose};
+
+/// Velocity command for the unicycle: forward speed v in m/s and turn rate ω in rad/s.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct Command {
+    /// Forward speed v in m/s.
+    pub v: f64,
+    /// Turn rate ω in rad/s.
+    pub omega: f64,
+}
+
+impl Command {
+    /// The zero command (stop).
+    pub const STOP: Command = Command { v: 0.0, omega: 0.0 };
+
+    /// Whether both components are finite.
+    pub fn is_finite(&self) -> bool {
+        self.v.is_finite() && self.omega.is_finite()
+    }
+}
+
+/// The kinematic vector field f(q, u) = (−v sin φ, v cos φ, ω) (SPEC §2).
+pub fn velocity(q: &Pose, u: &Command) -> [f64; 3] {
+    let (s, c) = q.phi.sin_cos();
+    [-u.v * s, u.v * c, u.omega]
+}
+
+/// Advances the pose by `dt` seconds under a constant command: the exact arc
+/// Δx = −v dt sinc(ω dt/2) sin(φ + ω dt/2), Δz = v dt sinc(ω dt/2) cos(φ + ω dt/2), Δφ = ω dt.
+pub fn step(q: &Pose, u: &Command, dt: f64) -> Pose {
+    let half = 0.5 * u.omega * dt;
+    let chord = u.v * dt * sinc(half);
+    let (s, c) = (q.phi + half).sin_cos();
+    Pose {
+        x: q.x - chord * s,
+        z: q.z + chord * c,
+        phi: wrap_angle(q.phi + u.omega * dt),
+    }
+}
+
+/// sin(a)/a, with its Taylor series near 0.
+fn sinc(a: f64) -> f64 {
+    if a.abs() < 1e-4 {
+        1.0 - a * a / 6.0
+    } else {
+        a.sin() / a
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn rk4(q: &Pose, u: &Command, dt: f64, n: usize) -> Pose {
+        let h = dt / n as f64;
+        let mut s = [q.x, q.z, q.phi];
+        let f = |s: [f64; 3]| {
+            velocity(
+                &Pose {
+                    x: s[0],
+                    z: s[1],
+                    phi: s[2],
+                },
+                u,
+            )
+        };
+        for _ in 0..n {
+            let k1 = f(s);
+            let k2 = f(std::array::from_fn(|i| s[i] + 0.5 * h * k1[i]));
+            let k3 = f(std::array::from_fn(|i| s[i] + 0.5 * h * k2[i]));
+            let k4 = f(std::array::from_fn(|i| s[i] + h * k3[i]));
+            s = std::array::from_fn(|i| {
+                s[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            });
+        }
+        Pose {
+            x: s[0],
+            z: s[1],
+            phi: s[2],
+        }
+    }
+
+    #[test]
+    fn exact_arc_matches_fine_rk4() {
+        let q = Pose::from_degrees(-5.0, -15.0, 5.0);
+        for &(v, w, dt) in &[
+            (0.3, 0.2, 1.0),
+            (1.2, -0.7, 2.5),
+            (0.5, 0.0, 3.0),
+            (-0.4, 1e-7, 0.7),
+        ] {
+            let u = Command { v, omega: w };
+            let a = step(&q, &u, dt);
+            let b = rk4(&q, &u, dt, 2000);
+            assert_relative_eq!(a.x, b.x, epsilon = 1e-10);
+            assert_relative_eq!(a.z, b.z, epsilon = 1e-10);
+            assert_relative_eq!(a.phi, b.phi, epsilon = 1e-10);
+        }
+    }
+
+    #[test]
+    fn step_size_does_not_matter_under_constant_input() {
+        let q = Pose::from_degrees(1.0, -2.0, -30.0);
+        let u = Command { v: 0.8, omega: 0.3 };
+        let one = step(&q, &u, 2.0);
+        let mut many = q;
+        for _ in 0..200 {
+            many = step(&many, &u, 0.01);
+        }
+        assert_relative_eq!(one.x, many.x, epsilon = 1e-11);
+        assert_relative_eq!(one.z, many.z, epsilon = 1e-11);
+        assert_relative_eq!(one.phi, many.phi, epsilon = 1e-11);
+    }
+}

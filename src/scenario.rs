@@ -1,0 +1,675 @@
+//! Scenario files (TOML): everything one closed-loop run needs, with the defaults of SPEC §3–§4
+//! and §9, and the seven configurations of the seed's study (SPEC §10) as presets.
+//!
+//! Every section but `[start]` is optional; every key in a section is optional except the three
+//! of a pose. Unknown keys are errors. See `scenarios/thesis-i.toml` for a file with every key.
+
+use std::path::Path;
+
+use nalgebra::Vector3;
+use serde::Deserialize;
+
+use crate::camera::Camera;
+use crate::control::{ControllerConfig, Gains, LawModel};
+use crate::geometry::{homography_centred, Plane};
+use crate::measurement::{AnalyticSensor, OutputNoise};
+use crate::pose::Pose;
+use crate::sim::{run_closed_loop, Run, SimParams};
+
+/// The presets built into the binary: (name, TOML text). The same files are in `scenarios/`.
+pub const PRESETS: &[(&str, &str)] = &[
+    ("thesis-i", include_str!("../scenarios/thesis-i.toml")),
+    ("thesis-ii", include_str!("../scenarios/thesis-ii.toml")),
+    ("thesis-iii", include_str!("../scenarios/thesis-iii.toml")),
+    ("thesis-iv", include_str!("../scenarios/thesis-iv.toml")),
+    ("thesis-v", include_str!("../scenarios/thesis-v.toml")),
+    ("thesis-vi", include_str!("../scenarios/thesis-vi.toml")),
+    ("thesis-vii", include_str!("../scenarios/thesis-vii.toml")),
+];
+
+/// Most integration steps a run may have (guards memory and time against a mistyped step).
+pub const MAX_STEPS: f64 = 1e7;
+
+/// A bad scenario: where it came from, which key, and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("scenario '{source_name}': cannot read: {cause}")]
+    Read {
+        /// Path or preset name.
+        source_name: String,
+        /// The I/O error.
+        cause: String,
+    },
+    /// The text is not valid TOML or does not fit the schema (unknown or missing keys, wrong types).
+    #[error("scenario '{source_name}': {cause}")]
+    Parse {
+        /// Path or preset name.
+        source_name: String,
+        /// The parser's message, which names the key and the line.
+        cause: String,
+    },
+    /// A value is out of its domain.
+    #[error("scenario '{source_name}': key `{key}`: {cause}")]
+    Invalid {
+        /// Path or preset name.
+        source_name: String,
+        /// The TOML key, dotted (`plane.d`).
+        key: String,
+        /// What is wrong.
+        cause: String,
+    },
+    /// No preset of that name.
+    #[error("no preset named '{0}' (see `homing presets`)")]
+    UnknownPreset(String),
+}
+
+/// A validated scenario: start and target, the true camera and plane, the controller's
+/// configuration and estimates, the timing and the output noise.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Name, used for the default output folder.
+    pub name: String,
+    /// One line of description.
+    pub description: String,
+    /// Start pose in the world frame.
+    pub start: Pose,
+    /// Target pose in the world frame (SPEC §2).
+    pub target: Pose,
+    /// The true camera that makes the measurements.
+    pub camera: Camera,
+    /// Pixel pitch in µm of the true camera (converts focal lengths in mm to αx).
+    pub pixel_pitch_um: f64,
+    /// The true scene plane in the target frame.
+    pub plane: Plane,
+    /// The camera the controller assumes (αx and principal point are its estimates).
+    pub controller_camera: Camera,
+    /// The controller's estimate of nz.
+    pub nz_estimate: f64,
+    /// The controller's estimate of d, m.
+    pub d_estimate: f64,
+    /// Gains.
+    pub gains: Gains,
+    /// T1, s.
+    pub t1: f64,
+    /// T2, s.
+    pub t2: f64,
+    /// Timing.
+    pub sim: SimParams,
+    /// σ of the noise on h13 and h33 (0: none).
+    pub noise_sigma: f64,
+    /// Seed of the noise generator.
+    pub noise_seed: u64,
+    /// Where the scenario came from (path or preset name), for error messages.
+    pub source_name: String,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScenarioFile {
+    name: Option<String>,
+    description: Option<String>,
+    start: PoseFile,
+    target: Option<PoseFile>,
+    #[serde(default)]
+    camera: CameraFile,
+    #[serde(default)]
+    plane: PlaneFile,
+    #[serde(default)]
+    controller: ControllerFile,
+    #[serde(default)]
+    gains: GainsFile,
+    #[serde(default)]
+    trajectory: TrajectoryFile,
+    #[serde(default)]
+    simulation: SimulationFile,
+    #[serde(default)]
+    noise: NoiseFile,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PoseFile {
+    x: f64,
+    z: f64,
+    phi_deg: f64,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraFile {
+    width: Option<u32>,
+    height: Option<u32>,
+    focal_mm: Option<f64>,
+    pixel_pitch_um: Option<f64>,
+    alpha_x: Option<f64>,
+    alpha_y: Option<f64>,
+    x0: Option<f64>,
+    y0: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlaneFile {
+    normal: Option<[f64; 3]>,
+    d: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ControllerFile {
+    nz: Option<f64>,
+    d: Option<f64>,
+    focal_mm: Option<f64>,
+    alpha_x: Option<f64>,
+    x0: Option<f64>,
+    y0: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GainsFile {
+    k13: Option<f64>,
+    k33: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrajectoryFile {
+    t1: Option<f64>,
+    t2: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SimulationFile {
+    duration: Option<f64>,
+    dt: Option<f64>,
+    control_period: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NoiseFile {
+    sigma: Option<f64>,
+    seed: Option<u64>,
+}
+
+/// Default pixel pitch, µm: with f = 6 mm it gives αx = 800 px (SPEC §3).
+pub const DEFAULT_PIXEL_PITCH_UM: f64 = 7.5;
+/// Default focal length, mm (SPEC §3).
+pub const DEFAULT_FOCAL_MM: f64 = 6.0;
+
+impl Scenario {
+    /// Parses and validates a scenario from TOML text; `source_name` names it in errors.
+    pub fn from_toml_str(text: &str, source_name: &str) -> Result<Scenario, ScenarioError> {
+        let file: ScenarioFile = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            source_name: source_name.to_string(),
+            cause: e.to_string().trim_end().to_string(),
+        })?;
+        let s = resolve(file, source_name)?;
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Reads, parses and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Read {
+            source_name: name.clone(),
+            cause: e.to_string(),
+        })?;
+        Scenario::from_toml_str(&text, &name)
+    }
+
+    /// A built-in preset by name (`thesis-i` … `thesis-vii`).
+    pub fn preset(name: &str) -> Result<Scenario, ScenarioError> {
+        let (_, text) = PRESETS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .ok_or_else(|| ScenarioError::UnknownPreset(name.to_string()))?;
+        Scenario::from_toml_str(text, name)
+    }
+
+    fn invalid(&self, key: &str, cause: impl Into<String>) -> ScenarioError {
+        ScenarioError::Invalid {
+            source_name: self.source_name.clone(),
+            key: key.to_string(),
+            cause: cause.into(),
+        }
+    }
+
+    /// Checks every value against its domain; the error names the key and the cause. Call it
+    /// again after changing fields in code (sweeps do).
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        let finite: [(&str, f64); 27] = [
+            ("start.x", self.start.x),
+            ("start.z", self.start.z),
+            ("start.phi_deg", self.start.phi),
+            ("target.x", self.target.x),
+            ("target.z", self.target.z),
+            ("target.phi_deg", self.target.phi),
+            ("camera.alpha_x", self.camera.alpha_x),
+            ("camera.alpha_y", self.camera.alpha_y),
+            ("camera.x0", self.camera.x0),
+            ("camera.y0", self.camera.y0),
+            ("camera.pixel_pitch_um", self.pixel_pitch_um),
+            ("plane.normal", self.plane.normal.x),
+            ("plane.normal", self.plane.normal.y),
+            ("plane.normal", self.plane.normal.z),
+            ("plane.d", self.plane.d),
+            ("controller.alpha_x", self.controller_camera.alpha_x),
+            ("controller.x0", self.controller_camera.x0),
+            ("controller.y0", self.controller_camera.y0),
+            ("controller.nz", self.nz_estimate),
+            ("controller.d", self.d_estimate),
+            ("gains.k13", self.gains.k13),
+            ("gains.k33", self.gains.k33),
+            ("trajectory.t1", self.t1),
+            ("trajectory.t2", self.t2),
+            ("simulation.duration", self.sim.duration),
+            ("simulation.dt", self.sim.dt),
+            ("simulation.control_period", self.sim.control_period),
+        ];
+        for (key, v) in finite {
+            if !v.is_finite() {
+                return Err(self.invalid(key, format!("must be a finite number, got {v}")));
+            }
+        }
+        if !self.noise_sigma.is_finite() || self.noise_sigma < 0.0 {
+            return Err(self.invalid(
+                "noise.sigma",
+                format!("must be a finite number ≥ 0, got {}", self.noise_sigma),
+            ));
+        }
+        positive(self, "camera.width", f64::from(self.camera.width))?;
+        positive(self, "camera.height", f64::from(self.camera.height))?;
+        positive(self, "camera.alpha_x", self.camera.alpha_x)?;
+        positive(self, "camera.alpha_y", self.camera.alpha_y)?;
+        positive(self, "camera.pixel_pitch_um", self.pixel_pitch_um)?;
+        let n = self.plane.normal;
+        if (n.norm() - 1.0).abs() > 1e-6 {
+            return Err(self.invalid(
+                "plane.normal",
+                format!("must be a unit vector, got |n| = {:.6}", n.norm()),
+            ));
+        }
+        if n.z >= 0.0 {
+            return Err(self.invalid(
+                "plane.normal",
+                format!(
+                    "nz must be < 0 (a plane ahead of the target camera, facing it), got nz = {}",
+                    n.z
+                ),
+            ));
+        }
+        positive(self, "plane.d", self.plane.d)?;
+        positive(self, "controller.alpha_x", self.controller_camera.alpha_x)?;
+        positive(self, "controller.d", self.d_estimate)?;
+        if self.nz_estimate == 0.0 {
+            return Err(self.invalid(
+                "controller.nz",
+                "must not be 0: the decoupling matrix is singular (det L = −αx h33 nz/d, SPEC §7)",
+            ));
+        }
+        positive(self, "gains.k13", self.gains.k13)?;
+        positive(self, "gains.k33", self.gains.k33)?;
+        positive(self, "trajectory.t1", self.t1)?;
+        if self.t1 >= self.t2 {
+            return Err(self.invalid(
+                "trajectory.t1",
+                format!(
+                    "must be less than trajectory.t2 (got T1 = {} s, T2 = {} s)",
+                    self.t1, self.t2
+                ),
+            ));
+        }
+        positive(self, "simulation.duration", self.sim.duration)?;
+        positive(self, "simulation.dt", self.sim.dt)?;
+        positive(self, "simulation.control_period", self.sim.control_period)?;
+        if self.sim.dt > self.sim.duration {
+            return Err(self.invalid(
+                "simulation.dt",
+                format!(
+                    "must not exceed simulation.duration ({} s)",
+                    self.sim.duration
+                ),
+            ));
+        }
+        if self.sim.duration / self.sim.dt > MAX_STEPS {
+            return Err(self.invalid(
+                "simulation.dt",
+                format!(
+                    "gives {:.0} steps over simulation.duration, more than the limit of {MAX_STEPS:.0}",
+                    self.sim.duration / self.sim.dt
+                ),
+            ));
+        }
+        let ratio = self.sim.control_period / self.sim.dt;
+        if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-6 * ratio {
+            return Err(self.invalid(
+                "simulation.control_period",
+                format!(
+                    "must be a whole multiple of simulation.dt = {} s, got {} s",
+                    self.sim.dt, self.sim.control_period
+                ),
+            ));
+        }
+        self.check_start()
+    }
+
+    /// The start must see the front of the plane ahead of it, with h33 > 0 (SPEC §8).
+    fn check_start(&self) -> Result<(), ScenarioError> {
+        let rel = self.start.relative_to(&self.target);
+        if !self.plane.is_ahead_of(&rel) {
+            return Err(self.invalid(
+                "start",
+                format!(
+                    "the scene plane is behind the camera at the start pose (relative to the target: x = {:.3} m, z = {:.3} m, φ = {:.2}°)",
+                    rel.x, rel.z, rel.phi.to_degrees()
+                ),
+            ));
+        }
+        let h = homography_centred(&rel, &self.plane, self.camera.alpha_x, self.camera.alpha_y);
+        if h[(2, 2)] <= 0.0 {
+            return Err(self.invalid(
+                "start",
+                format!(
+                    "h33 = {:.4} ≤ 0 at the start pose: the control law is singular there (SPEC §8)",
+                    h[(2, 2)]
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The controller's configuration: gains, T1, T2 and its estimates αx and nz/d.
+    pub fn controller_config(&self) -> ControllerConfig {
+        ControllerConfig {
+            gains: self.gains,
+            model: LawModel {
+                alpha_x: self.controller_camera.alpha_x,
+                nz_over_d: self.nz_estimate / self.d_estimate,
+            },
+            t1: self.t1,
+            t2: self.t2,
+        }
+    }
+
+    /// The analytic sensor of this scenario (true camera and plane, controller's camera model,
+    /// output noise).
+    pub fn analytic_sensor(&self) -> AnalyticSensor {
+        let noise =
+            (self.noise_sigma > 0.0).then(|| OutputNoise::new(self.noise_sigma, self.noise_seed));
+        AnalyticSensor::new(self.camera, self.plane, self.controller_camera, noise)
+    }
+
+    /// Runs the scenario with the analytic measurement; `record` keeps every sample.
+    pub fn run(&self, record: bool) -> Run {
+        let mut sensor = self.analytic_sensor();
+        run_closed_loop(
+            self.start,
+            self.target,
+            &self.sim,
+            self.controller_config(),
+            &mut sensor,
+            record,
+        )
+    }
+}
+
+fn positive(s: &Scenario, key: &str, v: f64) -> Result<(), ScenarioError> {
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(s.invalid(key, format!("must be > 0, got {v}")))
+    }
+}
+
+fn resolve(f: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioError> {
+    let err = |key: &str, cause: &str| ScenarioError::Invalid {
+        source_name: source_name.to_string(),
+        key: key.to_string(),
+        cause: cause.to_string(),
+    };
+    let c = &f.camera;
+    let pitch = c.pixel_pitch_um.unwrap_or(DEFAULT_PIXEL_PITCH_UM);
+    if c.alpha_x.is_some() && c.focal_mm.is_some() {
+        return Err(err(
+            "camera.alpha_x",
+            "give either camera.focal_mm (with camera.pixel_pitch_um) or camera.alpha_x, not both",
+        ));
+    }
+    let alpha_x = c
+        .alpha_x
+        .unwrap_or_else(|| Camera::alpha_from_focal(c.focal_mm.unwrap_or(DEFAULT_FOCAL_MM), pitch));
+    let alpha_y = c.alpha_y.unwrap_or(alpha_x);
+    let width = c.width.unwrap_or(640);
+    let height = c.height.unwrap_or(480);
+    let camera = Camera {
+        width,
+        height,
+        alpha_x,
+        alpha_y,
+        x0: c.x0.unwrap_or(f64::from(width) / 2.0),
+        y0: c.y0.unwrap_or(f64::from(height) / 2.0),
+    };
+    let seed_plane = Plane::seed();
+    let plane = Plane {
+        normal: f
+            .plane
+            .normal
+            .map(Vector3::from)
+            .unwrap_or(seed_plane.normal),
+        d: f.plane.d.unwrap_or(seed_plane.d),
+    };
+    let k = &f.controller;
+    if k.alpha_x.is_some() && k.focal_mm.is_some() {
+        return Err(err(
+            "controller.alpha_x",
+            "give either controller.focal_mm or controller.alpha_x, not both",
+        ));
+    }
+    let controller_camera = Camera {
+        alpha_x: match (k.alpha_x, k.focal_mm) {
+            (Some(a), _) => a,
+            (None, Some(fmm)) => Camera::alpha_from_focal(fmm, pitch),
+            (None, None) => camera.alpha_x,
+        },
+        x0: k.x0.unwrap_or(camera.x0),
+        y0: k.y0.unwrap_or(camera.y0),
+        ..camera
+    };
+    let pose = |p: &PoseFile| Pose::from_degrees(p.x, p.z, p.phi_deg);
+    let sim = SimParams::seed();
+    Ok(Scenario {
+        name: f.name.unwrap_or_else(|| default_name(source_name)),
+        description: f.description.unwrap_or_default(),
+        start: pose(&f.start),
+        target: f.target.as_ref().map(pose).unwrap_or(Pose::ORIGIN),
+        camera,
+        pixel_pitch_um: pitch,
+        plane,
+        controller_camera,
+        nz_estimate: k.nz.unwrap_or(plane.normal.z),
+        d_estimate: k.d.unwrap_or(plane.d),
+        gains: Gains {
+            k13: f.gains.k13.unwrap_or(1.0),
+            k33: f.gains.k33.unwrap_or(1.0),
+        },
+        t1: f.trajectory.t1.unwrap_or(40.0),
+        t2: f.trajectory.t2.unwrap_or(80.0),
+        sim: SimParams {
+            duration: f.simulation.duration.unwrap_or(sim.duration),
+            dt: f.simulation.dt.unwrap_or(sim.dt),
+            control_period: f
+                .simulation
+                .control_period
+                .or(f.simulation.dt)
+                .unwrap_or(sim.control_period),
+        },
+        noise_sigma: f.noise.sigma.unwrap_or(0.0),
+        noise_seed: f.noise.seed.unwrap_or(1),
+        source_name: source_name.to_string(),
+    })
+}
+
+/// The file stem of a path, or the text itself for a preset name.
+fn default_name(source_name: &str) -> String {
+    Path::new(source_name)
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "scenario".to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err_of(text: &str) -> String {
+        Scenario::from_toml_str(text, "test.toml")
+            .unwrap_err()
+            .to_string()
+    }
+
+    const START: &str = "[start]\nx = -5.0\nz = -15.0\nphi_deg = 5.0\n";
+
+    #[test]
+    fn all_presets_parse_and_match_spec() {
+        let expected = [
+            (-5.0, -15.0, 5.0),
+            (-8.0, -20.0, -45.0),
+            (10.0, -35.0, -25.0),
+            (10.0, -25.0, -35.0),
+            (-3.0, -20.0, 30.0),
+            (-0.25, -1.2, -20.0),
+            (12.0, -40.0, 45.0),
+        ];
+        for ((name, _), (x, z, phi)) in PRESETS.iter().zip(expected) {
+            let s = Scenario::preset(name).unwrap();
+            assert_eq!(s.name, *name);
+            assert_eq!(s.start, Pose::from_degrees(x, z, phi));
+            assert_eq!(s.camera, Camera::seed());
+            assert_eq!(s.plane, Plane::seed());
+            assert_eq!(s.sim, SimParams::seed());
+            assert_eq!((s.t1, s.t2), (40.0, 80.0));
+        }
+        let vii = Scenario::preset("thesis-vii").unwrap();
+        assert_eq!(vii.target, Pose::from_degrees(-8.0, -5.0, -20.0));
+    }
+
+    #[test]
+    fn minimal_file_gets_the_spec_defaults() {
+        let s = Scenario::from_toml_str(START, "dir/my-run.toml").unwrap();
+        assert_eq!(s.name, "my-run");
+        assert_eq!(s.camera, Camera::seed());
+        assert_eq!(s.controller_camera, Camera::seed());
+        assert_eq!(s.controller_config().model.nz_over_d, -0.1);
+        assert_eq!(s.noise_sigma, 0.0);
+    }
+
+    #[test]
+    fn bad_inputs_name_the_key_and_cause() {
+        let cases: &[(&str, &[&str])] = &[
+            ("[start]\nx = 1.0\nz = -3.0\n", &["phi_deg", "missing"]),
+            ("", &["start", "missing"]),
+            (&format!("{START}bogus = 1\n"), &["bogus", "unknown"]),
+            (
+                &format!("{START}[plane]\nthickness = 1\n"),
+                &["thickness", "unknown"],
+            ),
+            (&format!("{START}[plane]\nd = -1.0\n"), &["plane.d", "> 0"]),
+            (
+                &format!("{START}[plane]\nd = nan\n"),
+                &["plane.d", "finite"],
+            ),
+            (
+                &format!("{START}[plane]\nnormal = [1.0, 0.0, 0.0]\n"),
+                &["plane.normal", "nz"],
+            ),
+            (
+                &format!("{START}[plane]\nnormal = [0.0, 0.0, -2.0]\n"),
+                &["plane.normal", "unit"],
+            ),
+            (
+                &format!("{START}[controller]\nnz = 0.0\n"),
+                &["controller.nz", "singular"],
+            ),
+            (
+                &format!("{START}[controller]\nd = 0.0\n"),
+                &["controller.d", "> 0"],
+            ),
+            (
+                &format!("{START}[trajectory]\nt1 = 80.0\nt2 = 40.0\n"),
+                &["trajectory.t1", "T2"],
+            ),
+            (
+                &format!("{START}[simulation]\ndt = 0.0\n"),
+                &["simulation.dt", "> 0"],
+            ),
+            (
+                &format!("{START}[simulation]\nduration = -5.0\n"),
+                &["simulation.duration", "> 0"],
+            ),
+            (
+                &format!("{START}[simulation]\nduration = inf\n"),
+                &["simulation.duration", "finite"],
+            ),
+            (
+                &format!("{START}[simulation]\ndt = 0.01\ncontrol_period = 0.015\n"),
+                &["control_period", "multiple"],
+            ),
+            (&format!("{START}[noise]\nsigma = -1.0\n"), &["noise.sigma"]),
+            (
+                &format!("{START}[camera]\nalpha_x = 800.0\nfocal_mm = 6.0\n"),
+                &["camera.alpha_x", "not both"],
+            ),
+            (
+                "[start]\nx = 0.0\nz = 12.0\nphi_deg = 0.0\n",
+                &["start", "behind"],
+            ),
+            (
+                "[start]\nx = 0.0\nz = -5.0\nphi_deg = 180.0\n",
+                &["start", "behind"],
+            ),
+            (
+                "[start]\nx = 0.0\nz = 1.0\nphi_deg = 0.0\n[simulation]\ndt = \"fast\"\n",
+                &["dt"],
+            ),
+        ];
+        for (text, needles) in cases {
+            let e = err_of(text);
+            assert!(e.contains("test.toml"), "{e}");
+            for n in *needles {
+                assert!(
+                    e.contains(n),
+                    "error for {text:?} should mention {n:?}: {e}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn h33_not_positive_at_start_is_rejected() {
+        // The plane is ahead of the camera (its optical axis meets it in front), yet h33 < 0:
+        // strongly turned and far to the side of a near plane.
+        let text = "[start]\nx = 30.0\nz = -2.0\nphi_deg = -75.0\n[plane]\nd = 2.0\n";
+        let rel = Pose::from_degrees(30.0, -2.0, -75.0);
+        let plane = Plane {
+            d: 2.0,
+            ..Plane::seed()
+        };
+        assert!(plane.is_ahead_of(&rel));
+        assert!(homography_centred(&rel, &plane, 800.0, 800.0)[(2, 2)] < 0.0);
+        let e = err_of(text);
+        assert!(e.contains("`start`") && e.contains("h33"), "{e}");
+    }
+
+    #[test]
+    fn unknown_preset() {
+        assert!(matches!(
+            Scenario::preset("thesis-viii"),
+            Err(ScenarioError::UnknownPreset(_))
+        ));
+    }
+}

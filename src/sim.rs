@@ -1,0 +1,251 @@
+//! The closed-loop simulator: sensor → controller → unicycle, with a control period that may be
+//! slower than the integration step (SPEC §2, §7–§9; thesis chapter 6).
+
+use nalgebra::Matrix3;
+use serde::Serialize;
+
+use crate::control::{Case, Controller, ControllerConfig, Desired};
+use crate::measurement::{Measurement, Sensor};
+use crate::pose::Pose;
+use crate::robot::{step, Command};
+
+/// Timing of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SimParams {
+    /// Simulated time in seconds.
+    pub duration: f64,
+    /// Integration step in seconds.
+    pub dt: f64,
+    /// Control period in seconds (a measurement and a new command every period; the command is
+    /// held in between). A whole multiple of `dt`.
+    pub control_period: f64,
+}
+
+impl SimParams {
+    /// The seed's timing (SPEC §9): 100 s at a 10 ms step, a command every step.
+    pub fn seed() -> Self {
+        SimParams {
+            duration: 100.0,
+            dt: 0.01,
+            control_period: 0.01,
+        }
+    }
+
+    /// Number of integration steps, round(duration / dt).
+    pub fn steps(&self) -> usize {
+        (self.duration / self.dt).round() as usize
+    }
+
+    /// Integration steps per control period, round(control_period / dt), at least 1.
+    pub fn period_steps(&self) -> usize {
+        ((self.control_period / self.dt).round() as usize).max(1)
+    }
+}
+
+/// One logged instant of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// Time in s.
+    pub t: f64,
+    /// True world pose.
+    pub pose: Pose,
+    /// True pose relative to the target (the pose error).
+    pub error: Pose,
+    /// Command applied from `t` on.
+    pub cmd: Command,
+    /// The latest measured homography (centred, h22 = 1).
+    pub h: Matrix3<f64>,
+    /// The desired values tracked by the latest command.
+    pub desired: Desired,
+    /// The latest measured ψ in radians.
+    pub psi: Option<f64>,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Status {
+    /// Ran to the end of its duration.
+    Ok,
+    /// Stopped early at time `t` for `reason`.
+    Stopped {
+        /// Time of the stop in s.
+        t: f64,
+        /// Why.
+        reason: String,
+    },
+}
+
+impl Status {
+    /// `"ok"` or `"stopped at t = … s: <reason>"`.
+    pub fn describe(&self) -> String {
+        match self {
+            Status::Ok => "ok".to_string(),
+            Status::Stopped { t, reason } => format!("stopped at t = {t:.2} s: {reason}"),
+        }
+    }
+
+    /// Whether the run reached its end.
+    pub fn is_ok(&self) -> bool {
+        matches!(self, Status::Ok)
+    }
+}
+
+/// Figures of one run, as reported in `summary.json`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSummary {
+    /// Final pose relative to the target.
+    pub final_error: Pose,
+    /// Case of SPEC §9, `None` if the controller could not start.
+    pub case: Option<Case>,
+    /// h13 at t = 0 as measured.
+    pub h13_0: f64,
+    /// h33 at t = 0 as measured.
+    pub h33_0: f64,
+    /// ψ at t = 0 as measured, radians.
+    pub psi_0: Option<f64>,
+    /// ψ at the last measurement at or before T2, radians (SPEC §12: ≠ 0 means a jump at T2).
+    pub psi_t2: Option<f64>,
+    /// Largest |v| commanded, m/s.
+    pub max_abs_v: f64,
+    /// Largest |ω| commanded, rad/s.
+    pub max_abs_omega: f64,
+    /// Largest change of ω between two consecutive commands, rad/s (a jump shows here).
+    pub max_omega_step: f64,
+    /// Time of that largest change, s.
+    pub max_omega_step_t: f64,
+    /// Time simulated before the end or the stop, s.
+    pub simulated: f64,
+    /// How the run ended.
+    pub status: Status,
+}
+
+/// A finished run: the log (empty unless recording was asked for) and its summary.
+#[derive(Debug, Clone)]
+pub struct Run {
+    /// One sample per integration step, if recorded.
+    pub samples: Vec<Sample>,
+    /// The summary figures.
+    pub summary: RunSummary,
+}
+
+/// Runs the closed loop from `start` to `target` (world poses): every control period the sensor
+/// measures the true relative pose, the controller computes (v, ω) from that measurement alone,
+/// and the unicycle moves under the held command by the exact arc of [`step`].
+pub fn run_closed_loop<S: Sensor>(
+    start: Pose,
+    target: Pose,
+    params: &SimParams,
+    controller: ControllerConfig,
+    sensor: &mut S,
+    record: bool,
+) -> Run {
+    let mut q = start;
+    let steps = params.steps();
+    let period = params.period_steps();
+    let mut samples = if record {
+        Vec::with_capacity(steps + 1)
+    } else {
+        Vec::new()
+    };
+    let mut summary = RunSummary {
+        final_error: start.relative_to(&target),
+        case: None,
+        h13_0: f64::NAN,
+        h33_0: f64::NAN,
+        psi_0: None,
+        psi_t2: None,
+        max_abs_v: 0.0,
+        max_abs_omega: 0.0,
+        max_omega_step: 0.0,
+        max_omega_step_t: 0.0,
+        simulated: 0.0,
+        status: Status::Ok,
+    };
+    let stop = |t: f64, reason: String| Status::Stopped { t, reason };
+
+    let m0 = match sensor.measure(0.0, &start.relative_to(&target)) {
+        Ok(m) => m,
+        Err(e) => {
+            summary.status = stop(0.0, format!("no measurement at the start: {e}"));
+            return Run { samples, summary };
+        }
+    };
+    summary.h13_0 = m0.h13();
+    summary.h33_0 = m0.h33();
+    summary.psi_0 = m0.psi;
+    let mut ctl = match Controller::new(controller, &m0) {
+        Ok(c) => c,
+        Err(e) => {
+            summary.status = stop(0.0, format!("controller cannot start: {e}"));
+            return Run { samples, summary };
+        }
+    };
+    summary.case = Some(ctl.case());
+    let t2 = controller.t2;
+
+    let mut m: Measurement = m0;
+    let mut cmd = Command::STOP;
+    let mut desired = Desired::GOAL;
+    let mut prev_omega: Option<f64> = None;
+    for k in 0..=steps {
+        let t = k as f64 * params.dt;
+        let rel = q.relative_to(&target);
+        summary.simulated = t;
+        summary.final_error = rel;
+        if k % period == 0 {
+            if k > 0 {
+                match sensor.measure(t, &rel) {
+                    Ok(mm) => m = mm,
+                    Err(e) => {
+                        summary.status = stop(t, format!("no measurement: {e}"));
+                        break;
+                    }
+                }
+            }
+            match ctl.update(t, &m) {
+                Ok((c, d)) => {
+                    cmd = c;
+                    desired = d;
+                }
+                Err(e) => {
+                    summary.status = stop(t, e.to_string());
+                    break;
+                }
+            }
+            if t <= t2 {
+                summary.psi_t2 = m.psi;
+            }
+            summary.max_abs_v = summary.max_abs_v.max(cmd.v.abs());
+            summary.max_abs_omega = summary.max_abs_omega.max(cmd.omega.abs());
+            if let Some(p) = prev_omega {
+                let jump = (cmd.omega - p).abs();
+                if jump > summary.max_omega_step {
+                    summary.max_omega_step = jump;
+                    summary.max_omega_step_t = t;
+                }
+            }
+            prev_omega = Some(cmd.omega);
+        }
+        if record {
+            samples.push(Sample {
+                t,
+                pose: q,
+                error: rel,
+                cmd,
+                h: m.h,
+                desired,
+                psi: m.psi,
+            });
+        }
+        if k == steps {
+            break;
+        }
+        let next = step(&q, &cmd, params.dt);
+        if !next.is_finite() {
+            summary.status = stop(t, "the robot state became non-finite".to_string());
+            break;
+        }
+        q = next;
+    }
+    Run { samples, summary }
+}
