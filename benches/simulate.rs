@@ -1,1 +1,18 @@
-fn main() {}
+//! One 100 s closed-loop run at a 10 ms step (10 001 control updates), analytic measurement.
+//! Goal (issue 2): under 1 ms per run.
+
+use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use homing::scenario::Scenario;
+
+fn bench(c: &mut Criterion) {
+    let s = Scenario::preset("thesis-i").expect("preset");
+    c.bench_function("simulate thesis-i 100 s @ 10 ms (summary only)", |b| {
+        b.iter(|| black_box(s.run(false)).summary.final_error)
+    });
+    c.bench_function("simulate thesis-i 100 s @ 10 ms (full log)", |b| {
+        b.iter(|| black_box(s.run(true)).samples.len())
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

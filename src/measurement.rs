@@ -11,9 +11,8 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::camera::Camera;
-use crate::geometry::{
-    current_epipole, homography_pixel, normalise_h22, psi_from_epipole, target_epipole, Plane,
-};
+use crate::geometry::homography::euclidean_homography_sc;
+use crate::geometry::{normalise_h22, psi_from_epipole, Plane};
 use crate::pose::Pose;
 use crate::rng::Rng;
 
@@ -121,11 +120,15 @@ impl OutputNoise {
 /// The analytic measurement: the homography and epipoles that the true camera would see of the
 /// true plane from the true pose (SPEC §4, §6), interpreted with the controller's camera model
 /// and optionally corrupted by [`OutputNoise`].
+///
+/// With A = T_est K_true (the controller's centring after the true calibration), the centred
+/// homography is A R (I + c nᵀ/d) A⁻¹ and the centred epipoles are A c and −A R c: the same
+/// numbers as [`Measurement::from_pixel`] of the pixel-space quantities, with A precomputed.
 #[derive(Debug, Clone)]
 pub struct AnalyticSensor {
-    true_camera: Camera,
     plane: Plane,
     controller_camera: Camera,
+    a: Matrix3<f64>,
     noise: Option<OutputNoise>,
 }
 
@@ -137,21 +140,60 @@ impl AnalyticSensor {
         controller_camera: Camera,
         noise: Option<OutputNoise>,
     ) -> Self {
+        let a = controller_camera.centring() * true_camera.k();
         AnalyticSensor {
-            true_camera,
             plane,
             controller_camera,
+            a,
             noise: noise.filter(|n| n.sigma > 0.0),
         }
     }
 
     /// The measurement without noise (used also for the "true" columns of image-based runs).
     pub fn exact(&self, pose: &Pose) -> Result<Measurement, MeasureError> {
-        let h = homography_pixel(pose, &self.plane, &self.true_camera);
-        let e_t = target_epipole(pose, &self.true_camera);
-        let e_c = current_epipole(pose, &self.true_camera);
-        Measurement::from_pixel(&h, Some(e_t), Some(e_c), &self.controller_camera)
+        let (s, co) = pose.phi.sin_cos();
+        let m = euclidean_homography_sc(pose, &self.plane, s, co);
+        let h_c = conjugate_by_calibration(&m, &self.a);
+        let h = normalise_h22(&h_c).ok_or(MeasureError::Unnormalisable { h22: h_c[(1, 1)] })?;
+        let c = pose.centre();
+        let e_t = self.a * c;
+        // The target centre in the current frame is −R c, with R c = (a, 0, b) (SPEC §4).
+        let rc = Vector3::new(pose.x * co + pose.z * s, 0.0, -pose.x * s + pose.z * co);
+        let e_c = self.a * -rc;
+        let nonzero = |e: Vector3<f64>| (e.norm_squared() > 0.0).then_some(e);
+        let e_target = nonzero(e_t);
+        Ok(Measurement {
+            h,
+            psi: e_target.and_then(|e| psi_from_epipole(&e, self.controller_camera.alpha_x)),
+            e_target,
+            e_current: nonzero(e_c),
+        })
     }
+}
+
+/// A M A⁻¹ for A = [[α, 0, p], [0, β, q], [0, 0, 1]] (a zero-skew calibration followed by a
+/// centring, SPEC §3), written out: (A M) row by row, then each row r times A⁻¹ is
+/// (r1/α, r2/β, r3 − r1 p/α − r2 q/β).
+fn conjugate_by_calibration(m: &Matrix3<f64>, a: &Matrix3<f64>) -> Matrix3<f64> {
+    let (alpha, beta, p, q) = (a[(0, 0)], a[(1, 1)], a[(0, 2)], a[(1, 2)]);
+    let am = Matrix3::new(
+        alpha * m[(0, 0)] + p * m[(2, 0)],
+        alpha * m[(0, 1)] + p * m[(2, 1)],
+        alpha * m[(0, 2)] + p * m[(2, 2)],
+        beta * m[(1, 0)] + q * m[(2, 0)],
+        beta * m[(1, 1)] + q * m[(2, 1)],
+        beta * m[(1, 2)] + q * m[(2, 2)],
+        m[(2, 0)],
+        m[(2, 1)],
+        m[(2, 2)],
+    );
+    let (ia, ib) = (1.0 / alpha, 1.0 / beta);
+    let (pa, qb) = (p * ia, q * ib);
+    Matrix3::from_fn(|r, c| match c {
+        0 => am[(r, 0)] * ia,
+        1 => am[(r, 1)] * ib,
+        _ => am[(r, 2)] - am[(r, 0)] * pa - am[(r, 1)] * qb,
+    })
 }
 
 impl Sensor for AnalyticSensor {
@@ -168,7 +210,9 @@ impl Sensor for AnalyticSensor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{homography_entries, psi_from_pose};
+    use crate::geometry::{
+        current_epipole, homography_entries, homography_pixel, psi_from_pose, target_epipole,
+    };
     use approx::assert_relative_eq;
 
     #[test]
@@ -184,6 +228,51 @@ mod tests {
         let ecx = 800.0 * (q.x * c_ + q.z * s_) / (-q.x * s_ + q.z * c_);
         assert_relative_eq!(m.e_cx().unwrap(), ecx, epsilon = 1e-9);
         assert_relative_eq!(m.e_tx().unwrap(), 800.0 * q.x / q.z, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn precomputed_sensor_equals_from_pixel_of_pixel_quantities() {
+        let cam = Camera {
+            width: 640,
+            height: 480,
+            alpha_x: 790.0,
+            alpha_y: 805.0,
+            x0: 331.0,
+            y0: 228.0,
+        };
+        let ctl = Camera {
+            alpha_x: 700.0,
+            x0: 300.0,
+            y0: 250.0,
+            ..cam
+        };
+        let plane = Plane {
+            normal: Vector3::new(0.3, 0.1, -0.9).normalize(),
+            d: 7.0,
+        };
+        let q = Pose::from_degrees(4.0, -12.0, -20.0);
+        let fast = AnalyticSensor::new(cam, plane, ctl, None)
+            .exact(&q)
+            .unwrap();
+        let slow = Measurement::from_pixel(
+            &homography_pixel(&q, &plane, &cam),
+            Some(target_epipole(&q, &cam)),
+            Some(current_epipole(&q, &cam)),
+            &ctl,
+        )
+        .unwrap();
+        assert_relative_eq!(fast.h, slow.h, epsilon = 1e-9);
+        assert_relative_eq!(fast.e_tx().unwrap(), slow.e_tx().unwrap(), epsilon = 1e-9);
+        assert_relative_eq!(fast.e_cx().unwrap(), slow.e_cx().unwrap(), epsilon = 1e-9);
+        assert_relative_eq!(fast.psi.unwrap(), slow.psi.unwrap(), epsilon = 1e-12);
+    }
+
+    #[test]
+    fn conjugation_written_out_equals_the_matrix_product() {
+        let a = Matrix3::new(790.0, 0.0, 31.0, 0.0, 805.0, -12.0, 0.0, 0.0, 1.0);
+        let m = Matrix3::new(0.9, 0.1, 0.3, 0.2, 1.1, -0.4, -0.2, 0.05, 1.3);
+        let expect = a * m * a.try_inverse().unwrap();
+        assert_relative_eq!(conjugate_by_calibration(&m, &a), expect, epsilon = 1e-9);
     }
 
     #[test]

@@ -38,7 +38,11 @@ impl Pose {
     /// This pose expressed in the frame of `target` (SPEC §2):
     /// x_r = cos φt (x−xt) + sin φt (z−zt), z_r = −sin φt (x−xt) + cos φt (z−zt), φ_r = φ − φt.
     pub fn relative_to(&self, target: &Pose) -> Pose {
-        let (s, c) = target.phi.sin_cos();
+        TargetFrame::new(*target).relative(self)
+    }
+
+    /// The body of [`Pose::relative_to`] with sin φt, cos φt given.
+    fn relative_to_sc(&self, target: &Pose, s: f64, c: f64) -> Pose {
         let dx = self.x - target.x;
         let dz = self.z - target.z;
         Pose {
@@ -86,8 +90,33 @@ impl Pose {
     }
 }
 
+/// The frame of a target pose with its sin φt and cos φt computed once, for expressing many
+/// poses relative to it (SPEC §2).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TargetFrame {
+    target: Pose,
+    sin: f64,
+    cos: f64,
+}
+
+impl TargetFrame {
+    /// The frame of `target`.
+    pub fn new(target: Pose) -> Self {
+        let (sin, cos) = target.phi.sin_cos();
+        TargetFrame { target, sin, cos }
+    }
+
+    /// `q` relative to the target, as [`Pose::relative_to`].
+    pub fn relative(&self, q: &Pose) -> Pose {
+        q.relative_to_sc(&self.target, self.sin, self.cos)
+    }
+}
+
 /// Wraps an angle to (−π, π].
 pub fn wrap_angle(a: f64) -> f64 {
+    if a > -std::f64::consts::PI && a <= std::f64::consts::PI {
+        return a;
+    }
     let two_pi = std::f64::consts::TAU;
     let mut r = a.rem_euclid(two_pi);
     if r > std::f64::consts::PI {

@@ -49,10 +49,12 @@ pub fn step(q: &Pose, u: &Command, dt: f64) -> Pose {
     }
 }
 
-/// sin(a)/a, with its Taylor series near 0.
+/// sin(a)/a. For |a| < 0.05 (every step of a robot turning under 10 rad/s at a 10 ms step) its
+/// Taylor series to a⁸, whose truncation error a¹⁰/11! < 1e-20 is below double precision.
 fn sinc(a: f64) -> f64 {
-    if a.abs() < 1e-4 {
-        1.0 - a * a / 6.0
+    if a.abs() < 0.05 {
+        let a2 = a * a;
+        1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0 * (1.0 - a2 / 72.0)))
     } else {
         a.sin() / a
     }
@@ -107,6 +109,13 @@ mod tests {
             assert_relative_eq!(a.x, b.x, epsilon = 1e-10);
             assert_relative_eq!(a.z, b.z, epsilon = 1e-10);
             assert_relative_eq!(a.phi, b.phi, epsilon = 1e-10);
+        }
+    }
+
+    #[test]
+    fn sinc_series_matches_the_quotient() {
+        for &a in &[1e-8, 1e-3, 0.01, 0.03, 0.0499, -0.0499, 0.05, 0.2] {
+            assert_relative_eq!(sinc(a), f64::sin(a) / a, epsilon = 1e-15);
         }
     }
 

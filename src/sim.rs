@@ -6,7 +6,7 @@ use serde::Serialize;
 
 use crate::control::{Case, Controller, ControllerConfig, Desired};
 use crate::measurement::{Measurement, Sensor};
-use crate::pose::Pose;
+use crate::pose::{Pose, TargetFrame};
 use crate::robot::{step, Command};
 
 /// Timing of a run.
@@ -140,6 +140,7 @@ pub fn run_closed_loop<S: Sensor>(
     record: bool,
 ) -> Run {
     let mut q = start;
+    let frame = TargetFrame::new(target);
     let steps = params.steps();
     let period = params.period_steps();
     let mut samples = if record {
@@ -187,12 +188,14 @@ pub fn run_closed_loop<S: Sensor>(
     let mut cmd = Command::STOP;
     let mut desired = Desired::GOAL;
     let mut prev_omega: Option<f64> = None;
+    let mut until_update = 0usize;
     for k in 0..=steps {
         let t = k as f64 * params.dt;
-        let rel = q.relative_to(&target);
+        let rel = frame.relative(&q);
         summary.simulated = t;
         summary.final_error = rel;
-        if k % period == 0 {
+        if until_update == 0 {
+            until_update = period;
             if k > 0 {
                 match sensor.measure(t, &rel) {
                     Ok(mm) => m = mm,
@@ -240,6 +243,7 @@ pub fn run_closed_loop<S: Sensor>(
         if k == steps {
             break;
         }
+        until_update -= 1;
         let next = step(&q, &cmd, params.dt);
         if !next.is_finite() {
             summary.status = stop(t, "the robot state became non-finite".to_string());

@@ -168,10 +168,8 @@ impl SeedTrajectory {
         }
         let w = std::f64::consts::PI / self.t2;
         let half = 0.5 * (self.h33_0 - 1.0);
-        (
-            0.5 * (self.h33_0 + 1.0) + half * (w * t).cos(),
-            -half * w * (w * t).sin(),
-        )
+        let (s, c) = (w * t).sin_cos();
+        (0.5 * (self.h33_0 + 1.0) + half * c, -half * w * s)
     }
 
     /// The first step of case 2: a cosine from h13(0) to −(2/3) h13(0) in T1.
@@ -179,10 +177,8 @@ impl SeedTrajectory {
         let end = -2.0 / 3.0 * self.h13_0;
         let w = std::f64::consts::PI / self.t1;
         let half = 0.5 * (self.h13_0 - end);
-        (
-            0.5 * (self.h13_0 + end) + half * (w * t).cos(),
-            -half * w * (w * t).sin(),
-        )
+        let (s, c) = (w * t).sin_cos();
+        (0.5 * (self.h13_0 + end) + half * c, -half * w * s)
     }
 }
 
@@ -225,5 +221,77 @@ impl DesiredTrajectory for SeedTrajectory {
 
     fn case(&self) -> Case {
         self.case
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Camera;
+    use crate::geometry::Plane;
+    use crate::measurement::AnalyticSensor;
+    use crate::pose::Pose;
+    use approx::assert_relative_eq;
+
+    fn measure(q: Pose) -> Measurement {
+        let c = Camera::seed();
+        AnalyticSensor::new(c, Plane::seed(), c, None)
+            .exact(&q)
+            .unwrap()
+    }
+
+    #[test]
+    fn boundary_values_of_the_seed_trajectories() {
+        // Configuration i is a three-step start (SPEC §9).
+        let m0 = measure(Pose::from_degrees(-5.0, -15.0, 5.0));
+        let mut tr = SeedTrajectory::new(40.0, 80.0, &m0).unwrap();
+        assert_eq!(tr.case(), Case::ThreeStep);
+        let d0 = tr.evaluate(0.0, &m0).unwrap();
+        assert_relative_eq!(d0.h13, m0.h13(), epsilon = 1e-12);
+        assert_relative_eq!(d0.h33, m0.h33(), epsilon = 1e-12);
+        assert_relative_eq!(d0.h13_dot, 0.0);
+        assert_relative_eq!(d0.h33_dot, 0.0);
+        let d1 = tr.evaluate(40.0, &m0).unwrap();
+        assert_relative_eq!(d1.h13, -2.0 / 3.0 * m0.h13(), epsilon = 1e-9);
+        let d2 = tr.evaluate(80.0, &m0).unwrap();
+        assert_relative_eq!(d2.h33, 1.0, epsilon = 1e-12);
+        // h13ᵈ = h13(T1) ψ/ψ(T1): the same measurement gives h13ᵈ = its h13.
+        assert_relative_eq!(d2.h13, m0.h13(), epsilon = 1e-9);
+        let after = tr.evaluate(80.5, &m0).unwrap();
+        assert_eq!(after, Desired::GOAL);
+    }
+
+    #[test]
+    fn derivatives_match_finite_differences() {
+        let m0 = measure(Pose::from_degrees(-5.0, -15.0, 5.0));
+        let tr = SeedTrajectory::new(40.0, 80.0, &m0).unwrap();
+        for &t in &[3.0, 17.0, 33.0, 61.0] {
+            let h = 1e-5;
+            let (a, da) = tr.h33(t);
+            let num = (tr.h33(t + h).0 - tr.h33(t - h).0) / (2.0 * h);
+            assert_relative_eq!(da, num, epsilon = 1e-7);
+            if t < 40.0 {
+                let (_, db) = tr.h13_turn(t);
+                let num = (tr.h13_turn(t + h).0 - tr.h13_turn(t - h).0) / (2.0 * h);
+                assert_relative_eq!(db, num, epsilon = 1e-6 * (1.0 + db.abs()));
+            }
+            assert!(a.is_finite());
+        }
+    }
+
+    #[test]
+    fn two_step_case_and_psi_zero() {
+        let m0 = measure(Pose::from_degrees(-8.0, -20.0, -45.0));
+        let tr = SeedTrajectory::new(40.0, 80.0, &m0).unwrap();
+        assert_eq!(tr.case(), Case::TwoStep);
+        let behind = measure(Pose::from_degrees(0.0, -15.0, 0.0));
+        assert!(matches!(
+            SeedTrajectory::new(40.0, 80.0, &behind),
+            Err(TrajectoryError::PsiZero { .. })
+        ));
+        assert!(matches!(
+            SeedTrajectory::new(80.0, 40.0, &m0),
+            Err(TrajectoryError::BadTimes { .. })
+        ));
     }
 }

@@ -36,9 +36,30 @@ pub fn homography_centred(pose: &Pose, plane: &Plane, alpha_x: f64, alpha_y: f64
     k * euclidean_homography(pose, plane) * k_inv
 }
 
-/// The Euclidean homography R (I + c nᵀ/d) in normalised camera coordinates (SPEC §4).
-fn euclidean_homography(pose: &Pose, plane: &Plane) -> Matrix3<f64> {
-    pose.rotation() * (Matrix3::identity() + pose.centre() * plane.normal.transpose() / plane.d)
+/// The Euclidean homography R (I + c nᵀ/d) in normalised camera coordinates (SPEC §4),
+/// evaluated as R + (R c) nᵀ/d with R c = (a, 0, b), a = x cos φ + z sin φ,
+/// b = −x sin φ + z cos φ.
+pub fn euclidean_homography(pose: &Pose, plane: &Plane) -> Matrix3<f64> {
+    let (s, c) = pose.phi.sin_cos();
+    euclidean_homography_sc(pose, plane, s, c)
+}
+
+/// [`euclidean_homography`] with sin φ and cos φ given (the simulator computes them once a step).
+pub fn euclidean_homography_sc(pose: &Pose, plane: &Plane, s: f64, c: f64) -> Matrix3<f64> {
+    let a = pose.x * c + pose.z * s;
+    let b = -pose.x * s + pose.z * c;
+    let n = plane.normal / plane.d;
+    Matrix3::new(
+        c + a * n.x,
+        a * n.y,
+        s + a * n.z,
+        0.0,
+        1.0,
+        0.0,
+        -s + b * n.x,
+        b * n.y,
+        c + b * n.z,
+    )
 }
 
 /// The nine entries of the centred homography in the closed form of SPEC §4, with
@@ -72,7 +93,7 @@ pub fn normalise_h22(h: &Matrix3<f64>) -> Option<Matrix3<f64>> {
     if h22.abs() < 1e-12 || !h22.is_finite() {
         return None;
     }
-    let out = h / h22;
+    let out = h * (1.0 / h22);
     out.iter().all(|v| v.is_finite()).then_some(out)
 }
 
@@ -122,6 +143,13 @@ mod tests {
             let p = plane_from(theta, tilt, d);
             let a = homography_entries(&q, &p, ax, ay);
             let b = homography_centred(&q, &p, ax, ay);
+            // And both equal the matrix product K R (I + c nᵀ/d) K⁻¹ written out here.
+            let k = Matrix3::new(ax, 0.0, 0.0, 0.0, ay, 0.0, 0.0, 0.0, 1.0);
+            let m = q.rotation() * (Matrix3::identity() + q.centre() * p.normal.transpose() / p.d);
+            let prod = k * m * k.try_inverse().unwrap();
+            for (u, v) in b.iter().zip(prod.iter()) {
+                prop_assert!((u - v).abs() <= 1e-9 * (1.0 + v.abs()), "{b} vs {prod}");
+            }
             for (u, v) in a.iter().zip(b.iter()) {
                 prop_assert!((u - v).abs() <= 1e-9 * (1.0 + v.abs()), "{a} vs {b}");
             }

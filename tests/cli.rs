@@ -1,0 +1,174 @@
+//! The command-line interface: outputs, exit codes and clear errors on bad input.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn homing(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_homing"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("homing-cli-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn presets_lists_seven_lines() {
+    let o = homing(&["presets"]);
+    assert!(o.status.success());
+    let text = String::from_utf8(o.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 7);
+    assert!(lines[0].starts_with("thesis-i "));
+    assert!(lines[6].starts_with("thesis-vii "));
+}
+
+#[test]
+fn simulate_writes_outputs_and_json_summary() {
+    let dir = temp_dir("sim");
+    let out = dir.join("run");
+    let o = homing(&[
+        "simulate",
+        "--preset",
+        "thesis-ii",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("stdout is JSON");
+    assert_eq!(v["status"], "ok");
+    assert_eq!(v["case"], "two-step");
+    for key in ["x_m", "z_m", "phi_deg"] {
+        assert!(v["final_error"][key].as_f64().unwrap().abs() < 0.01);
+    }
+    for key in [
+        "h13_0",
+        "h33_0",
+        "max_abs_v_mps",
+        "max_abs_omega_dps",
+        "duration_s",
+        "dt_s",
+    ] {
+        assert!(v[key].as_f64().is_some(), "{key}");
+    }
+    let on_disk: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(on_disk, v);
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header.len(), 21);
+    assert_eq!(lines.count(), 10_001);
+    for f in ["state", "homography", "error"] {
+        for ext in ["png", "svg"] {
+            let meta = std::fs::metadata(out.join(format!("{f}.{ext}"))).unwrap();
+            assert!(meta.len() > 10_000, "{f}.{ext} is too small");
+        }
+    }
+    let png = std::fs::read(out.join("state.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_scenarios_exit_2_with_the_key_and_cause() {
+    let dir = temp_dir("bad");
+    let cases: &[(&str, &str, &[&str])] = &[
+        (
+            "unknown.toml",
+            "[start]\nx = -5.0\nz = -15.0\nphi_deg = 5.0\nspeed = 3\n",
+            &["unknown field", "speed"],
+        ),
+        (
+            "missing.toml",
+            "[start]\nx = -5.0\nz = -15.0\n",
+            &["phi_deg"],
+        ),
+        (
+            "nan.toml",
+            "[start]\nx = nan\nz = -15.0\nphi_deg = 5.0\n",
+            &["start.x", "finite"],
+        ),
+        (
+            "d.toml",
+            "[start]\nx = -5.0\nz = -15.0\nphi_deg = 5.0\n[plane]\nd = 0.0\n",
+            &["plane.d", "> 0"],
+        ),
+        (
+            "times.toml",
+            "[start]\nx = -5.0\nz = -15.0\nphi_deg = 5.0\n[trajectory]\nt1 = 50.0\nt2 = 50.0\n",
+            &["trajectory.t1"],
+        ),
+        (
+            "behind.toml",
+            "[start]\nx = 0.0\nz = 20.0\nphi_deg = 0.0\n",
+            &["start", "behind the camera"],
+        ),
+        ("syntax.toml", "[start\nx = 1\n", &["syntax.toml"]),
+    ];
+    for (name, text, needles) in cases {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        let o = homing(&[
+            "simulate",
+            p.to_str().unwrap(),
+            "--out",
+            dir.join("o").to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+        assert!(!err.contains("panicked"), "{name}: {err}");
+        assert!(
+            err.contains(name),
+            "{name}: error should name the file: {err}"
+        );
+        for n in *needles {
+            assert!(err.contains(n), "{name}: error should mention {n:?}: {err}");
+        }
+        assert!(o.stdout.is_empty(), "{name}: nothing on stdout");
+    }
+    let o = homing(&["simulate", dir.join("absent.toml").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("absent.toml"));
+    let o = homing(&["simulate", "--preset", "nope"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nope"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_run_that_cannot_start_exits_3_with_its_status() {
+    let dir = temp_dir("stop");
+    let p = dir.join("straight-behind.toml");
+    std::fs::write(&p, "[start]\nx = 0.0\nz = -15.0\nphi_deg = 0.0\n").unwrap();
+    let out = dir.join("o");
+    let o = homing(&[
+        "simulate",
+        p.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(3));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["status"].as_str().unwrap().contains("ψ(0)"));
+    assert!(out.join("summary.json").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn out_that_is_a_file_is_refused_and_kept() {
+    let dir = temp_dir("outfile");
+    let f = dir.join("precious.txt");
+    std::fs::write(&f, "keep me").unwrap();
+    let o = homing(&["simulate", "--out", f.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(std::fs::read_to_string(&f).unwrap(), "keep me");
+    let _ = std::fs::remove_dir_all(&dir);
+}

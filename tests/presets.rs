@@ -1,0 +1,150 @@
+//! The seed's seven configurations run end to end (SPEC §10), and the behaviours SPEC §12
+//! describes for the seed's trajectories show where they occur.
+
+use homing::scenario::{Scenario, PRESETS};
+use homing::sim::Run;
+
+fn run(name: &str) -> (Scenario, Run) {
+    let s = Scenario::preset(name).unwrap();
+    let r = s.run(true);
+    (s, r)
+}
+
+fn all_finite(r: &Run) -> bool {
+    r.samples.iter().all(|s| {
+        s.pose.is_finite()
+            && s.cmd.is_finite()
+            && s.h.iter().all(|v| v.is_finite())
+            && s.desired.is_finite()
+    })
+}
+
+#[test]
+fn all_presets_run_to_the_end_with_finite_values() {
+    for (name, _) in PRESETS {
+        let (s, r) = run(name);
+        assert!(
+            r.summary.status.is_ok(),
+            "{name}: {}",
+            r.summary.status.describe()
+        );
+        assert_eq!(r.samples.len(), s.sim.steps() + 1, "{name}");
+        assert!(all_finite(&r), "{name}: non-finite sample");
+        let e = r.summary.final_error;
+        // Every seed configuration ends near the goal; i keeps a few centimetres (below).
+        assert!(
+            e.x.hypot(e.z) < 0.05,
+            "{name}: final distance {}",
+            e.x.hypot(e.z)
+        );
+        assert!(
+            e.phi.to_degrees().abs() < 0.5,
+            "{name}: final heading {}",
+            e.phi.to_degrees()
+        );
+        // The output errors are regulated: h13 → 0, h33 → 1 at the end.
+        let last = r.samples.last().unwrap();
+        assert!(
+            last.h[(0, 2)].abs() < 0.5 && (last.h[(2, 2)] - 1.0).abs() < 1e-3,
+            "{name}"
+        );
+    }
+}
+
+/// Where ψ(T2) ≠ 0, h13ᵈ jumps to 0 at T2 and ω jumps with it; where ψ(T2) ≈ 0 there is no jump.
+#[test]
+fn omega_jumps_at_t2_exactly_when_psi_has_not_decayed() {
+    let (s, r) = run("thesis-i");
+    let psi_t2 = r.summary.psi_t2.unwrap().to_degrees();
+    assert!(psi_t2.abs() > 5.0, "ψ(T2) = {psi_t2}°");
+    let jump_t = r.summary.max_omega_step_t;
+    assert!(
+        jump_t > s.t2 && jump_t <= s.t2 + s.sim.control_period + 1e-9,
+        "jump at {jump_t}"
+    );
+    assert!(r.summary.max_omega_step.to_degrees() > 10.0);
+    // Residual error: the robot is not at the goal, it is on the family h13 = 0, h33 = 1.
+    let e = r.summary.final_error;
+    assert!(e.x.abs() > 0.01, "residual lateral error {}", e.x);
+
+    let (_, r2) = run("thesis-ii");
+    assert!(r2.summary.psi_t2.unwrap().to_degrees().abs() < 0.01);
+    assert!(r2.summary.max_omega_step.to_degrees() < 0.1);
+    assert!(r2.summary.final_error.x.abs() < 1e-3);
+}
+
+/// With exact knowledge of αx and nz/d the law makes ė = −k e (SPEC §8): the outputs track the
+/// desired trajectories closely until T2 (the zero-order hold costs a little).
+#[test]
+fn outputs_track_the_desired_trajectories() {
+    for name in ["thesis-ii", "thesis-iii", "thesis-v"] {
+        let (s, r) = run(name);
+        let h13_scale = r.summary.h13_0.abs();
+        for x in r.samples.iter().filter(|x| x.t <= s.t2) {
+            assert!(
+                (x.h[(0, 2)] - x.desired.h13).abs() < 1e-3 * h13_scale,
+                "{name} t = {}",
+                x.t
+            );
+            assert!(
+                (x.h[(2, 2)] - x.desired.h33).abs() < 1e-3,
+                "{name} t = {}",
+                x.t
+            );
+        }
+    }
+}
+
+/// φ passes 90° in configuration iv (SPEC §12): the analytic simulation ignores visibility.
+#[test]
+fn configuration_iv_turns_past_ninety_degrees() {
+    let (_, r) = run("thesis-iv");
+    let max_phi = r
+        .samples
+        .iter()
+        .map(|x| x.pose.phi.to_degrees())
+        .fold(f64::MIN, f64::max);
+    assert!(max_phi > 90.0, "max φ = {max_phi}");
+}
+
+/// A slower control period (the seed's Matlab ran at 0.8 Hz) still homes, close to the 100 Hz run.
+#[test]
+fn slow_control_period_still_homes() {
+    let mut s = Scenario::preset("thesis-ii").unwrap();
+    s.sim.control_period = 1.25;
+    s.sim.dt = 0.01;
+    s.validate().unwrap();
+    let r = s.run(false);
+    assert!(r.summary.status.is_ok());
+    let e = r.summary.final_error;
+    assert!(e.x.hypot(e.z) < 0.05, "distance {}", e.x.hypot(e.z));
+}
+
+/// A start straight behind the target has ψ(0) = 0: the seed's case-1 trajectory cannot start,
+/// and the run says so instead of dividing by zero (SPEC §12).
+#[test]
+fn psi_zero_at_start_is_reported() {
+    let s = Scenario::from_toml_str(
+        "[start]\nx = 0.0\nz = -15.0\nphi_deg = 0.0\n",
+        "behind.toml",
+    )
+    .unwrap();
+    let r = s.run(true);
+    let status = r.summary.status.describe();
+    assert!(!r.summary.status.is_ok());
+    assert!(status.contains("ψ(0)"), "{status}");
+    assert!(r.samples.is_empty());
+}
+
+/// Noise is repeatable from its seed and changes with it.
+#[test]
+fn noisy_runs_are_repeatable() {
+    let mut s = Scenario::preset("thesis-i").unwrap();
+    s.noise_sigma = 0.3;
+    let a = s.run(false).summary;
+    let b = s.run(false).summary;
+    assert_eq!(a, b);
+    s.noise_seed = 2;
+    let c = s.run(false).summary;
+    assert_ne!(a.final_error, c.final_error);
+}
