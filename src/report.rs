@@ -67,6 +67,13 @@ pub struct Summary {
     pub control_period_s: f64,
     /// Time actually simulated, s.
     pub simulated_s: f64,
+    /// Whether part of the plane patch (`plane.extent`) left the camera's field of view at any
+    /// measurement (the seed's analytic simulation ignores this; it is reported only).
+    pub plane_left_view: bool,
+    /// First time it did, s.
+    pub plane_left_view_t_s: Option<f64>,
+    /// Smallest margin of the patch to the image border, px (negative: partly out of view).
+    pub min_view_margin_px: Option<f64>,
     /// Start pose (world).
     pub start: PoseReport,
     /// Target pose (world).
@@ -95,6 +102,9 @@ impl Summary {
             dt_s: scenario.sim.dt,
             control_period_s: scenario.sim.control_period,
             simulated_s: s.simulated,
+            plane_left_view: s.left_view_at.is_some(),
+            plane_left_view_t_s: s.left_view_at,
+            min_view_margin_px: s.min_view_margin.map(|m| m.max(-1e9)),
             start: scenario.start.into(),
             target: scenario.target.into(),
         }
@@ -128,6 +138,17 @@ impl Summary {
             self.max_omega_step_t_s
         );
         let _ = writeln!(o, "ψ(T2)         {}", fmt_deg(self.psi_t2_deg));
+        let _ = writeln!(
+            o,
+            "view          {}",
+            match self.plane_left_view_t_s {
+                Some(t) => format!("plane patch left the field of view at t = {t:.2} s"),
+                None => format!(
+                    "plane patch stayed in view (smallest margin {:.1} px)",
+                    self.min_view_margin_px.unwrap_or(f64::NAN)
+                ),
+            }
+        );
         let _ = write!(
             o,
             "time          {:.2} s of {:.2} s, dt = {} s, control period = {} s",

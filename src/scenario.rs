@@ -11,10 +11,10 @@ use serde::Deserialize;
 
 use crate::camera::Camera;
 use crate::control::{ControllerConfig, Gains, LawModel};
-use crate::geometry::{homography_centred, Plane};
+use crate::geometry::{homography_centred, Plane, PlanePatch};
 use crate::measurement::{AnalyticSensor, OutputNoise};
 use crate::pose::Pose;
-use crate::sim::{run_closed_loop, Run, SimParams};
+use crate::sim::{run_closed_loop, Run, SimParams, ViewCheck};
 
 /// The presets built into the binary: (name, TOML text). The same files are in `scenarios/`.
 pub const PRESETS: &[(&str, &str)] = &[
@@ -82,6 +82,9 @@ pub struct Scenario {
     pub pixel_pitch_um: f64,
     /// The true scene plane in the target frame.
     pub plane: Plane,
+    /// Width and height in m of the patch of the plane that must stay in view, centred where
+    /// the target camera's optical axis meets the plane.
+    pub plane_extent: [f64; 2],
     /// The camera the controller assumes (αx and principal point are its estimates).
     pub controller_camera: Camera,
     /// The controller's estimate of nz.
@@ -153,6 +156,7 @@ struct CameraFile {
 struct PlaneFile {
     normal: Option<[f64; 3]>,
     d: Option<f64>,
+    extent: Option<[f64; 2]>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -197,6 +201,9 @@ struct NoiseFile {
 
 /// Default pixel pitch, µm: with f = 6 mm it gives αx = 800 px (SPEC §3).
 pub const DEFAULT_PIXEL_PITCH_UM: f64 = 7.5;
+/// Default extent of the plane patch that must stay in view, m: 4 m × 3 m, which spans half of the
+/// target image of the seed camera at 10 m (a 160 px × 120 px margin).
+pub const DEFAULT_PLANE_EXTENT: [f64; 2] = [4.0, 3.0];
 /// Default focal length, mm (SPEC §3).
 pub const DEFAULT_FOCAL_MM: f64 = 6.0;
 
@@ -242,7 +249,7 @@ impl Scenario {
     /// Checks every value against its domain; the error names the key and the cause. Call it
     /// again after changing fields in code (sweeps do).
     pub fn validate(&self) -> Result<(), ScenarioError> {
-        let finite: [(&str, f64); 27] = [
+        let finite: [(&str, f64); 29] = [
             ("start.x", self.start.x),
             ("start.z", self.start.z),
             ("start.phi_deg", self.start.phi),
@@ -258,6 +265,8 @@ impl Scenario {
             ("plane.normal", self.plane.normal.y),
             ("plane.normal", self.plane.normal.z),
             ("plane.d", self.plane.d),
+            ("plane.extent", self.plane_extent[0]),
+            ("plane.extent", self.plane_extent[1]),
             ("controller.alpha_x", self.controller_camera.alpha_x),
             ("controller.x0", self.controller_camera.x0),
             ("controller.y0", self.controller_camera.y0),
@@ -304,6 +313,11 @@ impl Scenario {
             ));
         }
         positive(self, "plane.d", self.plane.d)?;
+        positive(
+            self,
+            "plane.extent",
+            self.plane_extent[0].min(self.plane_extent[1]),
+        )?;
         positive(self, "controller.alpha_x", self.controller_camera.alpha_x)?;
         positive(self, "controller.d", self.d_estimate)?;
         if self.nz_estimate == 0.0 {
@@ -413,8 +427,21 @@ impl Scenario {
             &self.sim,
             self.controller_config(),
             &mut sensor,
+            Some(&self.view_check()),
             record,
         )
+    }
+
+    /// The visibility check of this scenario: the plane patch of `plane.extent`, true camera.
+    pub fn view_check(&self) -> ViewCheck {
+        ViewCheck {
+            patch: PlanePatch::centred_on_axis(
+                &self.plane,
+                self.plane_extent[0],
+                self.plane_extent[1],
+            ),
+            camera: self.camera,
+        }
     }
 }
 
@@ -490,6 +517,7 @@ fn resolve(f: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioError
         camera,
         pixel_pitch_um: pitch,
         plane,
+        plane_extent: f.plane.extent.unwrap_or(DEFAULT_PLANE_EXTENT),
         controller_camera,
         nz_estimate: k.nz.unwrap_or(plane.normal.z),
         d_estimate: k.d.unwrap_or(plane.d),

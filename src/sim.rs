@@ -4,7 +4,9 @@
 use nalgebra::Matrix3;
 use serde::Serialize;
 
+use crate::camera::Camera;
 use crate::control::{Case, Controller, ControllerConfig, Desired};
+use crate::geometry::PlanePatch;
 use crate::measurement::{Measurement, Sensor};
 use crate::pose::{Pose, TargetFrame};
 use crate::robot::{step, Command};
@@ -40,6 +42,16 @@ impl SimParams {
     pub fn period_steps(&self) -> usize {
         ((self.control_period / self.dt).round() as usize).max(1)
     }
+}
+
+/// What the visibility check of a run looks at: the plane patch and the true camera. Checked at
+/// every measurement; the seed's analytic simulation ignores visibility, so this only reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ViewCheck {
+    /// The part of the plane that has to stay in view.
+    pub patch: PlanePatch,
+    /// The true camera.
+    pub camera: Camera,
 }
 
 /// One logged instant of a run.
@@ -115,6 +127,11 @@ pub struct RunSummary {
     pub max_omega_step_t: f64,
     /// Time simulated before the end or the stop, s.
     pub simulated: f64,
+    /// Smallest margin in pixels of the plane patch to the image border over all measurements
+    /// (negative: part of it was out of view), if a [`ViewCheck`] was given.
+    pub min_view_margin: Option<f64>,
+    /// First time at which part of the plane patch was out of view, if ever.
+    pub left_view_at: Option<f64>,
     /// How the run ended.
     pub status: Status,
 }
@@ -137,6 +154,7 @@ pub fn run_closed_loop<S: Sensor>(
     params: &SimParams,
     controller: ControllerConfig,
     sensor: &mut S,
+    view: Option<&ViewCheck>,
     record: bool,
 ) -> Run {
     let mut q = start;
@@ -160,6 +178,8 @@ pub fn run_closed_loop<S: Sensor>(
         max_omega_step: 0.0,
         max_omega_step_t: 0.0,
         simulated: 0.0,
+        min_view_margin: None,
+        left_view_at: None,
         status: Status::Ok,
     };
     let stop = |t: f64, reason: String| Status::Stopped { t, reason };
@@ -196,6 +216,14 @@ pub fn run_closed_loop<S: Sensor>(
         summary.final_error = rel;
         if until_update == 0 {
             until_update = period;
+            if let Some(v) = view {
+                let margin = v.patch.view_margin(&rel, &v.camera);
+                summary.min_view_margin =
+                    Some(summary.min_view_margin.map_or(margin, |m| m.min(margin)));
+                if margin < 0.0 && summary.left_view_at.is_none() {
+                    summary.left_view_at = Some(t);
+                }
+            }
             if k > 0 {
                 match sensor.measure(t, &rel) {
                     Ok(mm) => m = mm,

@@ -1,0 +1,89 @@
+//! Is the scene plane in view? A rectangular patch of the plane π (the textured part the vision
+//! front end needs) and its margin to the image border as seen by a camera at a pose (SPEC §3).
+
+use nalgebra::Vector3;
+
+use super::plane::Plane;
+use crate::camera::Camera;
+use crate::pose::Pose;
+
+/// A rectangle on the plane π, centred where the target camera's optical axis meets π, with one
+/// side horizontal (along n × y) and the other in the plane's vertical direction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanePatch {
+    corners: [Vector3<f64>; 4],
+}
+
+impl PlanePatch {
+    /// The patch of `width` × `height` metres on `plane` (which must have nz < 0, so that the
+    /// target camera's optical axis meets it at depth −d/nz).
+    pub fn centred_on_axis(plane: &Plane, width: f64, height: f64) -> PlanePatch {
+        let n = plane.normal;
+        let centre = Vector3::new(0.0, 0.0, -plane.d / n.z);
+        let mut e_h = n.cross(&Vector3::y());
+        if e_h.norm() < 1e-9 {
+            // A floor or ceiling plane (n ∥ y): take the lateral axis.
+            e_h = Vector3::x();
+        }
+        let e_h = e_h.normalize();
+        let e_v = n.cross(&e_h).normalize();
+        let (hw, hh) = (0.5 * width, 0.5 * height);
+        PlanePatch {
+            corners: [
+                centre - hw * e_h - hh * e_v,
+                centre + hw * e_h - hh * e_v,
+                centre + hw * e_h + hh * e_v,
+                centre - hw * e_h + hh * e_v,
+            ],
+        }
+    }
+
+    /// The four corners in the target frame.
+    pub fn corners(&self) -> &[Vector3<f64>; 4] {
+        &self.corners
+    }
+
+    /// The smallest distance in pixels from a projected corner to the image border, positive
+    /// when the whole patch is inside the image; −∞ when a corner is behind the camera.
+    pub fn view_margin(&self, pose: &Pose, camera: &Camera) -> f64 {
+        let r = pose.rotation();
+        let c = pose.centre();
+        self.corners
+            .iter()
+            .map(|x| match camera.project(&(r * (x - c))) {
+                Some(p) => camera.fov_margin(&p),
+                None => f64::NEG_INFINITY,
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn corners_lie_on_the_plane_and_margin_is_geometric() {
+        let plane = Plane {
+            normal: Vector3::new(0.3, 0.0, -1.0).normalize(),
+            d: 8.0,
+        };
+        let patch = PlanePatch::centred_on_axis(&plane, 4.0, 2.0);
+        for x in patch.corners() {
+            assert!((plane.normal.dot(x) + plane.d).abs() < 1e-12);
+        }
+        // Seed plane, 6 m × 4 m at 10 m seen from the goal with αx = 800: corners at
+        // u = 320 ± 240, v = 240 ± 160, so the margin is min(80, 80) = 80 px.
+        let p = PlanePatch::centred_on_axis(&Plane::seed(), 6.0, 4.0);
+        let m = p.view_margin(&Pose::ORIGIN, &Camera::seed());
+        assert!((m - 80.0).abs() < 1e-9, "{m}");
+        // Turned 90°, the patch is out of view.
+        let away = p.view_margin(&Pose::from_degrees(0.0, 0.0, 90.0), &Camera::seed());
+        assert!(away < 0.0);
+        // Beyond the plane, corners are behind the camera.
+        assert_eq!(
+            p.view_margin(&Pose::from_degrees(0.0, 12.0, 0.0), &Camera::seed()),
+            f64::NEG_INFINITY
+        );
+    }
+}
