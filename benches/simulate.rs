@@ -1,16 +1,32 @@
 //! One 100 s closed-loop run at a 10 ms step (10 001 control updates), analytic measurement.
-//! Goal (issue 2): under 1 ms per run.
+//! Goal (issue 2): under 1 ms per run. `cargo bench --bench simulate`.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use homing::scenario::Scenario;
+use homing::sim::run_closed_loop;
 
 fn bench(c: &mut Criterion) {
     let s = Scenario::preset("thesis-i").expect("preset");
-    c.bench_function("simulate thesis-i 100 s @ 10 ms (summary only)", |b| {
+    c.bench_function("simulate thesis-i 100 s @ 10 ms, summary only", |b| {
         b.iter(|| black_box(s.run(false)).summary.final_error)
     });
-    c.bench_function("simulate thesis-i 100 s @ 10 ms (full log)", |b| {
+    c.bench_function("simulate thesis-i 100 s @ 10 ms, full log", |b| {
         b.iter(|| black_box(s.run(true)).samples.len())
+    });
+    c.bench_function("simulate thesis-i 100 s @ 10 ms, no visibility check", |b| {
+        b.iter(|| {
+            let mut sensor = s.analytic_sensor();
+            let r = run_closed_loop(
+                s.start,
+                s.target,
+                &s.sim,
+                s.controller_config(),
+                &mut sensor,
+                None,
+                false,
+            );
+            black_box(r).summary.final_error
+        })
     });
 }
 

@@ -177,3 +177,127 @@ pub fn error_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
         size: (1500, 450),
     }
 }
+
+/// The robustness figure of the seed (figures 6.23–6.27, 6.30): final x, z and φ errors against
+/// the swept value; with several runs per value, dashed lines at mean ± one standard deviation.
+/// Values whose runs could not start or stopped early are not drawn.
+pub fn sweep_figure(
+    scenario: &Scenario,
+    param: crate::sweep::SweepParam,
+    points: &[crate::sweep::SweepPoint],
+) -> Figure {
+    use crate::sweep::Stat;
+    let several = points.iter().any(|p| p.runs.len() > 1);
+    let curve = |f: fn(&crate::sweep::SweepPoint) -> Option<Stat>, k: f64| -> Vec<(f64, f64)> {
+        points
+            .iter()
+            .filter_map(|p| f(p).map(|s| (p.value, s.mean + k * s.std)))
+            .collect()
+    };
+    let mk = |title: &str, unit: &str, f: fn(&crate::sweep::SweepPoint) -> Option<Stat>| {
+        let mut series = vec![Series {
+            label: if several {
+                "mean".into()
+            } else {
+                String::new()
+            },
+            points: curve(f, 0.0),
+            color: colors::BLUE,
+            style: crate::plot::Style::Line,
+        }];
+        series.push(Series {
+            label: String::new(),
+            points: curve(f, 0.0),
+            color: colors::BLUE,
+            style: crate::plot::Style::Points(3),
+        });
+        if several {
+            series.push(Series::dashed("mean ± std", curve(f, 1.0), colors::RED));
+            series.push(Series::dashed("", curve(f, -1.0), colors::RED));
+        }
+        Panel {
+            title: title.into(),
+            x_label: param.label().into(),
+            y_label: unit.into(),
+            series,
+            equal_aspect: false,
+        }
+    };
+    Figure {
+        title: format!(
+            "{}: final pose error against {}",
+            scenario.name,
+            param.label()
+        ),
+        rows: 1,
+        cols: 3,
+        panels: vec![
+            mk("final error in x", "x [m]", |p| p.x_m),
+            mk("final error in z", "z [m]", |p| p.z_m),
+            mk("final error in φ", "φ [deg]", |p| p.phi_deg),
+        ],
+        size: (1500, 480),
+    }
+}
+
+/// Classes of final distance used to colour the Monte Carlo map.
+const MAP_CLASSES: [(f64, &str, plotters::style::RGBColor); 4] = [
+    (0.01, "≤ 1 cm", colors::GREEN),
+    (0.05, "1–5 cm", colors::BLUE),
+    (0.25, "5–25 cm", colors::ORANGE),
+    (f64::INFINITY, "> 25 cm", colors::RED),
+];
+
+/// The convergence map: each start in the x–z plane (target frame) coloured by its final
+/// distance to the target, runs that could not start or stopped early in grey; the target marked.
+pub fn montecarlo_figure(scenario: &Scenario, runs: &[crate::montecarlo::McRun]) -> Figure {
+    let mut series = Vec::new();
+    let mut lower = f64::NEG_INFINITY;
+    for (upper, label, color) in MAP_CLASSES {
+        let pts: Vec<(f64, f64)> = runs
+            .iter()
+            .filter(|r| r.final_distance_m.is_some_and(|d| d > lower && d <= upper))
+            .map(|r| (r.start.x_m, r.start.z_m))
+            .collect();
+        lower = upper;
+        if !pts.is_empty() {
+            series.push(Series {
+                label: format!("{label} ({})", pts.len()),
+                points: pts,
+                color,
+                style: crate::plot::Style::Points(3),
+            });
+        }
+    }
+    let failed: Vec<(f64, f64)> = runs
+        .iter()
+        .filter(|r| r.final_distance_m.is_none())
+        .map(|r| (r.start.x_m, r.start.z_m))
+        .collect();
+    if !failed.is_empty() {
+        series.push(Series {
+            label: format!("stopped or cannot start ({})", failed.len()),
+            points: failed,
+            color: colors::GREY,
+            style: crate::plot::Style::Points(3),
+        });
+    }
+    series.push(Series::marker("target", (0.0, 0.0), colors::BLACK));
+    Figure {
+        title: format!(
+            "{}: final distance to the target by start position ({} runs)",
+            scenario.name,
+            runs.len()
+        ),
+        rows: 1,
+        cols: 1,
+        panels: vec![Panel {
+            title: "start positions relative to the target".into(),
+            x_label: "x [m]".into(),
+            y_label: "z [m]".into(),
+            series,
+            equal_aspect: true,
+        }],
+        size: (1000, 1000),
+    }
+}

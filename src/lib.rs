@@ -16,6 +16,7 @@ pub mod control;
 pub mod figures;
 pub mod geometry;
 pub mod measurement;
+pub mod montecarlo;
 pub mod plot;
 pub mod pose;
 pub mod report;
@@ -23,6 +24,7 @@ pub mod rng;
 pub mod robot;
 pub mod scenario;
 pub mod sim;
+pub mod sweep;
 
 pub use camera::Camera;
 pub use pose::Pose;

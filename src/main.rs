@@ -8,8 +8,10 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use homing::report::write_run_outputs;
+use homing::montecarlo::{montecarlo, summarise, Region};
+use homing::report::{write_montecarlo_outputs, write_run_outputs, write_sweep_outputs};
 use homing::scenario::{Scenario, PRESETS};
+use homing::sweep::{sweep, SweepParam, SweepSpec};
 
 /// Exit code for bad input.
 const EXIT_BAD_INPUT: u8 = 2;
@@ -42,6 +44,63 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         /// Print the summary as JSON on stdout instead of the human summary.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Robustness study (SPEC §10): vary one parameter, run the closed loop at each value, and
+    /// report the final pose error (sweep.csv, summary.json, sweep.png/svg).
+    Sweep {
+        /// Parameter: d, nz, focal, x0, y0, noise, or alpha-x (αx known exactly: no effect in theory).
+        #[arg(long)]
+        param: String,
+        /// First value (default: the seed's range for the parameter).
+        #[arg(long, allow_hyphen_values = true)]
+        from: Option<f64>,
+        /// Last value.
+        #[arg(long, allow_hyphen_values = true)]
+        to: Option<f64>,
+        /// Number of values from --from to --to.
+        #[arg(long)]
+        steps: Option<usize>,
+        /// Runs per value with different noise seeds (default 10 for noise, else 1).
+        #[arg(long)]
+        runs: Option<usize>,
+        /// Scenario file (TOML); default the preset thesis-i.
+        #[arg(conflicts_with = "preset")]
+        scenario: Option<PathBuf>,
+        /// A built-in preset.
+        #[arg(long)]
+        preset: Option<String>,
+        /// Output folder (default: out/<scenario>-sweep-<param>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the summary as JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Monte Carlo convergence map: N start poses drawn in a region (target frame), the closed
+    /// loop from each (runs.csv, summary.json, map.png/svg).
+    Montecarlo {
+        /// Number of runs.
+        #[arg(long)]
+        runs: usize,
+        /// Seed of the start poses (and of per-run noise seeds).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// xmin,xmax,zmin,zmax,phimin,phimax in m and degrees, relative to the target
+        /// (default -10,10,-30,-5,-30,30).
+        #[arg(long, allow_hyphen_values = true)]
+        region: Option<String>,
+        /// Scenario file (TOML) for everything but the start; default the preset thesis-i.
+        #[arg(conflicts_with = "preset")]
+        scenario: Option<PathBuf>,
+        /// A built-in preset.
+        #[arg(long)]
+        preset: Option<String>,
+        /// Output folder (default: out/<scenario>-montecarlo).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the summary as JSON on stdout.
         #[arg(long)]
         json: bool,
     },
@@ -78,8 +137,167 @@ fn load_scenario(file: Option<PathBuf>, preset: Option<String>) -> Result<Scenar
     s.map_err(|e| Failure::BadInput(e.to_string()))
 }
 
+/// The output folder: the given one or out/<default>; refused if it is an existing file.
+fn output_dir(out: Option<PathBuf>, default: &str) -> Result<PathBuf, Failure> {
+    let dir = out.unwrap_or_else(|| PathBuf::from("out").join(default));
+    if dir.exists() && !dir.is_dir() {
+        return Err(Failure::BadInput(format!(
+            "--out '{}' exists and is not a folder",
+            dir.display()
+        )));
+    }
+    Ok(dir)
+}
+
+/// A progress bar on stderr when it is a terminal, hidden otherwise.
+fn progress_bar(len: usize, what: &str) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len as u64);
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} runs, {eta} left")
+    {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_message(what.to_string());
+    bar
+}
+
 fn run(cli: Cli) -> Result<ExitCode, Failure> {
     match cli.command {
+        Command::Sweep {
+            param,
+            from,
+            to,
+            steps,
+            runs,
+            scenario,
+            preset,
+            out,
+            json,
+        } => {
+            let param = SweepParam::from_name(&param).ok_or_else(|| {
+                let names: Vec<&str> = SweepParam::ALL.iter().map(|p| p.name()).collect();
+                Failure::BadInput(format!(
+                    "--param '{param}': unknown parameter (one of: {})",
+                    names.join(", ")
+                ))
+            })?;
+            let (f0, t0, n0) = param.default_range();
+            let spec = SweepSpec {
+                param,
+                from: from.unwrap_or(f0),
+                to: to.unwrap_or(t0),
+                steps: steps.unwrap_or(n0),
+                runs: runs.unwrap_or(param.default_runs()),
+            };
+            spec.validate()
+                .map_err(|e| Failure::BadInput(e.to_string()))?;
+            let scenario = load_scenario(scenario, preset)?;
+            let dir = output_dir(out, &format!("{}-sweep-{}", scenario.name, param.name()))?;
+            let bar = progress_bar(spec.steps * spec.runs, &format!("sweep {}", param.name()));
+            let points = sweep(&scenario, &spec, &|| bar.inc(1));
+            bar.finish_and_clear();
+            let text =
+                write_sweep_outputs(&dir, &scenario, &spec, &points).map_err(Failure::Other)?;
+            if json {
+                println!("{text}");
+            } else {
+                println!(
+                    "sweep of {} on {}: {} values × {} runs",
+                    param.name(),
+                    scenario.name,
+                    spec.steps,
+                    spec.runs
+                );
+                println!(
+                    "{:>10}  {:>6}  {:>12}  {:>12}  {:>12}",
+                    "value", "ok", "x [m]", "z [m]", "φ [deg]"
+                );
+                for p in &points {
+                    let f = |s: Option<homing::sweep::Stat>| {
+                        s.map(|s| format!("{:+.5}", s.mean))
+                            .unwrap_or_else(|| "-".into())
+                    };
+                    println!(
+                        "{:>10.4}  {:>3}/{:<2}  {:>12}  {:>12}  {:>12}",
+                        p.value,
+                        p.ok_runs,
+                        p.runs.len(),
+                        f(p.x_m),
+                        f(p.z_m),
+                        f(p.phi_deg)
+                    );
+                }
+                for p in points.iter().filter(|p| p.ok_runs < p.runs.len()) {
+                    if let Some(r) = p.runs.iter().find(|r| r.final_error.is_none()) {
+                        println!("value {}: {}", p.value, r.status);
+                    }
+                }
+                println!("outputs in {}", dir.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Montecarlo {
+            runs,
+            seed,
+            region,
+            scenario,
+            preset,
+            out,
+            json,
+        } => {
+            if runs == 0 {
+                return Err(Failure::BadInput("--runs: must be at least 1".into()));
+            }
+            if runs > 10_000_000 {
+                return Err(Failure::BadInput("--runs: at most 10000000".into()));
+            }
+            let region = match region {
+                Some(text) => Region::parse(&text).map_err(|e| Failure::BadInput(e.to_string()))?,
+                None => Region::default(),
+            };
+            let scenario = load_scenario(scenario, preset)?;
+            let dir = output_dir(out, &format!("{}-montecarlo", scenario.name))?;
+            let bar = progress_bar(runs, "montecarlo");
+            let results = montecarlo(&scenario, runs, seed, &region, &|| bar.inc(1));
+            bar.finish_and_clear();
+            let summary = summarise(&scenario, seed, region, &results);
+            let text = write_montecarlo_outputs(&dir, &scenario, &summary, &results)
+                .map_err(Failure::Other)?;
+            if json {
+                println!("{text}");
+            } else {
+                println!(
+                    "montecarlo on {}: {} runs, seed {}",
+                    scenario.name, runs, seed
+                );
+                for c in &summary.convergence {
+                    println!(
+                        "converged within {} m and {}°: {} ({:.1} %)",
+                        c.position_m,
+                        c.heading_deg,
+                        c.converged,
+                        100.0 * c.rate
+                    );
+                }
+                println!(
+                    "cannot start {}, stopped early {}, plane patch in view at start {}, left view {}",
+                    summary.cannot_start,
+                    summary.stopped_early,
+                    summary.visible_at_start,
+                    summary.plane_left_view
+                );
+                println!(
+                    "peaks over all runs: |v| = {:.3} m/s, |ω| = {:.2}°/s",
+                    summary.max_abs_v_mps, summary.max_abs_omega_dps
+                );
+                println!("outputs in {}", dir.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Presets => {
             for (name, _) in PRESETS {
                 let s = Scenario::preset(name).map_err(|e| Failure::Other(e.into()))?;
@@ -94,13 +312,7 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             json,
         } => {
             let scenario = load_scenario(scenario, preset)?;
-            let dir = out.unwrap_or_else(|| PathBuf::from("out").join(&scenario.name));
-            if dir.exists() && !dir.is_dir() {
-                return Err(Failure::BadInput(format!(
-                    "--out '{}' exists and is not a folder",
-                    dir.display()
-                )));
-            }
+            let dir = output_dir(out, &scenario.name)?;
             let run = scenario.run(true);
             let summary = write_run_outputs(&dir, &scenario, &run).map_err(Failure::Other)?;
             if json {

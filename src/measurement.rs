@@ -33,6 +33,12 @@ pub struct Measurement {
 /// Why a sensor produced no measurement.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MeasureError {
+    /// The camera has crossed the scene plane: it sees its back, or nothing of it.
+    #[error("the camera is behind the scene plane (distance d + nᵀc = {distance:.3} m ≤ 0)")]
+    PlaneBehind {
+        /// Signed distance of the camera centre to the plane, m.
+        distance: f64,
+    },
     /// The homography has h22 = 0 or non-finite entries and cannot be scaled (SPEC §4).
     #[error("homography cannot be normalised to h22 = 1 (h22 = {h22:.3e})")]
     Unnormalisable {
@@ -151,6 +157,10 @@ impl AnalyticSensor {
 
     /// The measurement without noise (used also for the "true" columns of image-based runs).
     pub fn exact(&self, pose: &Pose) -> Result<Measurement, MeasureError> {
+        let distance = self.plane.d + self.plane.normal.dot(&pose.centre());
+        if distance <= 0.0 {
+            return Err(MeasureError::PlaneBehind { distance });
+        }
         let (s, co) = pose.phi.sin_cos();
         let m = euclidean_homography_sc(pose, &self.plane, s, co);
         let h_c = conjugate_by_calibration(&m, &self.a);
@@ -289,6 +299,17 @@ mod tests {
             .unwrap();
         assert!((a.h13() - b.h13()).abs() > 1.0);
         assert_relative_eq!(b.h[(1, 1)], 1.0);
+    }
+
+    #[test]
+    fn no_measurement_from_behind_the_plane() {
+        let cam = Camera::seed();
+        let s = AnalyticSensor::new(cam, Plane::seed(), cam, None);
+        assert!(matches!(
+            s.exact(&Pose::from_degrees(0.0, 10.5, 0.0)),
+            Err(MeasureError::PlaneBehind { .. })
+        ));
+        assert!(s.exact(&Pose::from_degrees(0.0, 9.5, 0.0)).is_ok());
     }
 
     #[test]

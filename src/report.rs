@@ -74,6 +74,10 @@ pub struct Summary {
     pub plane_left_view_t_s: Option<f64>,
     /// Smallest margin of the patch to the image border, px (negative: partly out of view).
     pub min_view_margin_px: Option<f64>,
+    /// Control updates with an unusable measurement, through which the last command was held.
+    pub rejected_frames: usize,
+    /// The last of them and why.
+    pub last_rejection: Option<String>,
     /// Start pose (world).
     pub start: PoseReport,
     /// Target pose (world).
@@ -105,6 +109,8 @@ impl Summary {
             plane_left_view: s.left_view_at.is_some(),
             plane_left_view_t_s: s.left_view_at,
             min_view_margin_px: s.min_view_margin.map(|m| m.max(-1e9)),
+            rejected_frames: s.rejected_frames,
+            last_rejection: s.last_rejection.clone(),
             start: scenario.start.into(),
             target: scenario.target.into(),
         }
@@ -149,6 +155,14 @@ impl Summary {
                 ),
             }
         );
+        if self.rejected_frames > 0 {
+            let _ = writeln!(
+                o,
+                "rejected      {} frames held through (last: {})",
+                self.rejected_frames,
+                self.last_rejection.as_deref().unwrap_or("-")
+            );
+        }
         let _ = write!(
             o,
             "time          {:.2} s of {:.2} s, dt = {} s, control period = {} s",
@@ -238,4 +252,113 @@ pub fn write_run_outputs(dir: &Path, scenario: &Scenario, run: &Run) -> anyhow::
         "error",
     )?;
     Ok(summary)
+}
+
+/// The contents of a sweep's `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepSummary<'a> {
+    /// Scenario name.
+    pub scenario: &'a str,
+    /// The sweep's parameter, range and runs.
+    pub sweep: &'a crate::sweep::SweepSpec,
+    /// Per value: the statistics and each run's status and final error.
+    pub points: &'a [crate::sweep::SweepPoint],
+    /// Values at which at least one run could not start or stopped early.
+    pub failed_values: Vec<f64>,
+}
+
+/// Writes a sweep's `sweep.csv` (one row per run), `summary.json` and `sweep.{png,svg}`.
+pub fn write_sweep_outputs(
+    dir: &Path,
+    scenario: &Scenario,
+    spec: &crate::sweep::SweepSpec,
+    points: &[crate::sweep::SweepPoint],
+) -> anyhow::Result<String> {
+    let mut csv = String::from("value,run,status,x_m,z_m,phi_deg\n");
+    for p in points {
+        for (r, o) in p.runs.iter().enumerate() {
+            let (x, z, phi) = o
+                .final_error
+                .map(|e| (e.x_m.to_string(), e.z_m.to_string(), e.phi_deg.to_string()))
+                .unwrap_or_default();
+            let _ = writeln!(
+                csv,
+                "{},{r},{},{x},{z},{phi}",
+                p.value,
+                csv_field(&o.status)
+            );
+        }
+    }
+    write_file(dir, "sweep.csv", &csv)?;
+    let summary = SweepSummary {
+        scenario: &scenario.name,
+        sweep: spec,
+        points,
+        failed_values: points
+            .iter()
+            .filter(|p| p.ok_runs < p.runs.len())
+            .map(|p| p.value)
+            .collect(),
+    };
+    let json = serde_json::to_string_pretty(&summary)?;
+    write_file(dir, "summary.json", &format!("{json}\n"))?;
+    crate::plot::save(
+        &crate::figures::sweep_figure(scenario, spec.param, points),
+        dir,
+        "sweep",
+    )?;
+    Ok(json)
+}
+
+/// Writes a Monte Carlo study's `runs.csv`, `summary.json` and `map.{png,svg}`.
+pub fn write_montecarlo_outputs(
+    dir: &Path,
+    scenario: &Scenario,
+    summary: &crate::montecarlo::McSummary,
+    runs: &[crate::montecarlo::McRun],
+) -> anyhow::Result<String> {
+    let mut csv = String::from(
+        "run,x0_m,z0_m,phi0_deg,status,case,x_m,z_m,phi_deg,distance_m,max_abs_v_mps,max_abs_omega_dps,visible_at_start,plane_left_view\n",
+    );
+    for r in runs {
+        let (x, z, phi) = r
+            .final_error
+            .map(|e| (e.x_m.to_string(), e.z_m.to_string(), e.phi_deg.to_string()))
+            .unwrap_or_default();
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{x},{z},{phi},{},{},{},{},{}",
+            r.index,
+            r.start.x_m,
+            r.start.z_m,
+            r.start.phi_deg,
+            csv_field(&r.status),
+            r.case.unwrap_or(""),
+            r.final_distance_m
+                .map(|d| d.to_string())
+                .unwrap_or_default(),
+            r.max_abs_v_mps,
+            r.max_abs_omega_dps,
+            r.visible_at_start,
+            r.plane_left_view
+        );
+    }
+    write_file(dir, "runs.csv", &csv)?;
+    let json = serde_json::to_string_pretty(summary)?;
+    write_file(dir, "summary.json", &format!("{json}\n"))?;
+    crate::plot::save(
+        &crate::figures::montecarlo_figure(scenario, runs),
+        dir,
+        "map",
+    )?;
+    Ok(json)
+}
+
+/// Quotes a CSV field if it holds a comma or a quote.
+fn csv_field(s: &str) -> String {
+    if s.contains(',') || s.contains('"') {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
 }

@@ -190,6 +190,7 @@ struct SimulationFile {
     duration: Option<f64>,
     dt: Option<f64>,
     control_period: Option<f64>,
+    hold_time: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -284,6 +285,12 @@ impl Scenario {
             if !v.is_finite() {
                 return Err(self.invalid(key, format!("must be a finite number, got {v}")));
             }
+        }
+        if !self.sim.hold_time.is_finite() || self.sim.hold_time < 0.0 {
+            return Err(self.invalid(
+                "simulation.hold_time",
+                format!("must be a finite number ≥ 0, got {}", self.sim.hold_time),
+            ));
         }
         if !self.noise_sigma.is_finite() || self.noise_sigma < 0.0 {
             return Err(self.invalid(
@@ -535,6 +542,7 @@ fn resolve(f: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioError
                 .control_period
                 .or(f.simulation.dt)
                 .unwrap_or(sim.control_period),
+            hold_time: f.simulation.hold_time.unwrap_or(sim.hold_time),
         },
         noise_sigma: f.noise.sigma.unwrap_or(0.0),
         noise_seed: f.noise.seed.unwrap_or(1),
@@ -648,6 +656,10 @@ mod tests {
                 &["control_period", "multiple"],
             ),
             (&format!("{START}[noise]\nsigma = -1.0\n"), &["noise.sigma"]),
+            (
+                &format!("{START}[simulation]\nhold_time = -1.0\n"),
+                &["simulation.hold_time"],
+            ),
             (
                 &format!("{START}[camera]\nalpha_x = 800.0\nfocal_mm = 6.0\n"),
                 &["camera.alpha_x", "not both"],

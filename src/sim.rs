@@ -21,6 +21,9 @@ pub struct SimParams {
     /// Control period in seconds (a measurement and a new command every period; the command is
     /// held in between). A whole multiple of `dt`.
     pub control_period: f64,
+    /// Longest time in seconds the last good command is held through unusable frames (no
+    /// measurement, or one the law rejects) before the robot is stopped.
+    pub hold_time: f64,
 }
 
 impl SimParams {
@@ -30,6 +33,7 @@ impl SimParams {
             duration: 100.0,
             dt: 0.01,
             control_period: 0.01,
+            hold_time: 1.0,
         }
     }
 
@@ -132,6 +136,10 @@ pub struct RunSummary {
     pub min_view_margin: Option<f64>,
     /// First time at which part of the plane patch was out of view, if ever.
     pub left_view_at: Option<f64>,
+    /// Control updates at which the measurement was unusable and the last command was held.
+    pub rejected_frames: usize,
+    /// The last such frame and why, if any.
+    pub last_rejection: Option<String>,
     /// How the run ended.
     pub status: Status,
 }
@@ -180,6 +188,8 @@ pub fn run_closed_loop<S: Sensor>(
         simulated: 0.0,
         min_view_margin: None,
         left_view_at: None,
+        rejected_frames: 0,
+        last_rejection: None,
         status: Status::Ok,
     };
     let stop = |t: f64, reason: String| Status::Stopped { t, reason };
@@ -209,6 +219,9 @@ pub fn run_closed_loop<S: Sensor>(
     let mut desired = Desired::GOAL;
     let mut prev_omega: Option<f64> = None;
     let mut until_update = 0usize;
+    let mut fresh;
+    let mut last_good = 0.0;
+    let mut rejection: Option<String> = None;
     for k in 0..=steps {
         let t = k as f64 * params.dt;
         let rel = frame.relative(&q);
@@ -224,24 +237,49 @@ pub fn run_closed_loop<S: Sensor>(
                     summary.left_view_at = Some(t);
                 }
             }
+            fresh = k == 0;
             if k > 0 {
                 match sensor.measure(t, &rel) {
-                    Ok(mm) => m = mm,
+                    Ok(mm) => {
+                        m = mm;
+                        fresh = true;
+                    }
                     Err(e) => {
-                        summary.status = stop(t, format!("no measurement: {e}"));
-                        break;
+                        fresh = false;
+                        rejection = Some(format!("no measurement: {e}"));
                     }
                 }
             }
-            match ctl.update(t, &m) {
-                Ok((c, d)) => {
-                    cmd = c;
-                    desired = d;
+            if fresh {
+                match ctl.update(t, &m) {
+                    Ok((c, d)) => {
+                        cmd = c;
+                        desired = d;
+                        last_good = t;
+                    }
+                    Err(e) => {
+                        fresh = false;
+                        rejection = Some(e.to_string());
+                    }
                 }
-                Err(e) => {
-                    summary.status = stop(t, e.to_string());
+            }
+            if !fresh {
+                // An unusable frame: the last command (from the last good measurement) is held
+                // for at most `hold_time`, then the robot is stopped.
+                summary.rejected_frames += 1;
+                let reason = rejection.take().unwrap_or_default();
+                if t - last_good > params.hold_time + 1e-9 || k == 0 {
+                    summary.status = stop(
+                        t,
+                        format!(
+                            "no usable measurement for {:.2} s (hold limit {} s), robot stopped: {reason}",
+                            t - last_good,
+                            params.hold_time
+                        ),
+                    );
                     break;
                 }
+                summary.last_rejection = Some(format!("t = {t:.2} s: {reason}"));
             }
             if t <= t2 {
                 summary.psi_t2 = m.psi;

@@ -50,6 +50,13 @@ pub enum LawError {
         /// The controller's αx.
         alpha_x: f64,
     },
+    /// h33 ≤ 0: outside the region where the law is defined; the seed shows h33 > 0 wherever
+    /// the target is visible (SPEC §8).
+    #[error("h33 = {h33:.4} ≤ 0: outside the region where the control law is defined (SPEC §8)")]
+    H33NotPositive {
+        /// Measured h33.
+        h33: f64,
+    },
     /// An input or the result is NaN or infinite.
     #[error("non-finite value in the control law ({what})")]
     NonFinite {
@@ -99,7 +106,10 @@ pub fn control_law(
     }
     let ax = model.alpha_x;
     let nd = model.nz_over_d;
-    if h33.abs() < H33_MIN || nd == 0.0 || ax == 0.0 || !nd.is_finite() || !ax.is_finite() {
+    if h33 <= 0.0 {
+        return Err(LawError::H33NotPositive { h33 });
+    }
+    if h33 < H33_MIN || nd == 0.0 || ax == 0.0 || !nd.is_finite() || !ax.is_finite() {
         return Err(LawError::Singular {
             h33,
             nz_over_d: nd,
@@ -168,8 +178,16 @@ mod tests {
             nz_over_d: -0.1,
         };
         assert!(matches!(
-            control_law(10.0, 0.0, &d, &g, &m),
+            control_law(10.0, 1e-9, &d, &g, &m),
             Err(LawError::Singular { .. })
+        ));
+        assert!(matches!(
+            control_law(10.0, 0.0, &d, &g, &m),
+            Err(LawError::H33NotPositive { .. })
+        ));
+        assert!(matches!(
+            control_law(10.0, -0.5, &d, &g, &m),
+            Err(LawError::H33NotPositive { .. })
         ));
         let m0 = LawModel {
             alpha_x: 800.0,

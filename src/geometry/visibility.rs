@@ -46,15 +46,18 @@ impl PlanePatch {
     /// The smallest distance in pixels from a projected corner to the image border, positive
     /// when the whole patch is inside the image; −∞ when a corner is behind the camera.
     pub fn view_margin(&self, pose: &Pose, camera: &Camera) -> f64 {
-        let r = pose.rotation();
-        let c = pose.centre();
-        self.corners
-            .iter()
-            .map(|x| match camera.project(&(r * (x - c))) {
-                Some(p) => camera.fov_margin(&p),
+        // X = R(φ) (X* − c) written out for the planar rotation of SPEC §2 (y is unchanged).
+        let (s, c) = pose.phi.sin_cos();
+        let mut margin = f64::INFINITY;
+        for x in &self.corners {
+            let (dx, dz) = (x.x - pose.x, x.z - pose.z);
+            let p = Vector3::new(c * dx + s * dz, x.y, -s * dx + c * dz);
+            margin = margin.min(match camera.project(&p) {
+                Some(uv) => camera.fov_margin(&uv),
                 None => f64::NEG_INFINITY,
-            })
-            .fold(f64::INFINITY, f64::min)
+            });
+        }
+        margin
     }
 }
 
@@ -80,6 +83,15 @@ mod tests {
         // Turned 90°, the patch is out of view.
         let away = p.view_margin(&Pose::from_degrees(0.0, 0.0, 90.0), &Camera::seed());
         assert!(away < 0.0);
+        // The written-out rotation agrees with Pose::to_camera.
+        let q = Pose::from_degrees(1.5, -9.0, 12.0);
+        let cam = Camera::seed();
+        let direct = p
+            .corners()
+            .iter()
+            .map(|x| cam.fov_margin(&cam.project(&q.to_camera(x)).unwrap()))
+            .fold(f64::INFINITY, f64::min);
+        assert!((p.view_margin(&q, &cam) - direct).abs() < 1e-9);
         // Beyond the plane, corners are behind the camera.
         assert_eq!(
             p.view_margin(&Pose::from_degrees(0.0, 12.0, 0.0), &Camera::seed()),

@@ -1,0 +1,306 @@
+//! Monte Carlo convergence maps: many start poses drawn in a region, the closed loop run from
+//! each, and where in the workspace the method converges.
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::pose::Pose;
+use crate::report::PoseReport;
+use crate::rng::Rng;
+use crate::scenario::Scenario;
+use crate::sweep::run_seed;
+
+/// A box of start poses in the target frame: x, z in metres, φ in degrees.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Region {
+    /// x range, m.
+    pub x: (f64, f64),
+    /// z range, m (z < 0: behind the target).
+    pub z: (f64, f64),
+    /// φ range, degrees.
+    pub phi_deg: (f64, f64),
+}
+
+impl Default for Region {
+    /// x ∈ [−10, 10] m, z ∈ [−30, −5] m, φ ∈ [−30°, 30°]: the span of the seed's configurations.
+    fn default() -> Self {
+        Region {
+            x: (-10.0, 10.0),
+            z: (-30.0, -5.0),
+            phi_deg: (-30.0, 30.0),
+        }
+    }
+}
+
+/// A bad `--region`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("--region '{text}': {cause}")]
+pub struct RegionError {
+    /// The argument as given.
+    pub text: String,
+    /// Why it is refused.
+    pub cause: String,
+}
+
+impl Region {
+    /// Parses `xmin,xmax,zmin,zmax,phimin,phimax` and checks it.
+    pub fn parse(text: &str) -> Result<Region, RegionError> {
+        let err = |cause: String| RegionError {
+            text: text.to_string(),
+            cause,
+        };
+        let v: Vec<f64> = text
+            .split(',')
+            .map(|p| p.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| err(format!("six comma-separated numbers expected: {e}")))?;
+        if v.len() != 6 {
+            return Err(err(format!("six numbers expected, got {}", v.len())));
+        }
+        let r = Region {
+            x: (v[0], v[1]),
+            z: (v[2], v[3]),
+            phi_deg: (v[4], v[5]),
+        };
+        r.validate().map_err(err)?;
+        Ok(r)
+    }
+
+    /// Finite, min ≤ max on each axis, zmax < 0 (starts behind the target), |φ| < 90°.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, (lo, hi)) in [("x", self.x), ("z", self.z), ("phi", self.phi_deg)] {
+            if !lo.is_finite() || !hi.is_finite() {
+                return Err(format!("{name} range must be finite"));
+            }
+            if lo > hi {
+                return Err(format!("{name}min = {lo} exceeds {name}max = {hi}"));
+            }
+        }
+        if self.z.1 >= 0.0 {
+            return Err(format!(
+                "zmax = {} must be < 0: start poses are behind the target (SPEC §2)",
+                self.z.1
+            ));
+        }
+        if self.phi_deg.0 <= -90.0 || self.phi_deg.1 >= 90.0 {
+            return Err("phi must stay inside (−90°, 90°)".into());
+        }
+        Ok(())
+    }
+
+    /// A start pose drawn uniformly in the region (target frame).
+    pub fn sample(&self, rng: &mut Rng) -> Pose {
+        Pose::from_degrees(
+            rng.uniform_in(self.x.0, self.x.1),
+            rng.uniform_in(self.z.0, self.z.1),
+            rng.uniform_in(self.phi_deg.0, self.phi_deg.1),
+        )
+    }
+}
+
+/// One Monte Carlo run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct McRun {
+    /// Run index.
+    pub index: usize,
+    /// Start pose relative to the target.
+    pub start: PoseReport,
+    /// `"ok"`, or why the run could not start or stopped early.
+    pub status: String,
+    /// Final pose error where the run reached its end.
+    pub final_error: Option<PoseReport>,
+    /// Final distance to the target, m, where the run reached its end.
+    pub final_distance_m: Option<f64>,
+    /// `"two-step"` / `"three-step"`.
+    pub case: Option<&'static str>,
+    /// Largest |v|, m/s.
+    pub max_abs_v_mps: f64,
+    /// Largest |ω|, deg/s.
+    pub max_abs_omega_dps: f64,
+    /// Whether the whole plane patch was in view at the start.
+    pub visible_at_start: bool,
+    /// Whether part of the plane patch left the field of view at any measurement.
+    pub plane_left_view: bool,
+}
+
+impl McRun {
+    /// Whether the run reached its end within the thresholds.
+    pub fn converged(&self, position_m: f64, heading_deg: f64) -> bool {
+        match (&self.final_error, self.final_distance_m) {
+            (Some(e), Some(d)) => d <= position_m && e.phi_deg.abs() <= heading_deg,
+            _ => false,
+        }
+    }
+}
+
+/// Runs `n` starts drawn in `region` (relative to the scenario's target) from `seed`, in
+/// parallel. Run i draws its start and its noise seed from generators seeded by (seed, i), so
+/// the results are the same for any thread count. `progress` is called once per finished run.
+pub fn montecarlo(
+    base: &Scenario,
+    n: usize,
+    seed: u64,
+    region: &Region,
+    progress: &(dyn Fn() + Sync),
+) -> Vec<McRun> {
+    let view = base.view_check();
+    (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let mut rng = Rng::new(run_seed(seed, 0, i));
+            let rel = region.sample(&mut rng);
+            let mut s = base.clone();
+            s.start = rel.compose_from(&base.target);
+            s.noise_seed = run_seed(seed, 1, i);
+            let visible_at_start = view.patch.view_margin(&rel, &view.camera) >= 0.0;
+            let mut out = McRun {
+                index: i,
+                start: rel.into(),
+                status: String::new(),
+                final_error: None,
+                final_distance_m: None,
+                case: None,
+                max_abs_v_mps: 0.0,
+                max_abs_omega_dps: 0.0,
+                visible_at_start,
+                plane_left_view: !visible_at_start,
+            };
+            match s.validate() {
+                Err(e) => out.status = format!("cannot start: {e}"),
+                Ok(()) => {
+                    let r = s.run(false).summary;
+                    out.status = r.status.describe();
+                    out.case = r.case.map(|c| c.name());
+                    out.max_abs_v_mps = r.max_abs_v;
+                    out.max_abs_omega_dps = r.max_abs_omega.to_degrees();
+                    out.plane_left_view = r.left_view_at.is_some();
+                    if r.status.is_ok() {
+                        out.final_error = Some(r.final_error.into());
+                        out.final_distance_m = Some(r.final_error.x.hypot(r.final_error.z));
+                    }
+                }
+            }
+            progress();
+            out
+        })
+        .collect()
+}
+
+/// A convergence threshold and the rate of runs within it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Convergence {
+    /// Final distance threshold, m.
+    pub position_m: f64,
+    /// Final heading threshold, degrees.
+    pub heading_deg: f64,
+    /// Runs within both thresholds.
+    pub converged: usize,
+    /// converged / all runs.
+    pub rate: f64,
+    /// Among the runs whose plane patch was in view at the start: converged / those runs.
+    pub rate_visible_at_start: Option<f64>,
+}
+
+/// The thresholds reported by default: (1 cm, 0.1°), (5 cm, 1°), (10 cm, 2°).
+pub const THRESHOLDS: [(f64, f64); 3] = [(0.01, 0.1), (0.05, 1.0), (0.10, 2.0)];
+
+/// The summary of a Monte Carlo study.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct McSummary {
+    /// Scenario name.
+    pub scenario: String,
+    /// Number of runs.
+    pub runs: usize,
+    /// Seed of the start poses.
+    pub seed: u64,
+    /// Region of the starts, target frame.
+    pub region: Region,
+    /// Convergence rates for the thresholds.
+    pub convergence: Vec<Convergence>,
+    /// Runs that could not start (the plane behind the camera, h33 ≤ 0, ψ(0) = 0, …).
+    pub cannot_start: usize,
+    /// Runs that started but stopped before their end.
+    pub stopped_early: usize,
+    /// Runs whose plane patch was in view at the start.
+    pub visible_at_start: usize,
+    /// Runs in which part of the plane patch left the field of view at some time.
+    pub plane_left_view: usize,
+    /// Runs in the three-step case.
+    pub three_step: usize,
+    /// Largest |v| over all runs, m/s.
+    pub max_abs_v_mps: f64,
+    /// Largest |ω| over all runs, deg/s.
+    pub max_abs_omega_dps: f64,
+}
+
+/// Summarises the runs.
+pub fn summarise(scenario: &Scenario, seed: u64, region: Region, runs: &[McRun]) -> McSummary {
+    let n = runs.len();
+    let visible: Vec<&McRun> = runs.iter().filter(|r| r.visible_at_start).collect();
+    let convergence = THRESHOLDS
+        .iter()
+        .map(|&(p, h)| {
+            let converged = runs.iter().filter(|r| r.converged(p, h)).count();
+            let cv = visible.iter().filter(|r| r.converged(p, h)).count();
+            Convergence {
+                position_m: p,
+                heading_deg: h,
+                converged,
+                rate: converged as f64 / n.max(1) as f64,
+                rate_visible_at_start: (!visible.is_empty())
+                    .then(|| cv as f64 / visible.len() as f64),
+            }
+        })
+        .collect();
+    // The case is set exactly when the controller started.
+    let cannot_start = runs.iter().filter(|r| r.case.is_none()).count();
+    McSummary {
+        scenario: scenario.name.clone(),
+        runs: n,
+        seed,
+        region,
+        convergence,
+        cannot_start,
+        stopped_early: runs.iter().filter(|r| r.status != "ok").count() - cannot_start,
+        visible_at_start: visible.len(),
+        plane_left_view: runs.iter().filter(|r| r.plane_left_view).count(),
+        three_step: runs.iter().filter(|r| r.case == Some("three-step")).count(),
+        max_abs_v_mps: runs.iter().map(|r| r.max_abs_v_mps).fold(0.0, f64::max),
+        max_abs_omega_dps: runs.iter().map(|r| r.max_abs_omega_dps).fold(0.0, f64::max),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn region_parsing_and_checks() {
+        let r = Region::parse("-5,5,-20,-2,-10,10").unwrap();
+        assert_eq!(r.x, (-5.0, 5.0));
+        assert_eq!(r.phi_deg, (-10.0, 10.0));
+        for bad in [
+            "-5,5,-20,0,-10,10",
+            "5,-5,-20,-2,-10,10",
+            "1,2,3",
+            "a,b,c,d,e,f",
+            "-5,5,-20,-2,-95,10",
+            "-5,5,-20,-2,nan,10",
+        ] {
+            assert!(Region::parse(bad).is_err(), "{bad}");
+        }
+        let e = Region::parse("-5,5,-20,1,-10,10").unwrap_err().to_string();
+        assert!(e.contains("zmax"), "{e}");
+    }
+
+    #[test]
+    fn samples_stay_in_the_region() {
+        let r = Region::default();
+        let mut rng = Rng::new(3);
+        for _ in 0..1000 {
+            let p = r.sample(&mut rng);
+            assert!(p.x >= -10.0 && p.x < 10.0 && p.z >= -30.0 && p.z < -5.0);
+            assert!(p.phi.to_degrees().abs() <= 30.0);
+        }
+    }
+}

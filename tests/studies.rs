@@ -1,0 +1,235 @@
+//! Sweeps and Monte Carlo studies: determinism across thread counts, a parameter without effect
+//! in theory, and bad arguments.
+
+use std::process::Command;
+
+use homing::montecarlo::{montecarlo, summarise, Region};
+use homing::scenario::Scenario;
+use homing::sweep::{sweep, SweepParam, SweepSpec};
+
+fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
+#[test]
+fn montecarlo_is_the_same_for_any_thread_count() {
+    let mut base = Scenario::preset("thesis-i").unwrap();
+    base.sim.duration = 30.0;
+    base.t1 = 10.0;
+    base.t2 = 25.0;
+    base.noise_sigma = 0.05;
+    let region = Region::default();
+    let one = in_pool(1, || montecarlo(&base, 64, 7, &region, &|| ()));
+    let two = in_pool(2, || montecarlo(&base, 64, 7, &region, &|| ()));
+    let three = in_pool(3, || montecarlo(&base, 64, 7, &region, &|| ()));
+    assert_eq!(one, two);
+    assert_eq!(one, three);
+    assert_eq!(
+        summarise(&base, 7, region, &one),
+        summarise(&base, 7, region, &two)
+    );
+    // A different seed draws different starts.
+    let other = in_pool(2, || montecarlo(&base, 64, 8, &region, &|| ()));
+    assert_ne!(one[0].start, other[0].start);
+}
+
+#[test]
+fn noise_sweep_is_the_same_for_any_thread_count() {
+    let base = Scenario::preset("thesis-ii").unwrap();
+    let spec = SweepSpec {
+        param: SweepParam::Noise,
+        from: 0.0,
+        to: 0.2,
+        steps: 3,
+        runs: 4,
+    };
+    let a = in_pool(1, || sweep(&base, &spec, &|| ()));
+    let b = in_pool(2, || sweep(&base, &spec, &|| ()));
+    assert_eq!(a, b);
+    // Runs at one noise level differ from each other (distinct seeds), and σ = 0 has no spread.
+    let p = &a[2];
+    assert_ne!(p.runs[0], p.runs[1]);
+    assert_eq!(a[0].x_m.unwrap().std, 0.0);
+}
+
+/// With the controller knowing αx exactly, αx cancels from the closed loop (SPEC §8: ω and v
+/// scale out of h13 and ψ = −arctan(e_tx/αx)): every value gives the same final error.
+#[test]
+fn alpha_x_known_exactly_has_no_effect() {
+    let base = Scenario::preset("thesis-iii").unwrap();
+    let spec = SweepSpec {
+        param: SweepParam::AlphaX,
+        from: 400.0,
+        to: 1600.0,
+        steps: 7,
+        runs: 1,
+    };
+    let points = sweep(&base, &spec, &|| ());
+    let first = points[0].runs[0].final_error.unwrap();
+    for p in &points {
+        let e = p.runs[0].final_error.expect("runs to the end");
+        assert!((e.x_m - first.x_m).abs() < 1e-7, "{} {}", e.x_m, first.x_m);
+        assert!((e.z_m - first.z_m).abs() < 1e-7);
+        assert!((e.phi_deg - first.phi_deg).abs() < 1e-6);
+    }
+    // While a wrong focal length assumed by the controller does change the result.
+    let wrong = SweepSpec {
+        param: SweepParam::Focal,
+        from: 5.0,
+        to: 7.0,
+        steps: 2,
+        runs: 1,
+    };
+    let w = sweep(&Scenario::preset("thesis-i").unwrap(), &wrong, &|| ());
+    let (a, b) = (
+        w[0].runs[0].final_error.unwrap(),
+        w[1].runs[0].final_error.unwrap(),
+    );
+    assert!((a.x_m - b.x_m).abs() > 1e-6 || (a.phi_deg - b.phi_deg).abs() > 1e-5);
+}
+
+/// A principal-point offset in v has no effect while the plane has ny = 0: h13 and h33 do not
+/// depend on it (the controller ignores y0 in SPEC §8); one in u does.
+#[test]
+fn y0_offset_has_no_effect_with_a_vertical_plane() {
+    let base = Scenario::preset("thesis-i").unwrap();
+    let spec = |param| SweepSpec {
+        param,
+        from: -40.0,
+        to: 40.0,
+        steps: 3,
+        runs: 1,
+    };
+    let y = sweep(&base, &spec(SweepParam::Y0), &|| ());
+    let ys: Vec<f64> = y
+        .iter()
+        .map(|p| p.runs[0].final_error.unwrap().x_m)
+        .collect();
+    assert!((ys[0] - ys[2]).abs() < 1e-9, "{ys:?}");
+    let x = sweep(&base, &spec(SweepParam::X0), &|| ());
+    let xs: Vec<f64> = x
+        .iter()
+        .map(|p| p.runs[0].final_error.unwrap().x_m)
+        .collect();
+    assert!((xs[0] - xs[2]).abs() > 1e-3, "{xs:?}");
+}
+
+/// Values at which the run cannot start are reported with the reason, not dropped.
+#[test]
+fn invalid_values_are_reported_not_dropped() {
+    let base = Scenario::preset("thesis-i").unwrap();
+    let spec = SweepSpec {
+        param: SweepParam::D,
+        from: 0.0,
+        to: 10.0,
+        steps: 3,
+        runs: 1,
+    };
+    let p = sweep(&base, &spec, &|| ());
+    assert_eq!(p.len(), 3);
+    assert_eq!(p[0].ok_runs, 0);
+    assert!(p[0].x_m.is_none());
+    assert!(p[0].runs[0].status.contains("controller.d"));
+    assert_eq!(p[2].ok_runs, 1);
+}
+
+fn homing(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_homing"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn bad_study_arguments_exit_2_with_a_clear_error() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["sweep", "--param", "speed"], "unknown parameter"),
+        (
+            &["sweep", "--param", "d", "--from", "5", "--to", "1"],
+            "--from",
+        ),
+        (&["sweep", "--param", "d", "--steps", "0"], "--steps"),
+        (&["sweep", "--param", "noise", "--runs", "0"], "--runs"),
+        (&["sweep", "--param", "d", "--from", "nan"], "finite"),
+        (&["montecarlo", "--runs", "0"], "--runs"),
+        (
+            &["montecarlo", "--runs", "5", "--region", "-5,5,-20,0,-10,10"],
+            "zmax",
+        ),
+        (
+            &["montecarlo", "--runs", "5", "--region", "-5,5,-20"],
+            "six numbers",
+        ),
+        (
+            &[
+                "montecarlo",
+                "--runs",
+                "5",
+                "--region",
+                "5,-5,-20,-2,-10,10",
+            ],
+            "exceeds",
+        ),
+    ];
+    for (args, needle) in cases {
+        let o = homing(args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains(needle),
+            "{args:?}: expected {needle:?} in {err}"
+        );
+        assert!(!err.contains("panicked"));
+    }
+}
+
+#[test]
+fn cli_studies_write_their_outputs() {
+    let dir = std::env::temp_dir().join(format!("homing-studies-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let s = dir.join("sweep");
+    let o = homing(&[
+        "sweep",
+        "--param",
+        "nz",
+        "--from",
+        "-2",
+        "--to",
+        "-0.5",
+        "--steps",
+        "4",
+        "--out",
+        s.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["points"].as_array().unwrap().len(), 4);
+    let csv = std::fs::read_to_string(s.join("sweep.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 5);
+    assert!(s.join("sweep.png").exists() && s.join("sweep.svg").exists());
+
+    let m = dir.join("mc");
+    let o = homing(&[
+        "montecarlo",
+        "--runs",
+        "20",
+        "--seed",
+        "3",
+        "--out",
+        m.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["runs"], 20);
+    assert_eq!(v["convergence"].as_array().unwrap().len(), 3);
+    let csv = std::fs::read_to_string(m.join("runs.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 21);
+    assert!(m.join("map.png").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
