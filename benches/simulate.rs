@@ -13,21 +13,24 @@ fn bench(c: &mut Criterion) {
     c.bench_function("simulate thesis-i 100 s @ 10 ms, full log", |b| {
         b.iter(|| black_box(s.run(true)).samples.len())
     });
-    c.bench_function("simulate thesis-i 100 s @ 10 ms, no visibility check", |b| {
-        b.iter(|| {
-            let mut sensor = s.analytic_sensor();
-            let r = run_closed_loop(
-                s.start,
-                s.target,
-                &s.sim,
-                s.controller_config(),
-                &mut sensor,
-                None,
-                false,
-            );
-            black_box(r).summary.final_error
-        })
-    });
+    c.bench_function(
+        "simulate thesis-i 100 s @ 10 ms, no visibility check",
+        |b| {
+            b.iter(|| {
+                let mut sensor = s.analytic_sensor();
+                let r = run_closed_loop(
+                    s.start,
+                    s.target,
+                    &s.sim,
+                    s.controller_config(),
+                    &mut sensor,
+                    None,
+                    false,
+                );
+                black_box(r).summary.final_error
+            })
+        },
+    );
 }
 
 criterion_group!(benches, bench);

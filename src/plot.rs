@@ -226,7 +226,8 @@ fn draw_panel<DB: DrawingBackend>(
             .collect();
         let color = s.color;
         let ann = match s.style {
-            Style::Line => chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?,
+            // Width 1: plotters joins wider polylines with mitres, which spike on noisy zig-zags.
+            Style::Line => chart.draw_series(LineSeries::new(pts, color.stroke_width(1)))?,
             Style::Dashed => {
                 chart.draw_series(DashedLineSeries::new(pts, 8, 5, color.stroke_width(2)))?
             }

@@ -177,15 +177,9 @@ impl SweepSpec {
         if self.steps == 1 {
             return vec![self.from];
         }
-        let h = (self.to - self.from) / (self.steps - 1) as f64;
+        let last = (self.steps - 1) as f64;
         (0..self.steps)
-            .map(|i| {
-                if i + 1 == self.steps {
-                    self.to
-                } else {
-                    self.from + h * i as f64
-                }
-            })
+            .map(|i| self.from + (self.to - self.from) * i as f64 / last)
             .collect()
     }
 }
