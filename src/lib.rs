@@ -29,3 +29,5 @@ pub mod sweep;
 pub use camera::Camera;
 pub use pose::Pose;
 pub use scenario::Scenario;
+pub mod estimate;
+pub mod vision;

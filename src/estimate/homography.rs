@@ -1,0 +1,230 @@
+//! Homography x_b ≅ H x_a: normalised DLT (SPEC §5.3, thesis 5.5–5.7), transfer error and a
+//! Levenberg–Marquardt refinement.
+
+use nalgebra::{Matrix3, SMatrix, SVector, Vector2};
+
+use super::linalg::{null_vector_8x9, smallest_eigenvector};
+use super::{apply, normalising_transform, Correspondence};
+
+fn dlt_rows(a: &Vector2<f64>, b: &Vector2<f64>) -> [[f64; 9]; 2] {
+    let (x, y, u, v) = (a.x, a.y, b.x, b.y);
+    [
+        [-x, -y, -1.0, 0.0, 0.0, 0.0, u * x, u * y, u],
+        [0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v],
+    ]
+}
+
+fn to_matrix(h: &[f64]) -> Matrix3<f64> {
+    Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8])
+}
+
+/// The homography through exactly four correspondences (already normalised); `None` for a
+/// degenerate sample (three collinear points in either image).
+pub fn minimal_homography(c: &[Correspondence]) -> Option<Matrix3<f64>> {
+    debug_assert_eq!(c.len(), 4);
+    for (i, j, k) in [(0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)] {
+        for side in 0..2 {
+            let p = |n: usize| if side == 0 { c[n].0 } else { c[n].1 };
+            let (a, b, q) = (p(i), p(j), p(k));
+            let area = (b - a).perp(&(q - a));
+            if area.abs() < 1e-6 {
+                return None;
+            }
+        }
+    }
+    let mut a = [[0.0; 9]; 8];
+    for (n, (p, q)) in c.iter().enumerate() {
+        let r = dlt_rows(p, q);
+        a[2 * n] = r[0];
+        a[2 * n + 1] = r[1];
+    }
+    null_vector_8x9(a).map(|h| to_matrix(&h))
+}
+
+/// Least-squares DLT on normalised correspondences (n ≥ 4).
+pub fn dlt_normalised(c: &[Correspondence]) -> Option<Matrix3<f64>> {
+    if c.len() < 4 {
+        return None;
+    }
+    let mut ata = SMatrix::<f64, 9, 9>::zeros();
+    for (p, q) in c {
+        for r in dlt_rows(p, q) {
+            let v = SVector::<f64, 9>::from_row_slice(&r);
+            ata += v * v.transpose();
+        }
+    }
+    smallest_eigenvector(&ata).map(|h| to_matrix(h.as_slice()))
+}
+
+/// The Hartley-normalised DLT homography of pixel correspondences (SPEC §5.3): normalise each
+/// image, solve, denormalise; scaled so that ‖H‖ = 1 with h33 ≥ 0.
+pub fn fit_homography(c: &[Correspondence]) -> Option<Matrix3<f64>> {
+    let ta = normalising_transform(c.iter().map(|m| m.0));
+    let tb = normalising_transform(c.iter().map(|m| m.1));
+    let n: Vec<Correspondence> = c.iter().map(|(a, b)| (apply(&ta, a), apply(&tb, b))).collect();
+    let hn = dlt_normalised(&n)?;
+    denormalise(&hn, &ta, &tb)
+}
+
+/// H = T_b⁻¹ Hn T_a, scaled to unit norm.
+pub fn denormalise(hn: &Matrix3<f64>, ta: &Matrix3<f64>, tb: &Matrix3<f64>) -> Option<Matrix3<f64>> {
+    let h = tb.try_inverse()? * hn * ta;
+    let n = h.norm();
+    if !(n > 0.0) || !n.is_finite() {
+        return None;
+    }
+    let h = h / n;
+    Some(if h[(2, 2)] < 0.0 { -h } else { h })
+}
+
+/// Squared one-way transfer error ‖π(H x_a) − x_b‖² in image b, pixels².
+#[inline]
+pub fn transfer_error(h: &Matrix3<f64>, c: &Correspondence) -> f64 {
+    let w = h[(2, 0)] * c.0.x + h[(2, 1)] * c.0.y + h[(2, 2)];
+    if w.abs() < 1e-12 {
+        return f64::INFINITY;
+    }
+    let u = (h[(0, 0)] * c.0.x + h[(0, 1)] * c.0.y + h[(0, 2)]) / w;
+    let v = (h[(1, 0)] * c.0.x + h[(1, 1)] * c.0.y + h[(1, 2)]) / w;
+    (u - c.1.x).powi(2) + (v - c.1.y).powi(2)
+}
+
+/// Levenberg–Marquardt on the one-way transfer error over `c` (pixels), with h33 fixed to 1
+/// (the parametrisation is skipped, and `h` returned unchanged, when h33 is near 0).
+pub fn refine_homography(h: &Matrix3<f64>, c: &[Correspondence], iterations: usize) -> Matrix3<f64> {
+    refine_homography_weighted(h, c, iterations, None)
+}
+
+/// [`refine_homography`] with a Cauchy loss of scale `cauchy_px` (iteratively reweighted):
+/// each correspondence weighs 1 / (1 + e²/s²) by its error under the current estimate, so that
+/// near-miss matches inside the inlier threshold pull less.
+pub fn refine_homography_weighted(
+    h: &Matrix3<f64>,
+    c: &[Correspondence],
+    iterations: usize,
+    cauchy_px: Option<f64>,
+) -> Matrix3<f64> {
+    if c.len() < 5 || h[(2, 2)].abs() < 1e-8 * h.norm() {
+        return *h;
+    }
+    let mut p: SVector<f64, 8> = {
+        let s = h / h[(2, 2)];
+        SVector::<f64, 8>::from_row_slice(&[s[(0, 0)], s[(0, 1)], s[(0, 2)], s[(1, 0)], s[(1, 1)], s[(1, 2)], s[(2, 0)], s[(2, 1)]])
+    };
+    let mat = |p: &SVector<f64, 8>| Matrix3::new(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], 1.0);
+    let loss = |e2: f64| match cauchy_px {
+        Some(s) => (s * s) * (1.0 + e2 / (s * s)).ln(),
+        None => e2,
+    };
+    let cost = |p: &SVector<f64, 8>| c.iter().map(|m| loss(transfer_error(&mat(p), m))).sum::<f64>();
+    let mut lambda = 1e-3;
+    let mut current = cost(&p);
+    for _ in 0..iterations {
+        let mut jtj = SMatrix::<f64, 8, 8>::zeros();
+        let mut jtr = SVector::<f64, 8>::zeros();
+        for (a, b) in c {
+            let (x, y) = (a.x, a.y);
+            let w = p[6] * x + p[7] * y + 1.0;
+            if w.abs() < 1e-12 {
+                continue;
+            }
+            let u = (p[0] * x + p[1] * y + p[2]) / w;
+            let v = (p[3] * x + p[4] * y + p[5]) / w;
+            let e2 = (u - b.x).powi(2) + (v - b.y).powi(2);
+            let wt = cauchy_px.map_or(1.0, |s| 1.0 / (1.0 + e2 / (s * s)));
+            let ju = SVector::<f64, 8>::from_row_slice(&[x / w, y / w, 1.0 / w, 0.0, 0.0, 0.0, -u * x / w, -u * y / w]);
+            let jv = SVector::<f64, 8>::from_row_slice(&[0.0, 0.0, 0.0, x / w, y / w, 1.0 / w, -v * x / w, -v * y / w]);
+            jtj += (ju * ju.transpose() + jv * jv.transpose()) * wt;
+            jtr += (ju * (u - b.x) + jv * (v - b.y)) * wt;
+        }
+        let mut improved = false;
+        for _ in 0..10 {
+            let mut a = jtj;
+            for i in 0..8 {
+                a[(i, i)] += lambda * jtj[(i, i)].max(1e-12);
+            }
+            let Some(step) = a.lu().solve(&(-jtr)) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let cand = p + step;
+            let cc = cost(&cand);
+            if cc.is_finite() && cc < current {
+                p = cand;
+                let rel = (current - cc) / current.max(1e-300);
+                current = cc;
+                lambda = (lambda * 0.3).max(1e-12);
+                improved = rel > 1e-12;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    let out = mat(&p);
+    let n = out.norm();
+    out / n
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn truth() -> Matrix3<f64> {
+        Matrix3::new(1.1, 0.05, 12.0, -0.03, 0.95, -7.0, 2e-4, -1e-4, 1.0)
+    }
+
+    fn grid() -> Vec<Correspondence> {
+        let h = truth();
+        let mut v = Vec::new();
+        for i in 0..6 {
+            for j in 0..5 {
+                let a = Vector2::new(40.0 + 100.0 * i as f64, 30.0 + 90.0 * j as f64);
+                v.push((a, apply(&h, &a)));
+            }
+        }
+        v
+    }
+
+    fn same(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+        let a = a / a[(2, 2)];
+        let b = b / b[(2, 2)];
+        (a - b).norm()
+    }
+
+    #[test]
+    fn dlt_recovers_an_exact_homography() {
+        let h = fit_homography(&grid()).unwrap();
+        assert!(same(&h, &truth()) < 1e-9, "{h}");
+        let four: Vec<Correspondence> = [0usize, 5, 24, 29].iter().map(|&i| grid()[i]).collect();
+        let m = minimal_homography(&four).unwrap();
+        assert!(same(&m, &truth()) < 1e-7, "{m}");
+    }
+
+    #[test]
+    fn collinear_samples_are_rejected() {
+        let v: Vec<Correspondence> = (0..4)
+            .map(|i| {
+                let a = Vector2::new(i as f64 * 10.0, i as f64 * 5.0);
+                (a, a)
+            })
+            .collect();
+        assert!(minimal_homography(&v).is_none());
+    }
+
+    #[test]
+    fn lm_reduces_the_error_on_noisy_points() {
+        let mut c = grid();
+        for (k, m) in c.iter_mut().enumerate() {
+            m.1.x += ((k * 37) % 11) as f64 * 0.05 - 0.25;
+            m.1.y += ((k * 53) % 7) as f64 * 0.07 - 0.2;
+        }
+        let h0 = fit_homography(&c).unwrap();
+        let e0: f64 = c.iter().map(|m| transfer_error(&h0, m)).sum();
+        let h1 = refine_homography(&h0, &c, 20);
+        let e1: f64 = c.iter().map(|m| transfer_error(&h1, m)).sum();
+        assert!(e1 <= e0 + 1e-12, "{e1} > {e0}");
+    }
+}

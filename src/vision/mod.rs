@@ -1,0 +1,15 @@
+//! The vision front end (SPEC §5–§6, §11): SIFT features, matching, robust homography and
+//! fundamental matrix, epipoles, and the measurement the controller needs.
+
+pub mod image;
+pub mod matching;
+pub mod scale_space;
+pub mod sift;
+
+pub use image::{GrayImage, ImageError};
+pub use sift::{detect_and_describe, Features, Keypoint, SiftParams};
+pub mod draw;
+pub mod pipeline;
+pub mod synthetic;
+
+pub use pipeline::{estimate_pair, FrontEndParams, FundamentalState, PairEstimate, VisionError};

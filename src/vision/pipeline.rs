@@ -1,0 +1,290 @@
+//! One vision cycle (SPEC §11): features of the current image, matching against the cached
+//! target features, robust homography and fundamental matrix, epipoles — and the measurement the
+//! controller needs (homography in centred coordinates with h22 = 1, ψ from the target epipole).
+
+use std::time::Instant;
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+use serde::Serialize;
+
+use super::matching::{match_features, Match, MatchParams};
+use super::sift::{Features, SiftParams};
+use crate::camera::Camera;
+use crate::estimate::{estimate_fundamental, estimate_homography, transfer_error, Correspondence, RansacParams};
+use crate::measurement::{MeasureError, Measurement};
+
+/// All parameters of the front end.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrontEndParams {
+    /// SIFT detector and descriptor.
+    pub sift: SiftParams,
+    /// Matching.
+    pub matching: MatchParams,
+    /// Robust homography (threshold 3 px).
+    pub homography: RansacParams,
+    /// Robust fundamental matrix (threshold 1 px Sampson).
+    pub fundamental: RansacParams,
+    /// Fewest matches with which an estimate is attempted.
+    pub min_matches: usize,
+    /// Fewest homography inliers for a usable homography.
+    pub min_inliers: usize,
+    /// Fewest inliers of F off the homography's plane (transfer error above twice its
+    /// threshold) for F to count as determined; also at least 10 % of F's inliers.
+    pub min_off_plane: usize,
+}
+
+impl Default for FrontEndParams {
+    fn default() -> Self {
+        FrontEndParams {
+            sift: SiftParams::default(),
+            matching: MatchParams::default(),
+            homography: RansacParams::homography(),
+            fundamental: RansacParams::fundamental(),
+            min_matches: 12,
+            min_inliers: 10,
+            min_off_plane: 15,
+        }
+    }
+}
+
+impl FrontEndParams {
+    /// The same parameters with every random seed set to `seed`.
+    pub fn with_seed(mut self, seed: u64) -> Self {
+        self.homography.seed = seed;
+        self.fundamental.seed = seed;
+        self
+    }
+}
+
+/// Why no estimate could be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum VisionError {
+    /// Too few keypoints in an image (an image without texture).
+    #[error("{image}: only {found} keypoints (at least {needed} needed): the image has too little texture")]
+    TooFewKeypoints {
+        /// Which image.
+        image: String,
+        /// How many were found.
+        found: usize,
+        /// How many are needed.
+        needed: usize,
+    },
+    /// Too few descriptor matches.
+    #[error("only {found} matches between the images (at least {needed} needed)")]
+    TooFewMatches {
+        /// How many.
+        found: usize,
+        /// Needed.
+        needed: usize,
+    },
+    /// The robust homography found too few inliers.
+    #[error("the homography has only {found} inliers (at least {needed} needed)")]
+    TooFewInliers {
+        /// How many.
+        found: usize,
+        /// Needed.
+        needed: usize,
+    },
+}
+
+/// Whether F (and so the epipoles) is determined by the matches.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "state", rename_all = "snake_case")]
+pub enum FundamentalState {
+    /// Determined: enough inliers of F lie off the homography's plane.
+    Determined {
+        /// Inliers of F.
+        inliers: usize,
+        /// Of them, off the plane.
+        off_plane: usize,
+    },
+    /// The matches are (close to) one plane, or the motion a pure rotation: F is not determined.
+    Planar {
+        /// Inliers of F.
+        inliers: usize,
+        /// Of them, off the plane.
+        off_plane: usize,
+    },
+    /// Too few matches for the 8-point algorithm or no consensus.
+    Failed {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// Stage times of one cycle, milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Timing {
+    /// Features of image A (0 when cached).
+    pub features_a: f64,
+    /// Features of image B.
+    pub features_b: f64,
+    /// Matching.
+    pub matching: f64,
+    /// Robust homography.
+    pub homography: f64,
+    /// Robust fundamental matrix.
+    pub fundamental: f64,
+    /// Everything.
+    pub total: f64,
+}
+
+/// The estimates between image A (the target) and image B (the current image), in pixels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairEstimate {
+    /// Descriptor matches (A → B).
+    pub matches: Vec<Match>,
+    /// H with x_B ≅ H x_A, scaled so that H[2][2] = 1.
+    pub homography: Matrix3<f64>,
+    /// Inlier flag of the homography per match.
+    pub homography_inliers: Vec<bool>,
+    /// RMS transfer error of the homography's inliers, px.
+    pub homography_rms_px: f64,
+    /// F with x_Bᵀ F x_A = 0, unit norm, when determined.
+    pub fundamental: Option<Matrix3<f64>>,
+    /// Inlier flag of F per match (empty when F failed).
+    pub fundamental_inliers: Vec<bool>,
+    /// Whether F is determined.
+    pub fundamental_state: FundamentalState,
+    /// Epipole in A (F e_A = 0), homogeneous, when F is determined.
+    pub epipole_a: Option<Vector3<f64>>,
+    /// Epipole in B (Fᵀ e_B = 0), homogeneous, when F is determined.
+    pub epipole_b: Option<Vector3<f64>>,
+    /// Stage times; `features_*` are filled in by the caller that computed them.
+    pub timing: Timing,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// Matches B against A, then estimates H and F (SPEC §5–§6). The features are computed by
+/// the caller, so that the target's can be cached.
+pub fn estimate_pair(a: &Features, b: &Features, p: &FrontEndParams) -> Result<PairEstimate, VisionError> {
+    let start = Instant::now();
+    for (name, f) in [("image A", a), ("image B", b)] {
+        if f.len() < p.min_matches {
+            return Err(VisionError::TooFewKeypoints {
+                image: name.into(),
+                found: f.len(),
+                needed: p.min_matches,
+            });
+        }
+    }
+    let t = Instant::now();
+    let matches = match_features(a, b, &p.matching);
+    let t_match = ms(t);
+    if matches.len() < p.min_matches {
+        return Err(VisionError::TooFewMatches {
+            found: matches.len(),
+            needed: p.min_matches,
+        });
+    }
+    let c: Vec<Correspondence> = matches
+        .iter()
+        .map(|m| {
+            let ka = &a.keypoints[m.a];
+            let kb = &b.keypoints[m.b];
+            (
+                Vector2::new(ka.x as f64, ka.y as f64),
+                Vector2::new(kb.x as f64, kb.y as f64),
+            )
+        })
+        .collect();
+    let t = Instant::now();
+    let hfit = estimate_homography(&c, &p.homography);
+    let t_h = ms(t);
+    let hfit = match hfit {
+        Some(f) if f.n_inliers >= p.min_inliers && f.model[(2, 2)].abs() > 1e-12 => f,
+        other => {
+            return Err(VisionError::TooFewInliers {
+                found: other.map_or(0, |f| f.n_inliers),
+                needed: p.min_inliers,
+            })
+        }
+    };
+    let h = hfit.model / hfit.model[(2, 2)];
+    let t = Instant::now();
+    let ffit = estimate_fundamental(&c, &p.fundamental);
+    let t_f = ms(t);
+    let ht2 = (2.0 * p.homography.threshold_px).powi(2);
+    let (fundamental, fundamental_inliers, state, epipoles) = match ffit {
+        None => (
+            None,
+            Vec::new(),
+            FundamentalState::Failed {
+                reason: "no consensus for the 8-point algorithm".into(),
+            },
+            None,
+        ),
+        Some(f) => {
+            let off_plane = c
+                .iter()
+                .zip(&f.inliers)
+                .filter(|(m, &inl)| inl && transfer_error(&h, m) > ht2)
+                .count();
+            let enough = off_plane >= p.min_off_plane && off_plane * 10 >= f.n_inliers;
+            if enough {
+                let e = crate::estimate::epipoles(&f.model);
+                (
+                    Some(f.model),
+                    f.inliers,
+                    FundamentalState::Determined {
+                        inliers: f.n_inliers,
+                        off_plane,
+                    },
+                    e,
+                )
+            } else {
+                (
+                    None,
+                    f.inliers,
+                    FundamentalState::Planar {
+                        inliers: f.n_inliers,
+                        off_plane,
+                    },
+                    None,
+                )
+            }
+        }
+    };
+    Ok(PairEstimate {
+        matches,
+        homography: h,
+        homography_inliers: hfit.inliers,
+        homography_rms_px: hfit.rms_px,
+        fundamental,
+        fundamental_inliers,
+        fundamental_state: state,
+        epipole_a: epipoles.map(|e| e.0),
+        epipole_b: epipoles.map(|e| e.1),
+        timing: Timing {
+            matching: t_match,
+            homography: t_h,
+            fundamental: t_f,
+            total: ms(start),
+            ..Timing::default()
+        },
+    })
+}
+
+impl PairEstimate {
+    /// Number of homography inliers.
+    pub fn n_homography_inliers(&self) -> usize {
+        self.homography_inliers.iter().filter(|&&b| b).count()
+    }
+
+    /// The controller's measurement, with A the target image and B the current image: H in
+    /// centred coordinates scaled to h22 = 1, and ψ from the target epipole e_A (SPEC §4–§6),
+    /// interpreted with the controller's camera model.
+    pub fn measurement(&self, camera: &Camera) -> Result<Measurement, MeasureError> {
+        Measurement::from_pixel(&self.homography, self.epipole_a, self.epipole_b, camera)
+    }
+}
+
+/// Features of an image, timed (ms).
+pub fn timed_features(img: &super::GrayImage, p: &SiftParams) -> (Features, f64) {
+    let t = Instant::now();
+    let f = super::sift::detect_and_describe(img, p);
+    (f, ms(t))
+}

@@ -1,0 +1,227 @@
+//! Gaussian scale space by octaves and its difference of Gaussians (Lowe 2004, §3; SPEC §5.1).
+
+use rayon::prelude::*;
+
+use super::image::GrayImage;
+
+/// One octave: `layers + 3` Gaussian images and `layers + 2` differences, all `width × height`.
+#[derive(Debug, Clone)]
+pub struct Octave {
+    /// Octave index (0 = input resolution, or −1 for the doubled image).
+    pub index: i32,
+    /// Width of this octave's images.
+    pub width: usize,
+    /// Height of this octave's images.
+    pub height: usize,
+    /// Gaussian images, σ = σ0 · 2^(i/layers) in this octave's pixels.
+    pub gauss: Vec<Vec<f32>>,
+    /// Differences gauss[i+1] − gauss[i].
+    pub dog: Vec<Vec<f32>>,
+}
+
+impl Octave {
+    /// Scale from this octave's pixels to input-image pixels, 2^index.
+    pub fn scale(&self) -> f32 {
+        2f32.powi(self.index)
+    }
+}
+
+/// A normalised 1-D Gaussian kernel of radius ⌈4σ⌉.
+pub fn gaussian_kernel(sigma: f32) -> Vec<f32> {
+    let r = (4.0 * sigma).ceil().max(1.0) as i32;
+    let mut k: Vec<f32> = (-r..=r)
+        .map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let s: f32 = k.iter().sum();
+    k.iter_mut().for_each(|v| *v /= s);
+    k
+}
+
+/// Index reflected into [0, n) without repeating the edge (… 2 1 | 0 1 2 … n−1 | n−2 …).
+#[inline]
+fn reflect101(mut i: isize, n: usize) -> usize {
+    let n = n as isize;
+    if n == 1 {
+        return 0;
+    }
+    loop {
+        if i < 0 {
+            i = -i;
+        } else if i >= n {
+            i = 2 * (n - 1) - i;
+        } else {
+            return i as usize;
+        }
+    }
+}
+
+/// Separable Gaussian blur with reflected borders. Rows are processed in parallel.
+pub fn blur(src: &[f32], w: usize, h: usize, sigma: f32) -> Vec<f32> {
+    let k = gaussian_kernel(sigma);
+    let r = k.len() / 2;
+    // Horizontal pass into `tmp`.
+    let mut tmp = vec![0.0f32; w * h];
+    tmp.par_chunks_mut(w).enumerate().for_each(|(y, out)| {
+        let row = &src[y * w..(y + 1) * w];
+        let padded: Vec<f32> = (0..w + 2 * r)
+            .map(|i| row[reflect101(i as isize - r as isize, w)])
+            .collect();
+        for (t, &kt) in k.iter().enumerate() {
+            let p = &padded[t..t + w];
+            for (o, &v) in out.iter_mut().zip(p) {
+                *o += kt * v;
+            }
+        }
+    });
+    // Vertical pass.
+    let mut dst = vec![0.0f32; w * h];
+    dst.par_chunks_mut(w).enumerate().for_each(|(y, out)| {
+        for (t, &kt) in k.iter().enumerate() {
+            let yy = reflect101(y as isize + t as isize - r as isize, h);
+            let row = &tmp[yy * w..(yy + 1) * w];
+            for (o, &v) in out.iter_mut().zip(row) {
+                *o += kt * v;
+            }
+        }
+    });
+    dst
+}
+
+/// Every second pixel (the next octave's base, Lowe §3).
+fn downsample(src: &[f32], w: usize, h: usize) -> (Vec<f32>, usize, usize) {
+    let (nw, nh) = (w / 2, h / 2);
+    let mut out = Vec::with_capacity(nw * nh);
+    for y in 0..nh {
+        let row = &src[2 * y * w..];
+        out.extend((0..nw).map(|x| row[2 * x]));
+    }
+    (out, nw, nh)
+}
+
+/// Bilinear doubling of the image (Lowe's first octave at −1).
+fn upsample(img: &GrayImage) -> GrayImage {
+    let (w, h) = (img.width * 2, img.height * 2);
+    let mut data = Vec::with_capacity(w * h);
+    for y in 0..h {
+        for x in 0..w {
+            data.push(img.bilinear(x as f64 * 0.5, y as f64 * 0.5));
+        }
+    }
+    GrayImage::new(w, h, data)
+}
+
+/// Parameters of the scale space.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScaleSpaceParams {
+    /// Layers per octave in which extrema are sought (Lowe: s = 3).
+    pub layers: usize,
+    /// σ0 of each octave's first image (Lowe: 1.6).
+    pub sigma: f32,
+    /// Blur already in the input image (Lowe: 0.5).
+    pub initial_sigma: f32,
+    /// Start from the doubled image (octave −1), as Lowe and OpenCV do: more keypoints, ~4× slower.
+    pub upsample: bool,
+}
+
+/// The Gaussian and DoG pyramid of `img`: octaves until the smaller side falls below 16 px
+/// (OpenCV: round(log2(min side)) − 2 octaves).
+pub fn build(img: &GrayImage, p: &ScaleSpaceParams) -> Vec<Octave> {
+    let (base_img, first) = if p.upsample {
+        (upsample(img), -1)
+    } else {
+        (img.clone(), 0)
+    };
+    let init = if p.upsample {
+        2.0 * p.initial_sigma
+    } else {
+        p.initial_sigma
+    };
+    let base_sigma = (p.sigma * p.sigma - init * init).max(0.01).sqrt();
+    let mut base = blur(&base_img.data, base_img.width, base_img.height, base_sigma);
+    let (mut w, mut h) = (base_img.width, base_img.height);
+    let min_side = w.min(h) as f32;
+    let n_octaves = ((min_side.log2().round() as i32) - 2).max(1) as usize;
+    let k = 2f32.powf(1.0 / p.layers as f32);
+    // Incremental blurs σ_i² − σ_{i−1}² in octave pixels.
+    let inc: Vec<f32> = (1..p.layers + 3)
+        .map(|i| {
+            let prev = p.sigma * k.powi(i as i32 - 1);
+            let cur = prev * k;
+            (cur * cur - prev * prev).sqrt()
+        })
+        .collect();
+    let mut octaves = Vec::with_capacity(n_octaves);
+    for o in 0..n_octaves {
+        if w < 8 || h < 8 {
+            break;
+        }
+        let mut gauss = Vec::with_capacity(p.layers + 3);
+        gauss.push(base);
+        for s in &inc {
+            let next = blur(gauss.last().expect("non-empty"), w, h, *s);
+            gauss.push(next);
+        }
+        let dog: Vec<Vec<f32>> = gauss
+            .windows(2)
+            .map(|g| g[1].iter().zip(&g[0]).map(|(a, b)| a - b).collect())
+            .collect();
+        let (next, nw, nh) = downsample(&gauss[p.layers], w, h);
+        octaves.push(Octave {
+            index: first + o as i32,
+            width: w,
+            height: h,
+            gauss,
+            dog,
+        });
+        base = next;
+        w = nw;
+        h = nh;
+    }
+    octaves
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kernel_is_normalised_and_blur_keeps_the_mean() {
+        let k = gaussian_kernel(1.6);
+        assert!((k.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+        assert_eq!(k.len(), 2 * 7 + 1);
+        let (w, h) = (37, 23);
+        let src: Vec<f32> = (0..w * h).map(|i| ((i * 7919) % 101) as f32 / 100.0).collect();
+        let b = blur(&src, w, h, 2.0);
+        let m0: f32 = src.iter().sum::<f32>() / src.len() as f32;
+        let m1: f32 = b.iter().sum::<f32>() / b.len() as f32;
+        assert!((m0 - m1).abs() < 0.02, "{m0} {m1}");
+        // A constant image stays constant.
+        let c = blur(&vec![0.3; w * h], w, h, 3.0);
+        assert!(c.iter().all(|v| (v - 0.3).abs() < 1e-5));
+    }
+
+    #[test]
+    fn reflect_indices() {
+        assert_eq!(reflect101(-1, 5), 1);
+        assert_eq!(reflect101(-2, 5), 2);
+        assert_eq!(reflect101(5, 5), 3);
+        assert_eq!(reflect101(12, 5), 4);
+        assert_eq!(reflect101(3, 5), 3);
+    }
+
+    #[test]
+    fn blur_of_an_impulse_is_the_kernel() {
+        let (w, h) = (41, 41);
+        let mut src = vec![0.0; w * h];
+        src[20 * w + 20] = 1.0;
+        let b = blur(&src, w, h, 2.0);
+        let k = gaussian_kernel(2.0);
+        let r = k.len() / 2;
+        for dy in 0..k.len() {
+            for dx in 0..k.len() {
+                let v = b[(20 + dy - r) * w + (20 + dx - r)];
+                assert!((v - k[dy] * k[dx]).abs() < 1e-6);
+            }
+        }
+    }
+}

@@ -1,0 +1,554 @@
+//! SIFT keypoints and descriptors after Lowe (2004): DoG extrema over 26 neighbours, sub-pixel
+//! and sub-scale quadratic refinement, low-contrast and edge rejection, 36-bin orientation
+//! histograms with extra keypoints for peaks within 80 %, and 4×4×8 descriptors (normalised,
+//! clipped at 0.2, renormalised). SPEC §5.1. Constants follow Lowe and OpenCV's defaults.
+
+use rayon::prelude::*;
+
+use super::image::GrayImage;
+use super::scale_space::{build, Octave, ScaleSpaceParams};
+
+/// Descriptor length, 4 × 4 × 8.
+pub const DESCRIPTOR_LEN: usize = 128;
+const BORDER: usize = 5;
+const MAX_REFINE_STEPS: usize = 5;
+const ORI_BINS: usize = 36;
+const ORI_PEAK_RATIO: f32 = 0.8;
+const ORI_SIGMA_FACTOR: f32 = 1.5;
+const DESCR_WIDTH: usize = 4;
+const DESCR_BINS: usize = 8;
+const DESCR_SCALE_FACTOR: f32 = 3.0;
+const DESCR_CLIP: f32 = 0.2;
+
+/// Detector and descriptor parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SiftParams {
+    /// Scale-space parameters (layers, σ0, input blur, doubling).
+    pub scale_space: ScaleSpaceParams,
+    /// Contrast threshold on |D(x̂)| for images in [0, 1] (Lowe 0.03, OpenCV 0.04; divided by
+    /// the number of layers as OpenCV does).
+    pub contrast_threshold: f32,
+    /// Edge threshold r on the ratio of principal curvatures (Lowe: 10).
+    pub edge_threshold: f32,
+    /// Keep at most this many keypoints, the strongest by |D(x̂)| (0: all).
+    pub max_keypoints: usize,
+}
+
+impl Default for SiftParams {
+    fn default() -> Self {
+        SiftParams {
+            scale_space: ScaleSpaceParams {
+                layers: 3,
+                sigma: 1.6,
+                initial_sigma: 0.5,
+                upsample: false,
+            },
+            contrast_threshold: 0.04,
+            edge_threshold: 10.0,
+            max_keypoints: 0,
+        }
+    }
+}
+
+/// A keypoint in input-image pixel coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Keypoint {
+    /// Column, pixels (pixel centres at integers).
+    pub x: f32,
+    /// Row, pixels.
+    pub y: f32,
+    /// Scale σ in input-image pixels.
+    pub sigma: f32,
+    /// Orientation in radians, atan2(dy, dx) in image coordinates (y down).
+    pub angle: f32,
+    /// |D(x̂)|, the DoG response.
+    pub response: f32,
+    /// Octave index.
+    pub octave: i32,
+    /// Integer layer within the octave (1 ..= layers).
+    pub layer: usize,
+    /// σ in this octave's pixels.
+    pub octave_sigma: f32,
+}
+
+/// Keypoints and their descriptors (row `i` of `descriptors` belongs to keypoint `i`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Features {
+    /// Image width.
+    pub width: usize,
+    /// Image height.
+    pub height: usize,
+    /// Keypoints.
+    pub keypoints: Vec<Keypoint>,
+    /// Unit-length descriptors, `DESCRIPTOR_LEN` values each.
+    pub descriptors: Vec<[f32; DESCRIPTOR_LEN]>,
+}
+
+impl Features {
+    /// Number of keypoints.
+    pub fn len(&self) -> usize {
+        self.keypoints.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.keypoints.is_empty()
+    }
+}
+
+/// Gradient magnitude and orientation of one Gaussian image.
+struct Gradients {
+    mag: Vec<f32>,
+    ori: Vec<f32>,
+}
+
+fn gradients(g: &[f32], w: usize, h: usize) -> Gradients {
+    let mut mag = vec![0.0f32; w * h];
+    let mut ori = vec![0.0f32; w * h];
+    mag.par_chunks_mut(w)
+        .zip(ori.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(y, (m, o))| {
+            if y == 0 || y + 1 == h {
+                return;
+            }
+            let up = &g[(y - 1) * w..y * w];
+            let row = &g[y * w..(y + 1) * w];
+            let dn = &g[(y + 1) * w..(y + 2) * w];
+            for x in 1..w - 1 {
+                let dx = row[x + 1] - row[x - 1];
+                let dy = dn[x] - up[x];
+                m[x] = (dx * dx + dy * dy).sqrt();
+                o[x] = fast_atan2(dy, dx);
+            }
+        });
+    Gradients { mag, ori }
+}
+
+/// atan2 with a minimax polynomial, |error| < 2e-5 rad, result in (−π, π].
+#[inline]
+pub fn fast_atan2(y: f32, x: f32) -> f32 {
+    use std::f32::consts::{FRAC_PI_2, PI};
+    let ax = x.abs();
+    let ay = y.abs();
+    if ax == 0.0 && ay == 0.0 {
+        return 0.0;
+    }
+    let (z, swap) = if ay > ax { (ax / ay, true) } else { (ay / ax, false) };
+    let z2 = z * z;
+    let mut a = z
+        * (0.999_977_26
+            + z2 * (-0.332_623_47
+                + z2 * (0.193_543_46 + z2 * (-0.116_432_87 + z2 * (0.052_653_32 - 0.011_721_2 * z2)))));
+    if swap {
+        a = FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = PI - a;
+    }
+    if y < 0.0 {
+        -a
+    } else {
+        a
+    }
+}
+
+/// Detects keypoints and computes their descriptors.
+pub fn detect_and_describe(img: &GrayImage, params: &SiftParams) -> Features {
+    let octaves = build(img, &params.scale_space);
+    let layers = params.scale_space.layers;
+    // Gradients of the Gaussian layers that carry keypoints (1 ..= layers), per octave.
+    let jobs: Vec<(usize, usize)> = (0..octaves.len())
+        .flat_map(|o| (1..=layers).map(move |l| (o, l)))
+        .collect();
+    let grads: Vec<Gradients> = jobs
+        .par_iter()
+        .map(|&(o, l)| {
+            let oc = &octaves[o];
+            gradients(&oc.gauss[l], oc.width, oc.height)
+        })
+        .collect();
+    let grad = |o: usize, l: usize| &grads[o * layers + (l - 1)];
+
+    let mut candidates: Vec<Keypoint> = jobs
+        .par_iter()
+        .flat_map_iter(|&(o, l)| find_extrema(&octaves[o], l, params))
+        .collect();
+    if params.max_keypoints > 0 && candidates.len() > params.max_keypoints {
+        candidates.sort_by(|a, b| b.response.total_cmp(&a.response));
+        candidates.truncate(params.max_keypoints);
+    }
+    let oriented: Vec<Keypoint> = candidates
+        .par_iter()
+        .flat_map_iter(|kp| {
+            let o = octave_slot(&octaves, kp.octave);
+            let oc = &octaves[o];
+            orientations(kp, grad(o, kp.layer), oc)
+        })
+        .collect();
+    let descriptors: Vec<[f32; DESCRIPTOR_LEN]> = oriented
+        .par_iter()
+        .map(|kp| {
+            let o = octave_slot(&octaves, kp.octave);
+            let oc = &octaves[o];
+            descriptor(kp, grad(o, kp.layer), oc)
+        })
+        .collect();
+    Features {
+        width: img.width,
+        height: img.height,
+        keypoints: oriented,
+        descriptors,
+    }
+}
+
+fn octave_slot(octaves: &[Octave], index: i32) -> usize {
+    (index - octaves[0].index) as usize
+}
+
+/// Extrema of DoG layer `l` of an octave, refined and filtered.
+fn find_extrema(oc: &Octave, l: usize, p: &SiftParams) -> Vec<Keypoint> {
+    let (w, h) = (oc.width, oc.height);
+    let mut out = Vec::new();
+    if w <= 2 * BORDER || h <= 2 * BORDER {
+        return out;
+    }
+    let layers = p.scale_space.layers as f32;
+    let threshold = 0.5 * p.contrast_threshold / layers;
+    let (prev, cur, next) = (&oc.dog[l - 1], &oc.dog[l], &oc.dog[l + 1]);
+    for y in BORDER..h - BORDER {
+        for x in BORDER..w - BORDER {
+            let i = y * w + x;
+            let v = cur[i];
+            if v.abs() <= threshold {
+                continue;
+            }
+            if is_extremum(v, i, w, prev, cur, next) {
+                if let Some(kp) = refine(oc, x, y, l, p) {
+                    out.push(kp);
+                }
+            }
+        }
+    }
+    out
+}
+
+#[inline]
+fn is_extremum(v: f32, i: usize, w: usize, prev: &[f32], cur: &[f32], next: &[f32]) -> bool {
+    let idx = [
+        i - w - 1,
+        i - w,
+        i - w + 1,
+        i - 1,
+        i + 1,
+        i + w - 1,
+        i + w,
+        i + w + 1,
+    ];
+    if v > 0.0 {
+        idx.iter().all(|&j| v >= cur[j])
+            && idx.iter().all(|&j| v >= prev[j] && v >= next[j])
+            && v >= prev[i]
+            && v >= next[i]
+    } else {
+        idx.iter().all(|&j| v <= cur[j])
+            && idx.iter().all(|&j| v <= prev[j] && v <= next[j])
+            && v <= prev[i]
+            && v <= next[i]
+    }
+}
+
+/// Quadratic refinement in (x, y, σ) (Lowe §4; Brown and Lowe 2002), contrast and edge tests.
+fn refine(oc: &Octave, mut x: usize, mut y: usize, mut l: usize, p: &SiftParams) -> Option<Keypoint> {
+    let (w, h) = (oc.width, oc.height);
+    let layers = p.scale_space.layers;
+    let mut offset = [0.0f32; 3];
+    let mut converged = false;
+    let mut grad = [0.0f32; 3];
+    let mut hess = [[0.0f32; 3]; 3];
+    for _ in 0..MAX_REFINE_STEPS {
+        let (d0, d1, d2) = (&oc.dog[l - 1], &oc.dog[l], &oc.dog[l + 1]);
+        let at = |img: &[f32], xx: usize, yy: usize| img[yy * w + xx];
+        let c = at(d1, x, y);
+        grad = [
+            0.5 * (at(d1, x + 1, y) - at(d1, x - 1, y)),
+            0.5 * (at(d1, x, y + 1) - at(d1, x, y - 1)),
+            0.5 * (at(d2, x, y) - at(d0, x, y)),
+        ];
+        let dxx = at(d1, x + 1, y) + at(d1, x - 1, y) - 2.0 * c;
+        let dyy = at(d1, x, y + 1) + at(d1, x, y - 1) - 2.0 * c;
+        let dss = at(d2, x, y) + at(d0, x, y) - 2.0 * c;
+        let dxy = 0.25
+            * (at(d1, x + 1, y + 1) - at(d1, x - 1, y + 1) - at(d1, x + 1, y - 1)
+                + at(d1, x - 1, y - 1));
+        let dxs = 0.25 * (at(d2, x + 1, y) - at(d2, x - 1, y) - at(d0, x + 1, y) + at(d0, x - 1, y));
+        let dys = 0.25 * (at(d2, x, y + 1) - at(d2, x, y - 1) - at(d0, x, y + 1) + at(d0, x, y - 1));
+        hess = [[dxx, dxy, dxs], [dxy, dyy, dys], [dxs, dys, dss]];
+        offset = solve3(&hess, &grad)?;
+        offset.iter_mut().for_each(|v| *v = -*v);
+        if offset.iter().all(|v| v.abs() < 0.5) {
+            converged = true;
+            break;
+        }
+        if offset.iter().any(|v| v.abs() > 1e6) {
+            return None;
+        }
+        let nx = x as i64 + offset[0].round() as i64;
+        let ny = y as i64 + offset[1].round() as i64;
+        let nl = l as i64 + offset[2].round() as i64;
+        if nl < 1
+            || nl > layers as i64
+            || nx < BORDER as i64
+            || nx >= (w - BORDER) as i64
+            || ny < BORDER as i64
+            || ny >= (h - BORDER) as i64
+        {
+            return None;
+        }
+        x = nx as usize;
+        y = ny as usize;
+        l = nl as usize;
+    }
+    if !converged {
+        return None;
+    }
+    let c = oc.dog[l][y * w + x];
+    let contrast = c + 0.5 * (grad[0] * offset[0] + grad[1] * offset[1] + grad[2] * offset[2]);
+    if contrast.abs() * (layers as f32) < p.contrast_threshold {
+        return None;
+    }
+    let (dxx, dyy, dxy) = (hess[0][0], hess[1][1], hess[0][1]);
+    let tr = dxx + dyy;
+    let det = dxx * dyy - dxy * dxy;
+    let r = p.edge_threshold;
+    if det <= 0.0 || tr * tr * r >= (r + 1.0) * (r + 1.0) * det {
+        return None;
+    }
+    let scale = oc.scale();
+    let octave_sigma = p.scale_space.sigma * 2f32.powf((l as f32 + offset[2]) / layers as f32);
+    Some(Keypoint {
+        x: (x as f32 + offset[0]) * scale,
+        y: (y as f32 + offset[1]) * scale,
+        sigma: octave_sigma * scale,
+        angle: 0.0,
+        response: contrast.abs(),
+        octave: oc.index,
+        layer: l,
+        octave_sigma,
+    })
+}
+
+/// Solves the 3×3 system A x = b by Cramer's rule; `None` when singular.
+fn solve3(a: &[[f32; 3]; 3], b: &[f32; 3]) -> Option<[f32; 3]> {
+    let det3 = |m: &[[f32; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det3(a);
+    if d.abs() < 1e-12 || !d.is_finite() {
+        return None;
+    }
+    let mut out = [0.0f32; 3];
+    for (c, o) in out.iter_mut().enumerate() {
+        let mut m = *a;
+        for r in 0..3 {
+            m[r][c] = b[r];
+        }
+        *o = det3(&m) / d;
+    }
+    Some(out)
+}
+
+/// Dominant orientations (Lowe §5): a 36-bin histogram of gradient orientations weighted by
+/// magnitude and a Gaussian of σ = 1.5 σ_kp, smoothed; every peak within 80 % of the highest
+/// gives a keypoint, its angle interpolated by a parabola.
+fn orientations(kp: &Keypoint, g: &Gradients, oc: &Octave) -> Vec<Keypoint> {
+    let (w, h) = (oc.width as i64, oc.height as i64);
+    let scale = oc.scale();
+    let cx = (kp.x / scale).round() as i64;
+    let cy = (kp.y / scale).round() as i64;
+    let sigma_w = ORI_SIGMA_FACTOR * kp.octave_sigma;
+    let radius = (3.0 * sigma_w).round() as i64;
+    let exp_scale = -1.0 / (2.0 * sigma_w * sigma_w);
+    let mut hist = [0.0f32; ORI_BINS];
+    let bin_per_rad = ORI_BINS as f32 / std::f32::consts::TAU;
+    for dy in -radius..=radius {
+        let y = cy + dy;
+        if y <= 0 || y >= h - 1 {
+            continue;
+        }
+        for dx in -radius..=radius {
+            let x = cx + dx;
+            if x <= 0 || x >= w - 1 {
+                continue;
+            }
+            let i = (y * w + x) as usize;
+            let wgt = (((dx * dx + dy * dy) as f32) * exp_scale).exp();
+            let mut b = (g.ori[i] * bin_per_rad).round() as i64;
+            b = b.rem_euclid(ORI_BINS as i64);
+            hist[b as usize] += wgt * g.mag[i];
+        }
+    }
+    let n = ORI_BINS;
+    let smooth: Vec<f32> = (0..n)
+        .map(|i| {
+            let at = |k: isize| hist[(i as isize + k).rem_euclid(n as isize) as usize];
+            (at(-2) + at(2)) * (1.0 / 16.0) + (at(-1) + at(1)) * (4.0 / 16.0) + at(0) * (6.0 / 16.0)
+        })
+        .collect();
+    let max = smooth.iter().cloned().fold(0.0f32, f32::max);
+    if max <= 0.0 {
+        return Vec::new();
+    }
+    let mut out = Vec::new();
+    for i in 0..n {
+        let l = smooth[(i + n - 1) % n];
+        let r = smooth[(i + 1) % n];
+        let c = smooth[i];
+        if c > l && c > r && c >= ORI_PEAK_RATIO * max {
+            let denom = l - 2.0 * c + r;
+            let off = if denom.abs() > 0.0 { 0.5 * (l - r) / denom } else { 0.0 };
+            let mut bin = i as f32 + off;
+            bin = bin.rem_euclid(n as f32);
+            let mut angle = bin / bin_per_rad;
+            if angle > std::f32::consts::PI {
+                angle -= std::f32::consts::TAU;
+            }
+            out.push(Keypoint { angle, ..*kp });
+        }
+    }
+    out
+}
+
+/// The 4×4×8 descriptor (Lowe §6): gradients in a window of 4 × 4 cells of 3 σ each, rotated
+/// to the keypoint's orientation, Gaussian-weighted, distributed by trilinear interpolation;
+/// normalised, clipped at 0.2 and renormalised.
+fn descriptor(kp: &Keypoint, g: &Gradients, oc: &Octave) -> [f32; DESCRIPTOR_LEN] {
+    let d = DESCR_WIDTH;
+    let n = DESCR_BINS;
+    let (w, h) = (oc.width as i64, oc.height as i64);
+    let scale = oc.scale();
+    let cx = (kp.x / scale).round() as i64;
+    let cy = (kp.y / scale).round() as i64;
+    let hist_width = DESCR_SCALE_FACTOR * kp.octave_sigma;
+    let diag = ((w * w + h * h) as f32).sqrt();
+    let radius = ((hist_width * std::f32::consts::SQRT_2 * (d as f32 + 1.0) * 0.5).round())
+        .min(diag) as i64;
+    let (sin_t, cos_t) = kp.angle.sin_cos();
+    let (cos_t, sin_t) = (cos_t / hist_width, sin_t / hist_width);
+    let bins_per_rad = n as f32 / std::f32::consts::TAU;
+    let exp_scale = -1.0 / (d as f32 * d as f32 * 0.5);
+    // The Gaussian weight depends on i² + j² only: separable, tabulated per offset.
+    let wtab: Vec<f32> = (-radius..=radius)
+        .map(|i| (((i * i) as f32) / (hist_width * hist_width) * exp_scale).exp())
+        .collect();
+    let stride_c = n + 2;
+    let stride_r = (d + 2) * stride_c;
+    let mut hist = vec![0.0f32; (d + 2) * stride_r];
+    let half = d as f32 / 2.0 - 0.5;
+    for i in -radius..=radius {
+        let y = cy + i;
+        if y <= 0 || y >= h - 1 {
+            continue;
+        }
+        let wi = wtab[(i + radius) as usize];
+        for j in -radius..=radius {
+            let x = cx + j;
+            if x <= 0 || x >= w - 1 {
+                continue;
+            }
+            // Offset (j, i) in the keypoint's rotated frame, in cell units.
+            let c_rot = j as f32 * cos_t + i as f32 * sin_t;
+            let r_rot = -(j as f32) * sin_t + i as f32 * cos_t;
+            let rbin = r_rot + half;
+            let cbin = c_rot + half;
+            if rbin <= -1.0 || rbin >= d as f32 || cbin <= -1.0 || cbin >= d as f32 {
+                continue;
+            }
+            let idx = (y * w + x) as usize;
+            let mag = g.mag[idx] * wi * wtab[(j + radius) as usize];
+            let mut obin = (g.ori[idx] - kp.angle) * bins_per_rad;
+            obin = obin.rem_euclid(n as f32);
+            let (r0, c0, o0) = (rbin.floor(), cbin.floor(), obin.floor());
+            let (fr, fc, fo) = (rbin - r0, cbin - c0, obin - o0);
+            let (r0, c0, o0) = ((r0 as i64 + 1) as usize, (c0 as i64 + 1) as usize, o0 as usize % n);
+            let v_r1 = mag * fr;
+            let v_r0 = mag - v_r1;
+            let v_rc11 = v_r1 * fc;
+            let v_rc10 = v_r1 - v_rc11;
+            let v_rc01 = v_r0 * fc;
+            let v_rc00 = v_r0 - v_rc01;
+            for (dr, dc, v) in [(0, 0, v_rc00), (0, 1, v_rc01), (1, 0, v_rc10), (1, 1, v_rc11)] {
+                let base = (r0 + dr) * stride_r + (c0 + dc) * stride_c;
+                let v1 = v * fo;
+                hist[base + o0] += v - v1;
+                hist[base + o0 + 1] += v1;
+            }
+        }
+    }
+    let mut out = [0.0f32; DESCRIPTOR_LEN];
+    for r in 0..d {
+        for c in 0..d {
+            let base = (r + 1) * stride_r + (c + 1) * stride_c;
+            // Orientation bins wrap: bin n folds onto 0 (and n + 1 onto 1).
+            for o in 0..n {
+                let mut v = hist[base + o];
+                if o == 0 {
+                    v += hist[base + n];
+                }
+                if o == 1 {
+                    v += hist[base + n + 1];
+                }
+                out[(r * d + c) * n + o] = v;
+            }
+        }
+    }
+    normalise_clip(&mut out);
+    out
+}
+
+/// Unit length, clip at 0.2, unit length again (Lowe §6.1).
+fn normalise_clip(v: &mut [f32; DESCRIPTOR_LEN]) {
+    let norm = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+    if norm <= 0.0 {
+        return;
+    }
+    let thr = DESCR_CLIP * norm;
+    v.iter_mut().for_each(|x| *x = x.min(thr));
+    let norm = v.iter().map(|x| x * x).sum::<f32>().sqrt().max(f32::MIN_POSITIVE);
+    v.iter_mut().for_each(|x| *x /= norm);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_atan2_is_accurate() {
+        for i in 0..2000 {
+            let a = i as f32 * 0.0031 - 3.1;
+            let (s, c) = a.sin_cos();
+            for r in [0.001f32, 1.0, 250.0] {
+                let e = fast_atan2(r * s, r * c) - (r * s).atan2(r * c);
+                let e = (e + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI;
+                assert!(e.abs() < 3e-5, "{a} {e}");
+            }
+        }
+        assert_eq!(fast_atan2(0.0, 0.0), 0.0);
+    }
+
+    #[test]
+    fn solve3_solves() {
+        let a = [[4.0, 1.0, 0.5], [1.0, 3.0, 0.2], [0.5, 0.2, 2.0]];
+        let x = [0.3, -1.2, 2.0];
+        let b = [
+            a[0][0] * x[0] + a[0][1] * x[1] + a[0][2] * x[2],
+            a[1][0] * x[0] + a[1][1] * x[1] + a[1][2] * x[2],
+            a[2][0] * x[0] + a[2][1] * x[1] + a[2][2] * x[2],
+        ];
+        let s = solve3(&a, &b).unwrap();
+        for k in 0..3 {
+            assert!((s[k] - x[k]).abs() < 1e-5);
+        }
+    }
+}
