@@ -38,6 +38,9 @@ fn main() {
     if std::env::var("HOMING_UPSAMPLE").is_ok_and(|v| v == "1") {
         params.sift.scale_space.upsample = true;
     }
+    if let Some(c) = std::env::var("HOMING_CONTRAST").ok().and_then(|v| v.parse().ok()) {
+        params.sift.contrast_threshold = c;
+    }
     println!(
         "{:<8} {:<6} {:>7} {:>7} {:>8} {:>9} {:>9} {:>9} {:>9}  {}",
         "seq", "pair", "kp A", "matches", "inliers", "ours px", "cv RANSAC", "cv MAGSAC", "feat ms", "F"

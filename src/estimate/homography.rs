@@ -92,18 +92,6 @@ pub fn transfer_error(h: &Matrix3<f64>, c: &Correspondence) -> f64 {
 /// Levenberg–Marquardt on the one-way transfer error over `c` (pixels), with h33 fixed to 1
 /// (the parametrisation is skipped, and `h` returned unchanged, when h33 is near 0).
 pub fn refine_homography(h: &Matrix3<f64>, c: &[Correspondence], iterations: usize) -> Matrix3<f64> {
-    refine_homography_weighted(h, c, iterations, None)
-}
-
-/// [`refine_homography`] with a Cauchy loss of scale `cauchy_px` (iteratively reweighted):
-/// each correspondence weighs 1 / (1 + e²/s²) by its error under the current estimate, so that
-/// near-miss matches inside the inlier threshold pull less.
-pub fn refine_homography_weighted(
-    h: &Matrix3<f64>,
-    c: &[Correspondence],
-    iterations: usize,
-    cauchy_px: Option<f64>,
-) -> Matrix3<f64> {
     if c.len() < 5 || h[(2, 2)].abs() < 1e-8 * h.norm() {
         return *h;
     }
@@ -112,11 +100,7 @@ pub fn refine_homography_weighted(
         SVector::<f64, 8>::from_row_slice(&[s[(0, 0)], s[(0, 1)], s[(0, 2)], s[(1, 0)], s[(1, 1)], s[(1, 2)], s[(2, 0)], s[(2, 1)]])
     };
     let mat = |p: &SVector<f64, 8>| Matrix3::new(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], 1.0);
-    let loss = |e2: f64| match cauchy_px {
-        Some(s) => (s * s) * (1.0 + e2 / (s * s)).ln(),
-        None => e2,
-    };
-    let cost = |p: &SVector<f64, 8>| c.iter().map(|m| loss(transfer_error(&mat(p), m))).sum::<f64>();
+    let cost = |p: &SVector<f64, 8>| c.iter().map(|m| transfer_error(&mat(p), m)).sum::<f64>();
     let mut lambda = 1e-3;
     let mut current = cost(&p);
     for _ in 0..iterations {
@@ -130,12 +114,10 @@ pub fn refine_homography_weighted(
             }
             let u = (p[0] * x + p[1] * y + p[2]) / w;
             let v = (p[3] * x + p[4] * y + p[5]) / w;
-            let e2 = (u - b.x).powi(2) + (v - b.y).powi(2);
-            let wt = cauchy_px.map_or(1.0, |s| 1.0 / (1.0 + e2 / (s * s)));
             let ju = SVector::<f64, 8>::from_row_slice(&[x / w, y / w, 1.0 / w, 0.0, 0.0, 0.0, -u * x / w, -u * y / w]);
             let jv = SVector::<f64, 8>::from_row_slice(&[0.0, 0.0, 0.0, x / w, y / w, 1.0 / w, -v * x / w, -v * y / w]);
-            jtj += (ju * ju.transpose() + jv * jv.transpose()) * wt;
-            jtr += (ju * (u - b.x) + jv * (v - b.y)) * wt;
+            jtj += ju * ju.transpose() + jv * jv.transpose();
+            jtr += ju * (u - b.x) + jv * (v - b.y);
         }
         let mut improved = false;
         for _ in 0..10 {

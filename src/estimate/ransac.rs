@@ -6,7 +6,7 @@
 use nalgebra::Matrix3;
 
 use super::fundamental::{self, sampson_error};
-use super::homography::{self, refine_homography, refine_homography_weighted, transfer_error};
+use super::homography::{self, refine_homography, transfer_error};
 use super::{apply, normalising_transform, Correspondence};
 use crate::rng::Rng;
 
@@ -88,9 +88,21 @@ const FUNDAMENTAL: Kind = Kind {
 pub fn estimate_homography(c: &[Correspondence], p: &RansacParams) -> Option<RobustFit> {
     let fit = robust(&HOMOGRAPHY, c, p)?;
     let inl: Vec<Correspondence> = inliers_of(c, &fit.inliers);
+    // Levenberg–Marquardt on the inliers, then twice more on the inliers re-selected at 1.5×
+    // the RMS error (at least 0.5 px, at most the threshold), which drops near-miss matches.
     let mut refined = refine_homography(&fit.model, &inl, 30);
-    if let Some(s) = cauchy_scale() {
-        refined = refine_homography_weighted(&refined, &inl, 30, Some(s));
+    for _ in 0..2 {
+        let rms = (inl.iter().map(|m| transfer_error(&refined, m)).sum::<f64>() / inl.len().max(1) as f64).sqrt();
+        let tf = (1.5 * rms).clamp(0.5, p.threshold_px);
+        let fine: Vec<Correspondence> = c
+            .iter()
+            .filter(|m| transfer_error(&refined, m) < tf * tf)
+            .copied()
+            .collect();
+        if fine.len() < 8 {
+            break;
+        }
+        refined = refine_homography(&refined, &fine, 30);
     }
     let t2 = p.threshold_px * p.threshold_px;
     let (score_old, _) = score(&HOMOGRAPHY, &fit.model, c, t2);
@@ -106,10 +118,6 @@ pub fn estimate_homography(c: &[Correspondence], p: &RansacParams) -> Option<Rob
 /// Robust fundamental matrix x_bᵀ F x_a = 0: MSAC + LO with the 8-point algorithm.
 pub fn estimate_fundamental(c: &[Correspondence], p: &RansacParams) -> Option<RobustFit> {
     robust(&FUNDAMENTAL, c, p)
-}
-
-fn cauchy_scale() -> Option<f64> {
-    std::env::var("HOMING_CAUCHY").ok().and_then(|v| v.parse().ok())
 }
 
 fn inliers_of(c: &[Correspondence], mask: &[bool]) -> Vec<Correspondence> {

@@ -3,7 +3,8 @@
 
 use rayon::prelude::*;
 
-use super::sift::{Features, DESCRIPTOR_LEN};
+use super::sift::Features;
+use super::simd::best_two;
 
 /// Matching options.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -38,38 +39,10 @@ pub struct Match {
     pub distance: f32,
 }
 
-/// Dot product of two descriptors with eight accumulators, so that the loop vectorises.
-#[inline]
-pub fn dot(a: &[f32; DESCRIPTOR_LEN], b: &[f32; DESCRIPTOR_LEN]) -> f32 {
-    let mut acc = [0.0f32; 8];
-    for (ca, cb) in a.chunks_exact(8).zip(b.chunks_exact(8)) {
-        for k in 0..8 {
-            acc[k] += ca[k] * cb[k];
-        }
-    }
-    acc.iter().sum()
-}
-
 /// For unit descriptors, ‖a − b‖² = 2 − 2 a·b.
 #[inline]
 fn distance_from_dot(d: f32) -> f32 {
     (2.0 - 2.0 * d).max(0.0).sqrt()
-}
-
-/// Best and second-best dot products of `q` over `set`: (index, best, second).
-fn best_two(q: &[f32; DESCRIPTOR_LEN], set: &[[f32; DESCRIPTOR_LEN]]) -> (usize, f32, f32) {
-    let (mut bi, mut b1, mut b2) = (usize::MAX, f32::NEG_INFINITY, f32::NEG_INFINITY);
-    for (i, d) in set.iter().enumerate() {
-        let v = dot(q, d);
-        if v > b1 {
-            b2 = b1;
-            b1 = v;
-            bi = i;
-        } else if v > b2 {
-            b2 = v;
-        }
-    }
-    (bi, b1, b2)
 }
 
 /// Matches every descriptor of `a` against `b` (in parallel over `a`).

@@ -5,9 +5,10 @@ pub mod image;
 pub mod matching;
 pub mod scale_space;
 pub mod sift;
+pub mod simd;
 
 pub use image::{GrayImage, ImageError};
-pub use sift::{detect_and_describe, Features, Keypoint, SiftParams};
+pub use sift::{detect_and_describe, Detector, Features, Keypoint, SiftParams};
 pub mod draw;
 pub mod pipeline;
 pub mod synthetic;

@@ -3,6 +3,7 @@
 use rayon::prelude::*;
 
 use super::image::GrayImage;
+use super::simd;
 
 /// One octave: `layers + 3` Gaussian images and `layers + 2` differences, all `width × height`.
 #[derive(Debug, Clone)]
@@ -23,6 +24,38 @@ impl Octave {
     /// Scale from this octave's pixels to input-image pixels, 2^index.
     pub fn scale(&self) -> f32 {
         2f32.powi(self.index)
+    }
+}
+
+/// Recycled image buffers: a frame's pyramid and gradient images go back here and serve the
+/// next frame, which spares the allocator's fresh (page-faulting) memory in a control loop.
+#[derive(Debug, Default)]
+pub struct BufferPool {
+    free: std::sync::Mutex<Vec<Vec<f32>>>,
+}
+
+impl BufferPool {
+    /// A zeroed buffer of `n` values, recycled when one is free.
+    pub fn take(&self, n: usize) -> Vec<f32> {
+        let recycled = self.free.lock().ok().and_then(|mut f| {
+            let i = f.iter().position(|v| v.capacity() >= n)?;
+            Some(f.swap_remove(i))
+        });
+        match recycled {
+            Some(mut v) => {
+                v.clear();
+                v.resize(n, 0.0);
+                v
+            }
+            None => vec![0.0; n],
+        }
+    }
+
+    /// Returns a buffer for reuse.
+    pub fn give(&self, v: Vec<f32>) {
+        if let Ok(mut f) = self.free.lock() {
+            f.push(v);
+        }
     }
 }
 
@@ -55,58 +88,71 @@ fn reflect101(mut i: isize, n: usize) -> usize {
     }
 }
 
-/// Separable Gaussian blur with reflected borders. Rows are processed in parallel.
-pub fn blur(src: &[f32], w: usize, h: usize, sigma: f32) -> Vec<f32> {
+/// Separable Gaussian blur with reflected borders. Rows are processed in parallel; the inner
+/// loops are [`simd::conv_row`] and [`simd::axpy_pair`] (the kernel is symmetric).
+pub fn blur(src: &[f32], w: usize, h: usize, sigma: f32, pool: &BufferPool) -> Vec<f32> {
     let k = gaussian_kernel(sigma);
     let r = k.len() / 2;
     // Horizontal pass into `tmp`.
-    let mut tmp = vec![0.0f32; w * h];
-    tmp.par_chunks_mut(w).enumerate().for_each(|(y, out)| {
-        let row = &src[y * w..(y + 1) * w];
-        let padded: Vec<f32> = (0..w + 2 * r)
-            .map(|i| row[reflect101(i as isize - r as isize, w)])
-            .collect();
-        for (t, &kt) in k.iter().enumerate() {
-            let p = &padded[t..t + w];
-            for (o, &v) in out.iter_mut().zip(p) {
-                *o += kt * v;
+    let mut tmp = pool.take(w * h);
+    tmp.par_chunks_mut(w).enumerate().for_each_init(
+        || vec![0.0f32; w + 2 * r],
+        |padded, (y, out)| {
+            let row = &src[y * w..(y + 1) * w];
+            padded[r..r + w].copy_from_slice(row);
+            for i in 0..r {
+                padded[i] = row[reflect101(i as isize - r as isize, w)];
+                padded[r + w + i] = row[reflect101((w + i) as isize, w)];
             }
-        }
-    });
+            simd::conv_row(out, padded, &k);
+        },
+    );
     // Vertical pass.
-    let mut dst = vec![0.0f32; w * h];
+    let mut dst = pool.take(w * h);
+    let row_of = |yy: isize| {
+        let i = reflect101(yy, h);
+        &tmp[i * w..(i + 1) * w]
+    };
     dst.par_chunks_mut(w).enumerate().for_each(|(y, out)| {
-        for (t, &kt) in k.iter().enumerate() {
-            let yy = reflect101(y as isize + t as isize - r as isize, h);
-            let row = &tmp[yy * w..(yy + 1) * w];
-            for (o, &v) in out.iter_mut().zip(row) {
-                *o += kt * v;
-            }
+        let y = y as isize;
+        simd::scale_into(out, k[r], row_of(y));
+        for t in 1..=r {
+            simd::axpy_pair(out, k[r + t], row_of(y - t as isize), row_of(y + t as isize));
         }
     });
+    pool.give(tmp);
     dst
 }
 
 /// Every second pixel (the next octave's base, Lowe §3).
-fn downsample(src: &[f32], w: usize, h: usize) -> (Vec<f32>, usize, usize) {
+fn downsample(src: &[f32], w: usize, h: usize, pool: &BufferPool) -> (Vec<f32>, usize, usize) {
     let (nw, nh) = (w / 2, h / 2);
-    let mut out = Vec::with_capacity(nw * nh);
-    for y in 0..nh {
+    let mut out = pool.take(nw * nh);
+    for (y, o) in out.chunks_mut(nw.max(1)).enumerate().take(nh) {
         let row = &src[2 * y * w..];
-        out.extend((0..nw).map(|x| row[2 * x]));
+        for (x, v) in o.iter_mut().enumerate() {
+            *v = row[2 * x];
+        }
     }
     (out, nw, nh)
 }
 
-/// Bilinear doubling of the image (Lowe's first octave at −1).
-fn upsample(img: &GrayImage) -> GrayImage {
-    let (w, h) = (img.width * 2, img.height * 2);
-    let mut data = Vec::with_capacity(w * h);
-    for y in 0..h {
+/// Bilinear doubling of the image (Lowe's first octave at −1): output pixel (x, y) samples the
+/// input at (x/2, y/2).
+fn upsample(img: &GrayImage, pool: &BufferPool) -> GrayImage {
+    let (sw, sh) = (img.width, img.height);
+    let (w, h) = (sw * 2, sh * 2);
+    let mut data = pool.take(w * h);
+    data.par_chunks_mut(w).enumerate().for_each(|(y, out)| {
+        let y0 = (y / 2).min(sh - 1);
+        let y1 = if y % 2 == 1 { (y0 + 1).min(sh - 1) } else { y0 };
+        let (r0, r1) = (&img.data[y0 * sw..(y0 + 1) * sw], &img.data[y1 * sw..(y1 + 1) * sw]);
         for x in 0..w {
-            data.push(img.bilinear(x as f64 * 0.5, y as f64 * 0.5));
+            let x0 = (x / 2).min(sw - 1);
+            let x1 = if x % 2 == 1 { (x0 + 1).min(sw - 1) } else { x0 };
+            out[x] = 0.25 * (r0[x0] + r0[x1] + r1[x0] + r1[x1]);
         }
-    }
+    });
     GrayImage::new(w, h, data)
 }
 
@@ -125,11 +171,11 @@ pub struct ScaleSpaceParams {
 
 /// The Gaussian and DoG pyramid of `img`: octaves until the smaller side falls below 16 px
 /// (OpenCV: round(log2(min side)) − 2 octaves).
-pub fn build(img: &GrayImage, p: &ScaleSpaceParams) -> Vec<Octave> {
-    let (base_img, first) = if p.upsample {
-        (upsample(img), -1)
-    } else {
-        (img.clone(), 0)
+pub fn build(img: &GrayImage, p: &ScaleSpaceParams, pool: &BufferPool) -> Vec<Octave> {
+    let up = p.upsample.then(|| upsample(img, pool));
+    let (base_img, first) = match &up {
+        Some(u) => (u, -1),
+        None => (img, 0),
     };
     let init = if p.upsample {
         2.0 * p.initial_sigma
@@ -137,8 +183,11 @@ pub fn build(img: &GrayImage, p: &ScaleSpaceParams) -> Vec<Octave> {
         p.initial_sigma
     };
     let base_sigma = (p.sigma * p.sigma - init * init).max(0.01).sqrt();
-    let mut base = blur(&base_img.data, base_img.width, base_img.height, base_sigma);
+    let mut base = blur(&base_img.data, base_img.width, base_img.height, base_sigma, pool);
     let (mut w, mut h) = (base_img.width, base_img.height);
+    if let Some(u) = up {
+        pool.give(u.data);
+    }
     let min_side = w.min(h) as f32;
     let n_octaves = ((min_side.log2().round() as i32) - 2).max(1) as usize;
     let k = 2f32.powf(1.0 / p.layers as f32);
@@ -158,14 +207,20 @@ pub fn build(img: &GrayImage, p: &ScaleSpaceParams) -> Vec<Octave> {
         let mut gauss = Vec::with_capacity(p.layers + 3);
         gauss.push(base);
         for s in &inc {
-            let next = blur(gauss.last().expect("non-empty"), w, h, *s);
+            let next = blur(gauss.last().expect("non-empty"), w, h, *s, pool);
             gauss.push(next);
         }
         let dog: Vec<Vec<f32>> = gauss
             .windows(2)
-            .map(|g| g[1].iter().zip(&g[0]).map(|(a, b)| a - b).collect())
+            .map(|g| {
+                let mut d = pool.take(w * h);
+                for ((o, a), b) in d.iter_mut().zip(&g[1]).zip(&g[0]) {
+                    *o = a - b;
+                }
+                d
+            })
             .collect();
-        let (next, nw, nh) = downsample(&gauss[p.layers], w, h);
+        let (next, nw, nh) = downsample(&gauss[p.layers], w, h, pool);
         octaves.push(Octave {
             index: first + o as i32,
             width: w,
@@ -177,7 +232,15 @@ pub fn build(img: &GrayImage, p: &ScaleSpaceParams) -> Vec<Octave> {
         w = nw;
         h = nh;
     }
+    pool.give(base);
     octaves
+}
+
+/// Returns all of a pyramid's images to the pool.
+pub fn recycle(octaves: Vec<Octave>, pool: &BufferPool) {
+    for o in octaves {
+        o.gauss.into_iter().chain(o.dog).for_each(|v| pool.give(v));
+    }
 }
 
 #[cfg(test)]
@@ -191,12 +254,12 @@ mod tests {
         assert_eq!(k.len(), 2 * 7 + 1);
         let (w, h) = (37, 23);
         let src: Vec<f32> = (0..w * h).map(|i| ((i * 7919) % 101) as f32 / 100.0).collect();
-        let b = blur(&src, w, h, 2.0);
+        let b = blur(&src, w, h, 2.0, &BufferPool::default());
         let m0: f32 = src.iter().sum::<f32>() / src.len() as f32;
         let m1: f32 = b.iter().sum::<f32>() / b.len() as f32;
         assert!((m0 - m1).abs() < 0.02, "{m0} {m1}");
         // A constant image stays constant.
-        let c = blur(&vec![0.3; w * h], w, h, 3.0);
+        let c = blur(&vec![0.3; w * h], w, h, 3.0, &BufferPool::default());
         assert!(c.iter().all(|v| (v - 0.3).abs() < 1e-5));
     }
 
@@ -214,7 +277,7 @@ mod tests {
         let (w, h) = (41, 41);
         let mut src = vec![0.0; w * h];
         src[20 * w + 20] = 1.0;
-        let b = blur(&src, w, h, 2.0);
+        let b = blur(&src, w, h, 2.0, &BufferPool::default());
         let k = gaussian_kernel(2.0);
         let r = k.len() / 2;
         for dy in 0..k.len() {

@@ -6,7 +6,8 @@
 use rayon::prelude::*;
 
 use super::image::GrayImage;
-use super::scale_space::{build, Octave, ScaleSpaceParams};
+use super::scale_space::{build, recycle, BufferPool, Octave, ScaleSpaceParams};
+use super::simd;
 
 /// Descriptor length, 4 × 4 × 8.
 pub const DESCRIPTOR_LEN: usize = 128;
@@ -102,9 +103,9 @@ struct Gradients {
     ori: Vec<f32>,
 }
 
-fn gradients(g: &[f32], w: usize, h: usize) -> Gradients {
-    let mut mag = vec![0.0f32; w * h];
-    let mut ori = vec![0.0f32; w * h];
+fn gradients(g: &[f32], w: usize, h: usize, pool: &BufferPool) -> Gradients {
+    let mut mag = pool.take(w * h);
+    let mut ori = pool.take(w * h);
     mag.par_chunks_mut(w)
         .zip(ori.par_chunks_mut(w))
         .enumerate()
@@ -112,50 +113,48 @@ fn gradients(g: &[f32], w: usize, h: usize) -> Gradients {
             if y == 0 || y + 1 == h {
                 return;
             }
-            let up = &g[(y - 1) * w..y * w];
-            let row = &g[y * w..(y + 1) * w];
-            let dn = &g[(y + 1) * w..(y + 2) * w];
-            for x in 1..w - 1 {
-                let dx = row[x + 1] - row[x - 1];
-                let dy = dn[x] - up[x];
-                m[x] = (dx * dx + dy * dy).sqrt();
-                o[x] = fast_atan2(dy, dx);
-            }
+            simd::gradient_row(
+                m,
+                o,
+                &g[(y - 1) * w..y * w],
+                &g[y * w..(y + 1) * w],
+                &g[(y + 1) * w..(y + 2) * w],
+            );
         });
     Gradients { mag, ori }
 }
 
-/// atan2 with a minimax polynomial, |error| < 2e-5 rad, result in (−π, π].
-#[inline]
-pub fn fast_atan2(y: f32, x: f32) -> f32 {
-    use std::f32::consts::{FRAC_PI_2, PI};
-    let ax = x.abs();
-    let ay = y.abs();
-    if ax == 0.0 && ay == 0.0 {
-        return 0.0;
+/// A SIFT detector that keeps its image buffers from one frame to the next (for a control
+/// loop: the same results as [`detect_and_describe`], without fresh allocations per frame).
+#[derive(Debug, Default)]
+pub struct Detector {
+    /// The parameters.
+    pub params: SiftParams,
+    pool: BufferPool,
+}
+
+impl Detector {
+    /// A detector with these parameters.
+    pub fn new(params: SiftParams) -> Self {
+        Detector {
+            params,
+            pool: BufferPool::default(),
+        }
     }
-    let (z, swap) = if ay > ax { (ax / ay, true) } else { (ay / ax, false) };
-    let z2 = z * z;
-    let mut a = z
-        * (0.999_977_26
-            + z2 * (-0.332_623_47
-                + z2 * (0.193_543_46 + z2 * (-0.116_432_87 + z2 * (0.052_653_32 - 0.011_721_2 * z2)))));
-    if swap {
-        a = FRAC_PI_2 - a;
-    }
-    if x < 0.0 {
-        a = PI - a;
-    }
-    if y < 0.0 {
-        -a
-    } else {
-        a
+
+    /// Keypoints and descriptors of `img`.
+    pub fn detect(&self, img: &GrayImage) -> Features {
+        detect_with_pool(img, &self.params, &self.pool)
     }
 }
 
 /// Detects keypoints and computes their descriptors.
 pub fn detect_and_describe(img: &GrayImage, params: &SiftParams) -> Features {
-    let octaves = build(img, &params.scale_space);
+    detect_with_pool(img, params, &BufferPool::default())
+}
+
+fn detect_with_pool(img: &GrayImage, params: &SiftParams, pool: &BufferPool) -> Features {
+    let octaves = build(img, &params.scale_space, pool);
     let layers = params.scale_space.layers;
     // Gradients of the Gaussian layers that carry keypoints (1 ..= layers), per octave.
     let jobs: Vec<(usize, usize)> = (0..octaves.len())
@@ -165,7 +164,7 @@ pub fn detect_and_describe(img: &GrayImage, params: &SiftParams) -> Features {
         .par_iter()
         .map(|&(o, l)| {
             let oc = &octaves[o];
-            gradients(&oc.gauss[l], oc.width, oc.height)
+            gradients(&oc.gauss[l], oc.width, oc.height, pool)
         })
         .collect();
     let grad = |o: usize, l: usize| &grads[o * layers + (l - 1)];
@@ -194,6 +193,11 @@ pub fn detect_and_describe(img: &GrayImage, params: &SiftParams) -> Features {
             descriptor(kp, grad(o, kp.layer), oc)
         })
         .collect();
+    for g in grads {
+        pool.give(g.mag);
+        pool.give(g.ori);
+    }
+    recycle(octaves, pool);
     Features {
         width: img.width,
         height: img.height,
@@ -372,21 +376,26 @@ fn orientations(kp: &Keypoint, g: &Gradients, oc: &Octave) -> Vec<Keypoint> {
     let exp_scale = -1.0 / (2.0 * sigma_w * sigma_w);
     let mut hist = [0.0f32; ORI_BINS];
     let bin_per_rad = ORI_BINS as f32 / std::f32::consts::TAU;
+    // The Gaussian weight is separable: exp(−dx²/2σ²) · exp(−dy²/2σ²).
+    let wtab: Vec<f32> = (-radius..=radius)
+        .map(|d| (((d * d) as f32) * exp_scale).exp())
+        .collect();
     for dy in -radius..=radius {
         let y = cy + dy;
         if y <= 0 || y >= h - 1 {
             continue;
         }
+        let wy = wtab[(dy + radius) as usize];
         for dx in -radius..=radius {
             let x = cx + dx;
             if x <= 0 || x >= w - 1 {
                 continue;
             }
             let i = (y * w + x) as usize;
-            let wgt = (((dx * dx + dy * dy) as f32) * exp_scale).exp();
-            let mut b = (g.ori[i] * bin_per_rad).round() as i64;
-            b = b.rem_euclid(ORI_BINS as i64);
-            hist[b as usize] += wgt * g.mag[i];
+            let wgt = wy * wtab[(dx + radius) as usize];
+            // ori · bins/rad ∈ (−n/2, n/2]: shift positive, then truncation rounds.
+            let b = (g.ori[i] * bin_per_rad + ORI_BINS as f32 + 0.5) as usize % ORI_BINS;
+            hist[b] += wgt * g.mag[i];
         }
     }
     let n = ORI_BINS;
@@ -452,11 +461,30 @@ fn descriptor(kp: &Keypoint, g: &Gradients, oc: &Octave) -> [f32; DESCRIPTOR_LEN
             continue;
         }
         let wi = wtab[(i + radius) as usize];
-        for j in -radius..=radius {
-            let x = cx + j;
-            if x <= 0 || x >= w - 1 {
-                continue;
+        // The j for which both rotated coordinates stay inside the 4 × 4 cells (|·| < d/2 + 0.5):
+        // an interval per constraint, intersected with the window and the image.
+        let lim = d as f32 / 2.0 + 0.5;
+        let (mut jlo, mut jhi) = (-radius as f32, radius as f32);
+        for (a, b) in [(cos_t, i as f32 * sin_t), (-sin_t, i as f32 * cos_t)] {
+            // Need |a j + b| < lim.
+            if a.abs() < 1e-12 {
+                if b.abs() >= lim {
+                    jlo = 1.0;
+                    jhi = 0.0;
+                }
+            } else {
+                let (p, q) = ((-lim - b) / a, (lim - b) / a);
+                jlo = jlo.max(p.min(q));
+                jhi = jhi.min(p.max(q));
             }
+        }
+        if jlo > jhi {
+            continue;
+        }
+        let j0 = (jlo.floor() as i64).max(-radius).max(1 - cx);
+        let j1 = (jhi.ceil() as i64).min(radius).min(w - 2 - cx);
+        for j in j0..=j1 {
+            let x = cx + j;
             // Offset (j, i) in the keypoint's rotated frame, in cell units.
             let c_rot = j as f32 * cos_t + i as f32 * sin_t;
             let r_rot = -(j as f32) * sin_t + i as f32 * cos_t;
@@ -467,11 +495,21 @@ fn descriptor(kp: &Keypoint, g: &Gradients, oc: &Octave) -> [f32; DESCRIPTOR_LEN
             }
             let idx = (y * w + x) as usize;
             let mag = g.mag[idx] * wi * wtab[(j + radius) as usize];
+            // ori − angle ∈ (−2π, 2π): one wrap brings the bin into [0, n).
             let mut obin = (g.ori[idx] - kp.angle) * bins_per_rad;
-            obin = obin.rem_euclid(n as f32);
-            let (r0, c0, o0) = (rbin.floor(), cbin.floor(), obin.floor());
-            let (fr, fc, fo) = (rbin - r0, cbin - c0, obin - o0);
-            let (r0, c0, o0) = ((r0 as i64 + 1) as usize, (c0 as i64 + 1) as usize, o0 as usize % n);
+            if obin < 0.0 {
+                obin += n as f32;
+            }
+            if obin >= n as f32 {
+                obin -= n as f32;
+            }
+            // rbin, cbin > −1: truncating rbin + 1 is its floor + 1, the histogram's padded index.
+            // (min: rbin + 1 may round up to d + 1 in f32 when rbin is just below d.)
+            let r0 = ((rbin + 1.0) as usize).min(d);
+            let c0 = ((cbin + 1.0) as usize).min(d);
+            let o0 = obin as usize;
+            let (fr, fc, fo) = (rbin + 1.0 - r0 as f32, cbin + 1.0 - c0 as f32, obin - o0 as f32);
+            let o0 = o0.min(n - 1);
             let v_r1 = mag * fr;
             let v_r0 = mag - v_r1;
             let v_rc11 = v_r1 * fc;
@@ -522,20 +560,6 @@ fn normalise_clip(v: &mut [f32; DESCRIPTOR_LEN]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn fast_atan2_is_accurate() {
-        for i in 0..2000 {
-            let a = i as f32 * 0.0031 - 3.1;
-            let (s, c) = a.sin_cos();
-            for r in [0.001f32, 1.0, 250.0] {
-                let e = fast_atan2(r * s, r * c) - (r * s).atan2(r * c);
-                let e = (e + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI;
-                assert!(e.abs() < 3e-5, "{a} {e}");
-            }
-        }
-        assert_eq!(fast_atan2(0.0, 0.0), 0.0);
-    }
 
     #[test]
     fn solve3_solves() {

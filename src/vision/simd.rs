@@ -1,0 +1,189 @@
+//! Inner loops of the front end, written so that the compiler vectorises them, and compiled
+//! twice on x86-64: for the baseline and, chosen at run time when the CPU has it, for AVX2.
+//! The results are the same either way (no fused multiply–add is used).
+
+/// Defines `pub fn $name(args) -> ret` that dispatches to an AVX2 build of `$imp` when available.
+macro_rules! multiversion {
+    ($(#[$m:meta])* pub fn $name:ident($($a:ident: $t:ty),*) $(-> $r:ty)? => $imp:ident / $avx:ident) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        unsafe fn $avx($($a: $t),*) $(-> $r)? {
+            $imp($($a),*)
+        }
+
+        $(#[$m])*
+        pub fn $name($($a: $t),*) $(-> $r)? {
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU supports AVX2, checked just above.
+                    return unsafe { $avx($($a),*) };
+                }
+            }
+            $imp($($a),*)
+        }
+    };
+}
+
+#[inline(always)]
+fn conv_row_impl(out: &mut [f32], padded: &[f32], k: &[f32]) {
+    let r = k.len() / 2;
+    let w = out.len();
+    let kc = k[r];
+    for (o, &v) in out.iter_mut().zip(&padded[r..r + w]) {
+        *o = kc * v;
+    }
+    for t in 1..=r {
+        let kt = k[r + t];
+        let left = &padded[r - t..r - t + w];
+        let right = &padded[r + t..r + t + w];
+        for ((o, &a), &b) in out.iter_mut().zip(left).zip(right) {
+            *o += kt * (a + b);
+        }
+    }
+}
+
+multiversion! {
+    /// out[x] = Σ_t k[t] · padded[x + t] for a symmetric kernel `k` of odd length 2r + 1, with
+    /// `padded.len() == out.len() + 2r`.
+    pub fn conv_row(out: &mut [f32], padded: &[f32], k: &[f32]) => conv_row_impl / conv_row_avx2
+}
+
+#[inline(always)]
+fn axpy_pair_impl(out: &mut [f32], k: f32, a: &[f32], b: &[f32]) {
+    for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
+        *o += k * (x + y);
+    }
+}
+
+multiversion! {
+    /// out += k · (a + b), elementwise.
+    pub fn axpy_pair(out: &mut [f32], k: f32, a: &[f32], b: &[f32]) => axpy_pair_impl / axpy_pair_avx2
+}
+
+#[inline(always)]
+fn scale_into_impl(out: &mut [f32], k: f32, a: &[f32]) {
+    for (o, &x) in out.iter_mut().zip(a) {
+        *o = k * x;
+    }
+}
+
+multiversion! {
+    /// out = k · a, elementwise.
+    pub fn scale_into(out: &mut [f32], k: f32, a: &[f32]) => scale_into_impl / scale_into_avx2
+}
+
+/// atan2 with a minimax polynomial, |error| < 3e-5 rad, in (−π, π]; branch-free so that loops
+/// over it vectorise.
+#[inline(always)]
+pub fn fast_atan2(y: f32, x: f32) -> f32 {
+    use std::f32::consts::{FRAC_PI_2, PI};
+    let ax = x.abs();
+    let ay = y.abs();
+    let mn = ax.min(ay);
+    let mx = ax.max(ay);
+    let z = mn / (mx + 1e-30);
+    let z2 = z * z;
+    let mut a = z
+        * (0.999_977_26
+            + z2 * (-0.332_623_47
+                + z2 * (0.193_543_46 + z2 * (-0.116_432_87 + z2 * (0.052_653_32 - 0.011_721_2 * z2)))));
+    a = if ay > ax { FRAC_PI_2 - a } else { a };
+    a = if x < 0.0 { PI - a } else { a };
+    if y < 0.0 {
+        -a
+    } else {
+        a
+    }
+}
+
+#[inline(always)]
+fn gradient_row_impl(mag: &mut [f32], ori: &mut [f32], up: &[f32], row: &[f32], dn: &[f32]) {
+    let w = row.len();
+    for x in 1..w - 1 {
+        let dx = row[x + 1] - row[x - 1];
+        let dy = dn[x] - up[x];
+        mag[x] = (dx * dx + dy * dy).sqrt();
+        ori[x] = fast_atan2(dy, dx);
+    }
+}
+
+multiversion! {
+    /// Central-difference gradient magnitude and orientation atan2(dy, dx) of one row (y down),
+    /// given the rows above and below; the first and last entries are left untouched.
+    pub fn gradient_row(mag: &mut [f32], ori: &mut [f32], up: &[f32], row: &[f32], dn: &[f32]) => gradient_row_impl / gradient_row_avx2
+}
+
+#[inline(always)]
+fn dot_impl(a: &[f32; 128], b: &[f32; 128]) -> f32 {
+    let mut acc = [0.0f32; 16];
+    for (ca, cb) in a.chunks_exact(16).zip(b.chunks_exact(16)) {
+        for k in 0..16 {
+            acc[k] += ca[k] * cb[k];
+        }
+    }
+    acc.iter().sum()
+}
+
+#[inline(always)]
+fn best_two_impl(q: &[f32; 128], set: &[[f32; 128]]) -> (usize, f32, f32) {
+    let (mut bi, mut b1, mut b2) = (usize::MAX, f32::NEG_INFINITY, f32::NEG_INFINITY);
+    for (i, d) in set.iter().enumerate() {
+        let v = dot_impl(q, d);
+        if v > b1 {
+            b2 = b1;
+            b1 = v;
+            bi = i;
+        } else if v > b2 {
+            b2 = v;
+        }
+    }
+    (bi, b1, b2)
+}
+
+multiversion! {
+    /// The largest and second-largest dot products of `q` with the rows of `set`:
+    /// (index of the largest, largest, second).
+    pub fn best_two(q: &[f32; 128], set: &[[f32; 128]]) -> (usize, f32, f32) => best_two_impl / best_two_avx2
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dispatch_and_baseline_agree() {
+        let k = [0.1f32, 0.2, 0.4, 0.2, 0.1];
+        let padded: Vec<f32> = (0..37).map(|i| (i as f32 * 0.37).sin()).collect();
+        let mut a = vec![0.0; 33];
+        let mut b = vec![0.0; 33];
+        conv_row(&mut a, &padded, &k);
+        conv_row_impl(&mut b, &padded, &k);
+        assert_eq!(a, b);
+        for x in 0..33 {
+            let direct: f32 = (0..5).map(|t| k[t] * padded[x + t]).sum();
+            assert!((a[x] - direct).abs() < 1e-6);
+        }
+        let q: [f32; 128] = std::array::from_fn(|i| (i as f32 * 0.1).cos());
+        let set: Vec<[f32; 128]> = (0..9)
+            .map(|j| std::array::from_fn(|i| ((i + j) as f32 * 0.1).cos()))
+            .collect();
+        assert_eq!(best_two(&q, &set), best_two_impl(&q, &set));
+        assert_eq!(best_two(&q, &set).0, 0);
+    }
+
+    #[test]
+    fn fast_atan2_is_accurate() {
+        for i in 0..4000 {
+            let a = i as f32 * 0.00157 - 3.14;
+            let (s, c) = a.sin_cos();
+            for r in [0.001f32, 1.0, 250.0] {
+                let e = fast_atan2(r * s, r * c) - (r * s).atan2(r * c);
+                let e = (e + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU)
+                    - std::f32::consts::PI;
+                assert!(e.abs() < 3e-5, "{a} {e}");
+            }
+        }
+        assert_eq!(fast_atan2(0.0, 0.0), 0.0);
+    }
+}
