@@ -1,7 +1,8 @@
 //! `homing` command-line interface: a thin layer over the library.
 //!
-//! Exit codes: 0 success; 1 an I/O or internal failure; 2 bad input (arguments, scenario
-//! files); 3 the run stopped early (its outputs are written and `status` says why).
+//! Exit codes: 0 success; 1 an I/O or internal failure; 2 bad input (arguments, scenario or
+//! image files); 3 the run stopped early (its outputs are written and `status` says why);
+//! 4 the images are readable but no estimate can be made (too few keypoints, matches or inliers).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -12,6 +13,9 @@ use homing::montecarlo::{montecarlo, summarise, Region};
 use homing::report::{write_montecarlo_outputs, write_run_outputs, write_sweep_outputs};
 use homing::scenario::{Scenario, PRESETS};
 use homing::sweep::{sweep, SweepParam, SweepSpec};
+
+mod vision_cmd;
+use vision_cmd::{run_features, run_match, VisionFailure, VisionOptions, EXIT_NO_ESTIMATE};
 
 /// Exit code for bad input.
 const EXIT_BAD_INPUT: u8 = 2;
@@ -104,12 +108,83 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Estimate the homography (A → B, pixels, H[2][2] = 1) and the fundamental matrix
+    /// (x_Bᵀ F x_A = 0) between two images with this project's SIFT front end.
+    Match {
+        /// Image A (PNG, JPEG or PGM).
+        a: PathBuf,
+        /// Image B, of the same size.
+        b: PathBuf,
+        #[command(flatten)]
+        vision: VisionArgs,
+        /// Print the result as JSON on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Also write match.json and a side-by-side picture of the inlier matches here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Detect SIFT keypoints in an image and report them (and draw them with --out).
+    Features {
+        /// The image (PNG, JPEG or PGM).
+        image: PathBuf,
+        #[command(flatten)]
+        vision: VisionArgs,
+        /// Print the keypoints as JSON on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Write keypoints.png here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// List the built-in presets, one per line.
     Presets,
 }
 
+#[derive(clap::Args)]
+struct VisionArgs {
+    /// Lowe's ratio for matching.
+    #[arg(long, default_value_t = 0.8)]
+    ratio: f32,
+    /// Inlier threshold of the homography in pixels.
+    #[arg(long, default_value_t = 3.0)]
+    threshold: f64,
+    /// Seed of the robust estimators.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Keep only mutual nearest neighbours.
+    #[arg(long)]
+    mutual: bool,
+    /// Start the scale space from the doubled image (more keypoints, about 4× slower).
+    #[arg(long)]
+    upsample: bool,
+}
+
+impl VisionArgs {
+    fn options(&self) -> VisionOptions {
+        VisionOptions {
+            ratio: self.ratio,
+            threshold: self.threshold,
+            seed: self.seed,
+            mutual: self.mutual,
+            upsample: self.upsample,
+        }
+    }
+}
+
+impl From<VisionFailure> for Failure {
+    fn from(f: VisionFailure) -> Self {
+        match f {
+            VisionFailure::BadInput(m) => Failure::BadInput(m),
+            VisionFailure::NoEstimate(m) => Failure::NoEstimate(m),
+            VisionFailure::Other(e) => Failure::Other(e),
+        }
+    }
+}
+
 enum Failure {
     BadInput(String),
+    NoEstimate(String),
     Other(anyhow::Error),
 }
 
@@ -120,6 +195,10 @@ fn main() -> ExitCode {
         Err(Failure::BadInput(msg)) => {
             eprintln!("error: {msg}");
             ExitCode::from(EXIT_BAD_INPUT)
+        }
+        Err(Failure::NoEstimate(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(EXIT_NO_ESTIMATE)
         }
         Err(Failure::Other(e)) => {
             eprintln!("error: {e:#}");
@@ -296,6 +375,25 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
                 );
                 println!("outputs in {}", dir.display());
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Match {
+            a,
+            b,
+            vision,
+            json,
+            out,
+        } => {
+            run_match(&a, &b, &vision.options(), json, &out)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Features {
+            image,
+            vision,
+            json,
+            out,
+        } => {
+            run_features(&image, &vision.options(), json, &out)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Presets => {

@@ -26,8 +26,10 @@ const DESCR_CLIP: f32 = 0.2;
 pub struct SiftParams {
     /// Scale-space parameters (layers, σ0, input blur, doubling).
     pub scale_space: ScaleSpaceParams,
-    /// Contrast threshold on |D(x̂)| for images in [0, 1] (Lowe 0.03, OpenCV 0.04; divided by
-    /// the number of layers as OpenCV does).
+    /// Contrast threshold on |D(x̂)| for images in [0, 1], divided by the number of layers as
+    /// OpenCV does (OpenCV 0.04 with a doubled first octave; here 0.02 at input resolution,
+    /// which keeps about as many well-localised keypoints at a quarter of the cost — measured in
+    /// BENCHMARKS.md).
     pub contrast_threshold: f32,
     /// Edge threshold r on the ratio of principal curvatures (Lowe: 10).
     pub edge_threshold: f32,
@@ -44,7 +46,7 @@ impl Default for SiftParams {
                 initial_sigma: 0.5,
                 upsample: false,
             },
-            contrast_threshold: 0.04,
+            contrast_threshold: 0.02,
             edge_threshold: 10.0,
             max_keypoints: 0,
         }

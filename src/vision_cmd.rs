@@ -1,0 +1,279 @@
+//! `homing match` and `homing features`: the vision front end on image files.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Matrix3, Vector3};
+use serde::Serialize;
+
+use homing::vision::draw::{keypoints_picture, matches_picture};
+use homing::vision::pipeline::{timed_features, Timing};
+use homing::vision::{estimate_pair, FrontEndParams, FundamentalState, GrayImage};
+
+/// Exit code when the images are fine but no estimate can be made (too few keypoints, matches
+/// or inliers).
+pub const EXIT_NO_ESTIMATE: u8 = 4;
+
+/// How a vision command failed.
+pub enum VisionFailure {
+    /// Bad input: a missing, unreadable or unsuitable file, or a bad option (exit 2).
+    BadInput(String),
+    /// No estimate possible (exit 4).
+    NoEstimate(String),
+    /// Anything else (exit 1).
+    Other(anyhow::Error),
+}
+
+/// Options shared by `match` and `features`.
+pub struct VisionOptions {
+    /// Lowe's ratio.
+    pub ratio: f32,
+    /// Inlier threshold of the homography, px.
+    pub threshold: f64,
+    /// Random seed of the robust estimators.
+    pub seed: u64,
+    /// Mutual nearest-neighbour check.
+    pub mutual: bool,
+    /// Doubled first octave.
+    pub upsample: bool,
+}
+
+impl VisionOptions {
+    fn params(&self) -> Result<FrontEndParams, VisionFailure> {
+        if !(self.ratio > 0.0 && self.ratio <= 1.0) {
+            return Err(VisionFailure::BadInput(format!(
+                "--ratio {}: must be in (0, 1]",
+                self.ratio
+            )));
+        }
+        if !(self.threshold > 0.0 && self.threshold.is_finite()) {
+            return Err(VisionFailure::BadInput(format!(
+                "--threshold {}: must be a positive number of pixels",
+                self.threshold
+            )));
+        }
+        let mut p = FrontEndParams::default().with_seed(self.seed);
+        p.matching.ratio = self.ratio;
+        p.matching.mutual = self.mutual;
+        p.homography.threshold_px = self.threshold;
+        p.sift.scale_space.upsample = self.upsample;
+        Ok(p)
+    }
+}
+
+fn load(path: &Path) -> Result<GrayImage, VisionFailure> {
+    GrayImage::load(path).map_err(|e| VisionFailure::BadInput(e.to_string()))
+}
+
+fn out_dir(out: &Option<PathBuf>) -> Result<Option<PathBuf>, VisionFailure> {
+    match out {
+        Some(d) if d.exists() && !d.is_dir() => Err(VisionFailure::BadInput(format!(
+            "--out '{}' exists and is not a folder",
+            d.display()
+        ))),
+        Some(d) => {
+            std::fs::create_dir_all(d).map_err(|e| {
+                VisionFailure::Other(anyhow::anyhow!("cannot create '{}': {e}", d.display()))
+            })?;
+            Ok(Some(d.clone()))
+        }
+        None => Ok(None),
+    }
+}
+
+fn rows(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
+    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
+}
+
+fn pixel(e: &Option<Vector3<f64>>) -> Option<[f64; 2]> {
+    e.and_then(|e| {
+        let (x, y) = (e.x / e.z, e.y / e.z);
+        (x.is_finite() && y.is_finite()).then_some([x, y])
+    })
+}
+
+#[derive(Serialize)]
+struct MatchReport {
+    image_a: String,
+    image_b: String,
+    homography: [[f64; 3]; 3],
+    homography_inliers: usize,
+    homography_rms_px: f64,
+    matches: usize,
+    keypoints: [usize; 2],
+    fundamental: Option<[[f64; 3]; 3]>,
+    fundamental_inliers: Option<usize>,
+    fundamental_state: FundamentalState,
+    epipole_a: Option<[f64; 2]>,
+    epipole_b: Option<[f64; 2]>,
+    timing_ms: Timing,
+}
+
+/// `homing match A B`.
+pub fn run_match(
+    a_path: &Path,
+    b_path: &Path,
+    opts: &VisionOptions,
+    json: bool,
+    out: &Option<PathBuf>,
+) -> Result<(), VisionFailure> {
+    let p = opts.params()?;
+    let dir = out_dir(out)?;
+    let a = load(a_path)?;
+    let b = load(b_path)?;
+    if (a.width, a.height) != (b.width, b.height) {
+        return Err(VisionFailure::BadInput(format!(
+            "images '{}' ({}×{}) and '{}' ({}×{}) differ in size: both views must come from the same camera",
+            a_path.display(),
+            a.width,
+            a.height,
+            b_path.display(),
+            b.width,
+            b.height
+        )));
+    }
+    let start = std::time::Instant::now();
+    let (fa, ta) = timed_features(&a, &p.sift);
+    let (fb, tb) = timed_features(&b, &p.sift);
+    let mut est = estimate_pair(&fa, &fb, &p).map_err(|e| {
+        let e = e
+            .to_string()
+            .replace("image A", &format!("image '{}'", a_path.display()))
+            .replace("image B", &format!("image '{}'", b_path.display()));
+        VisionFailure::NoEstimate(format!("no estimate between the images: {e}"))
+    })?;
+    est.timing.features_a = ta;
+    est.timing.features_b = tb;
+    est.timing.total = start.elapsed().as_secs_f64() * 1e3;
+    let report = MatchReport {
+        image_a: a_path.display().to_string(),
+        image_b: b_path.display().to_string(),
+        homography: rows(&est.homography),
+        homography_inliers: est.n_homography_inliers(),
+        homography_rms_px: est.homography_rms_px,
+        matches: est.matches.len(),
+        keypoints: [fa.len(), fb.len()],
+        fundamental: est.fundamental.as_ref().map(rows),
+        fundamental_inliers: est
+            .fundamental
+            .is_some()
+            .then(|| est.fundamental_inliers.iter().filter(|&&b| b).count()),
+        fundamental_state: est.fundamental_state.clone(),
+        epipole_a: pixel(&est.epipole_a),
+        epipole_b: pixel(&est.epipole_b),
+        timing_ms: est.timing,
+    };
+    let text = serde_json::to_string_pretty(&report).map_err(|e| VisionFailure::Other(e.into()))?;
+    if let Some(d) = &dir {
+        std::fs::write(d.join("match.json"), format!("{text}\n"))
+            .map_err(|e| VisionFailure::Other(e.into()))?;
+        matches_picture(&a, &b, &fa, &fb, &est.matches, &est.homography_inliers)
+            .save(&d.join("matches.png"))
+            .map_err(VisionFailure::Other)?;
+    }
+    if json {
+        println!("{text}");
+    } else {
+        println!("keypoints     {} in A, {} in B", fa.len(), fb.len());
+        println!(
+            "matches       {} ({} homography inliers, RMS {:.3} px)",
+            report.matches, report.homography_inliers, report.homography_rms_px
+        );
+        println!("homography    (maps A to B, H[2][2] = 1)");
+        for r in report.homography {
+            println!("              [{:>14.6e} {:>14.6e} {:>14.6e}]", r[0], r[1], r[2]);
+        }
+        match &est.fundamental_state {
+            FundamentalState::Determined { inliers, off_plane } => {
+                println!("fundamental   determined: {inliers} inliers, {off_plane} off the plane");
+                if let (Some(ea), Some(eb)) = (report.epipole_a, report.epipole_b) {
+                    println!(
+                        "epipoles      A ({:.1}, {:.1}) px, B ({:.1}, {:.1}) px",
+                        ea[0], ea[1], eb[0], eb[1]
+                    );
+                }
+            }
+            FundamentalState::Planar { inliers, off_plane } => println!(
+                "fundamental   not determined: the matches are (close to) one plane or a pure rotation ({off_plane} of {inliers} inliers off the plane)"
+            ),
+            FundamentalState::Failed { reason } => println!("fundamental   not determined: {reason}"),
+        }
+        let t = report.timing_ms;
+        println!(
+            "time          features {:.1} + {:.1} ms, matching {:.1} ms, homography {:.1} ms, fundamental {:.1} ms, total {:.1} ms",
+            t.features_a, t.features_b, t.matching, t.homography, t.fundamental, t.total
+        );
+        if let Some(d) = &dir {
+            println!("outputs       {}", d.display());
+        }
+    }
+    Ok(())
+}
+
+#[derive(Serialize)]
+struct KeypointReport {
+    x: f32,
+    y: f32,
+    sigma: f32,
+    angle_deg: f32,
+    response: f32,
+}
+
+#[derive(Serialize)]
+struct FeaturesReport {
+    image: String,
+    width: usize,
+    height: usize,
+    count: usize,
+    time_ms: f64,
+    keypoints: Vec<KeypointReport>,
+}
+
+/// `homing features IMAGE`.
+pub fn run_features(
+    path: &Path,
+    opts: &VisionOptions,
+    json: bool,
+    out: &Option<PathBuf>,
+) -> Result<(), VisionFailure> {
+    let p = opts.params()?;
+    let dir = out_dir(out)?;
+    let img = load(path)?;
+    let (f, t) = timed_features(&img, &p.sift);
+    let report = FeaturesReport {
+        image: path.display().to_string(),
+        width: img.width,
+        height: img.height,
+        count: f.len(),
+        time_ms: t,
+        keypoints: f
+            .keypoints
+            .iter()
+            .map(|k| KeypointReport {
+                x: k.x,
+                y: k.y,
+                sigma: k.sigma,
+                angle_deg: k.angle.to_degrees(),
+                response: k.response,
+            })
+            .collect(),
+    };
+    if let Some(d) = &dir {
+        keypoints_picture(&img, &f)
+            .save(&d.join("keypoints.png"))
+            .map_err(VisionFailure::Other)?;
+    }
+    if json {
+        let text =
+            serde_json::to_string_pretty(&report).map_err(|e| VisionFailure::Other(e.into()))?;
+        println!("{text}");
+    } else {
+        println!(
+            "{}: {}×{}, {} keypoints in {:.1} ms",
+            report.image, report.width, report.height, report.count, report.time_ms
+        );
+        if let Some(d) = &dir {
+            println!("outputs in {}", d.display());
+        }
+    }
+    Ok(())
+}
