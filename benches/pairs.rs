@@ -16,7 +16,12 @@ fn read_h(path: &Path) -> Matrix3<f64> {
 }
 
 fn corner_error(h: &Matrix3<f64>, gt: &Matrix3<f64>, w: f64, hh: f64) -> f64 {
-    let c = [(0.0, 0.0), (w - 1.0, 0.0), (w - 1.0, hh - 1.0), (0.0, hh - 1.0)];
+    let c = [
+        (0.0, 0.0),
+        (w - 1.0, 0.0),
+        (w - 1.0, hh - 1.0),
+        (0.0, hh - 1.0),
+    ];
     c.iter()
         .map(|&(x, y)| {
             let p = Vector2::new(x, y);
@@ -27,7 +32,9 @@ fn corner_error(h: &Matrix3<f64>, gt: &Matrix3<f64>, w: f64, hh: f64) -> f64 {
 }
 
 fn main() {
-    let root = PathBuf::from(std::env::var("HOMING_PAIRS").unwrap_or_else(|_| "../shared/data/pairs".into()));
+    let root = PathBuf::from(
+        std::env::var("HOMING_PAIRS").unwrap_or_else(|_| "../shared/data/pairs".into()),
+    );
     let baseline = root.join("opencv-baseline.json");
     let Ok(text) = std::fs::read_to_string(&baseline) else {
         println!("skipped: {} not found", baseline.display());
@@ -38,12 +45,15 @@ fn main() {
     if std::env::var("HOMING_UPSAMPLE").is_ok_and(|v| v == "1") {
         params.sift.scale_space.upsample = true;
     }
-    if let Some(c) = std::env::var("HOMING_CONTRAST").ok().and_then(|v| v.parse().ok()) {
+    if let Some(c) = std::env::var("HOMING_CONTRAST")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
         params.sift.contrast_threshold = c;
     }
     println!(
-        "{:<8} {:<6} {:>7} {:>7} {:>8} {:>9} {:>9} {:>9} {:>9}  {}",
-        "seq", "pair", "kp A", "matches", "inliers", "ours px", "cv RANSAC", "cv MAGSAC", "feat ms", "F"
+        "{:<8} {:<6} {:>7} {:>7} {:>8} {:>9} {:>9} {:>9} {:>9}  F",
+        "seq", "pair", "kp A", "matches", "inliers", "ours px", "cv RANSAC", "cv MAGSAC", "feat ms"
     );
     let (mut ours_all, mut magsac_all) = (Vec::new(), Vec::new());
     let mut violations = 0;
@@ -54,8 +64,12 @@ fn main() {
         let gt = read_h(&root.join(seq).join(p["ground_truth"].as_str().unwrap()));
         let (fa, _) = timed_features(&a, &params.sift);
         let (fb, t_b) = timed_features(&b, &params.sift);
-        let ransac = p["corner_err_px"]["opencv_ransac_3px"].as_f64().unwrap_or(f64::NAN);
-        let magsac = p["corner_err_px"]["opencv_magsac_3px"].as_f64().unwrap_or(f64::NAN);
+        let ransac = p["corner_err_px"]["opencv_ransac_3px"]
+            .as_f64()
+            .unwrap_or(f64::NAN);
+        let magsac = p["corner_err_px"]["opencv_magsac_3px"]
+            .as_f64()
+            .unwrap_or(f64::NAN);
         let (err, nm, ni, fstate) = match estimate_pair(&fa, &fb, &params) {
             Ok(e) => (
                 corner_error(&e.homography, &gt, a.width as f64, a.height as f64),
@@ -63,17 +77,46 @@ fn main() {
                 e.n_homography_inliers(),
                 match e.fundamental_state {
                     FundamentalState::Determined { .. } => "DETERMINED".to_string(),
-                    FundamentalState::Planar { off_plane, inliers } => format!("planar ({off_plane}/{inliers} off plane)"),
+                    FundamentalState::Planar { off_plane, inliers } => {
+                        format!("planar ({off_plane}/{inliers} off plane)")
+                    }
                     FundamentalState::Failed { reason } => reason,
                 },
             ),
             Err(e) => (f64::INFINITY, 0, 0, e.to_string()),
         };
-        let name = format!("{}-{}", p["a"].as_str().unwrap().trim_start_matches("img").trim_end_matches(".png"), p["b"].as_str().unwrap().trim_start_matches("img").trim_end_matches(".png"));
-        let flag = if ransac < 3.0 && (err >= 3.0 || err > ransac) { violations += 1; " <-" } else { "" };
+        let name = format!(
+            "{}-{}",
+            p["a"]
+                .as_str()
+                .unwrap()
+                .trim_start_matches("img")
+                .trim_end_matches(".png"),
+            p["b"]
+                .as_str()
+                .unwrap()
+                .trim_start_matches("img")
+                .trim_end_matches(".png")
+        );
+        let flag = if ransac < 3.0 && (err >= 3.0 || err > ransac) {
+            violations += 1;
+            " <-"
+        } else {
+            ""
+        };
         println!(
             "{:<8} {:<6} {:>7} {:>7} {:>8} {:>9.3} {:>9.3} {:>9.3} {:>9.1}  {}{}",
-            seq, name, fa.len(), nm, ni, err, ransac, magsac, t_b, fstate, flag
+            seq,
+            name,
+            fa.len(),
+            nm,
+            ni,
+            err,
+            ransac,
+            magsac,
+            t_b,
+            fstate,
+            flag
         );
         ours_all.push(err);
         magsac_all.push(magsac);

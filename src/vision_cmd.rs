@@ -180,7 +180,10 @@ pub fn run_match(
         );
         println!("homography    (maps A to B, H[2][2] = 1)");
         for r in report.homography {
-            println!("              [{:>14.6e} {:>14.6e} {:>14.6e}]", r[0], r[1], r[2]);
+            println!(
+                "              [{:>14.6e} {:>14.6e} {:>14.6e}]",
+                r[0], r[1], r[2]
+            );
         }
         match &est.fundamental_state {
             FundamentalState::Determined { inliers, off_plane } => {

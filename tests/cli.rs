@@ -172,3 +172,158 @@ fn out_that_is_a_file_is_refused_and_kept() {
     assert_eq!(std::fs::read_to_string(&f).unwrap(), "keep me");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+fn write_png(path: &std::path::Path, w: u32, h: u32, f: impl Fn(u32, u32) -> u8) {
+    image::GrayImage::from_fn(w, h, |x, y| image::Luma([f(x, y)]))
+        .save(path)
+        .unwrap();
+}
+
+fn textured(x: u32, y: u32) -> u8 {
+    let v = ((x as f32 * 0.31).sin() * (y as f32 * 0.17).cos() * 60.0
+        + ((x * 7 + y * 13) % 29) as f32 * 3.0
+        + ((x / 9 + y / 7) % 2) as f32 * 60.0) as i32;
+    (v + 60).clamp(0, 255) as u8
+}
+
+#[test]
+fn match_and_features_refuse_bad_images_clearly() {
+    let dir = temp_dir("img");
+    let good = dir.join("good.png");
+    write_png(&good, 160, 120, textured);
+    let other_size = dir.join("other.png");
+    write_png(&other_size, 120, 160, textured);
+    let one = dir.join("one.png");
+    write_png(&one, 1, 1, |_, _| 100);
+    let tiny = dir.join("tiny.png");
+    write_png(&tiny, 10, 8, textured);
+    let empty = dir.join("empty.png");
+    std::fs::write(&empty, b"").unwrap();
+    let text = dir.join("notes.png");
+    std::fs::write(&text, b"this is not an image").unwrap();
+    let truncated = dir.join("truncated.png");
+    let bytes = std::fs::read(&good).unwrap();
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let missing = dir.join("missing.png");
+    let cases: &[(&std::path::Path, &[&str])] = &[
+        (&missing, &["missing.png", "cannot read"]),
+        (&empty, &["empty.png", "empty"]),
+        (&text, &["notes.png", "not a readable"]),
+        (&truncated, &["truncated.png"]),
+        (&one, &["one.png", "too small"]),
+        (&tiny, &["tiny.png", "too small"]),
+    ];
+    for (bad, needles) in cases {
+        for args in [
+            vec!["match", good.to_str().unwrap(), bad.to_str().unwrap()],
+            vec![
+                "match",
+                bad.to_str().unwrap(),
+                good.to_str().unwrap(),
+                "--json",
+            ],
+            vec!["features", bad.to_str().unwrap()],
+        ] {
+            let o = homing(&args);
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+            assert!(!err.contains("panicked"), "{err}");
+            for n in *needles {
+                assert!(err.contains(n), "{args:?}: expected {n:?} in {err}");
+            }
+            assert!(o.stdout.is_empty(), "no matrix on stdout for {args:?}");
+        }
+    }
+    let o = homing(&[
+        "match",
+        good.to_str().unwrap(),
+        other_size.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("differ in size"));
+    // A readable image without texture: no estimate, exit 4, no matrix.
+    let flat = dir.join("flat.png");
+    write_png(&flat, 160, 120, |_, _| 128);
+    let o = homing(&[
+        "match",
+        flat.to_str().unwrap(),
+        good.to_str().unwrap(),
+        "--json",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(4), "{err}");
+    assert!(err.contains("flat.png") && err.contains("texture"), "{err}");
+    assert!(o.stdout.is_empty());
+    let o = homing(&[
+        "match",
+        good.to_str().unwrap(),
+        good.to_str().unwrap(),
+        "--ratio",
+        "1.5",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--ratio"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn match_reports_json_and_draws_matches() {
+    let dir = temp_dir("matchjson");
+    let a = dir.join("a.png");
+    let b = dir.join("b.png");
+    write_png(&a, 320, 240, textured);
+    // B is A shifted by 7 px right and 4 px down.
+    write_png(&b, 320, 240, |x, y| {
+        if x >= 7 && y >= 4 {
+            textured(x - 7, y - 4)
+        } else {
+            90
+        }
+    });
+    let out = dir.join("o");
+    let o = homing(&[
+        "match",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let h = &v["homography"];
+    assert!((h[0][2].as_f64().unwrap() - 7.0).abs() < 0.3, "{h}");
+    assert!((h[1][2].as_f64().unwrap() - 4.0).abs() < 0.3, "{h}");
+    assert_eq!(h[2][2].as_f64().unwrap(), 1.0);
+    assert!(v["homography_inliers"].as_u64().unwrap() >= 10);
+    assert!(
+        v["fundamental"].is_null() && v["epipole_a"].is_null(),
+        "planar pair: no F"
+    );
+    for k in [
+        "features_a",
+        "features_b",
+        "matching",
+        "homography",
+        "fundamental",
+        "total",
+    ] {
+        assert!(v["timing_ms"][k].as_f64().is_some(), "{k}");
+    }
+    assert!(out.join("matches.png").exists() && out.join("match.json").exists());
+    let o = homing(&[
+        "features",
+        a.to_str().unwrap(),
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        v["count"].as_u64().unwrap() as usize,
+        v["keypoints"].as_array().unwrap().len()
+    );
+    assert!(out.join("keypoints.png").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

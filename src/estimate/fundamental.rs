@@ -49,12 +49,19 @@ pub fn eight_point_normalised(c: &[Correspondence]) -> Option<Matrix3<f64>> {
 pub fn fit_fundamental(c: &[Correspondence]) -> Option<Matrix3<f64>> {
     let ta = normalising_transform(c.iter().map(|m| m.0));
     let tb = normalising_transform(c.iter().map(|m| m.1));
-    let n: Vec<Correspondence> = c.iter().map(|(a, b)| (apply(&ta, a), apply(&tb, b))).collect();
+    let n: Vec<Correspondence> = c
+        .iter()
+        .map(|(a, b)| (apply(&ta, a), apply(&tb, b)))
+        .collect();
     denormalise(&eight_point_normalised(&n)?, &ta, &tb)
 }
 
 /// F = T_bᵀ Fn T_a, unit norm.
-pub fn denormalise(fn_: &Matrix3<f64>, ta: &Matrix3<f64>, tb: &Matrix3<f64>) -> Option<Matrix3<f64>> {
+pub fn denormalise(
+    fn_: &Matrix3<f64>,
+    ta: &Matrix3<f64>,
+    tb: &Matrix3<f64>,
+) -> Option<Matrix3<f64>> {
     let f = tb.transpose() * fn_ * ta;
     let n = f.norm();
     (n > 0.0 && n.is_finite()).then(|| f / n)
@@ -106,7 +113,10 @@ mod tests {
             let q = r * p + t;
             let pa = k * p;
             let pb = k * q;
-            c.push((Vector2::new(pa.x / pa.z, pa.y / pa.z), Vector2::new(pb.x / pb.z, pb.y / pb.z)));
+            c.push((
+                Vector2::new(pa.x / pa.z, pa.y / pa.z),
+                Vector2::new(pb.x / pb.z, pb.y / pb.z),
+            ));
         }
         let f = fit_fundamental(&c).unwrap();
         assert!(f.determinant().abs() < 1e-12);

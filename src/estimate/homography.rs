@@ -61,16 +61,23 @@ pub fn dlt_normalised(c: &[Correspondence]) -> Option<Matrix3<f64>> {
 pub fn fit_homography(c: &[Correspondence]) -> Option<Matrix3<f64>> {
     let ta = normalising_transform(c.iter().map(|m| m.0));
     let tb = normalising_transform(c.iter().map(|m| m.1));
-    let n: Vec<Correspondence> = c.iter().map(|(a, b)| (apply(&ta, a), apply(&tb, b))).collect();
+    let n: Vec<Correspondence> = c
+        .iter()
+        .map(|(a, b)| (apply(&ta, a), apply(&tb, b)))
+        .collect();
     let hn = dlt_normalised(&n)?;
     denormalise(&hn, &ta, &tb)
 }
 
 /// H = T_b⁻¹ Hn T_a, scaled to unit norm.
-pub fn denormalise(hn: &Matrix3<f64>, ta: &Matrix3<f64>, tb: &Matrix3<f64>) -> Option<Matrix3<f64>> {
+pub fn denormalise(
+    hn: &Matrix3<f64>,
+    ta: &Matrix3<f64>,
+    tb: &Matrix3<f64>,
+) -> Option<Matrix3<f64>> {
     let h = tb.try_inverse()? * hn * ta;
     let n = h.norm();
-    if !(n > 0.0) || !n.is_finite() {
+    if n <= 0.0 || !n.is_finite() {
         return None;
     }
     let h = h / n;
@@ -91,15 +98,29 @@ pub fn transfer_error(h: &Matrix3<f64>, c: &Correspondence) -> f64 {
 
 /// Levenberg–Marquardt on the one-way transfer error over `c` (pixels), with h33 fixed to 1
 /// (the parametrisation is skipped, and `h` returned unchanged, when h33 is near 0).
-pub fn refine_homography(h: &Matrix3<f64>, c: &[Correspondence], iterations: usize) -> Matrix3<f64> {
+pub fn refine_homography(
+    h: &Matrix3<f64>,
+    c: &[Correspondence],
+    iterations: usize,
+) -> Matrix3<f64> {
     if c.len() < 5 || h[(2, 2)].abs() < 1e-8 * h.norm() {
         return *h;
     }
     let mut p: SVector<f64, 8> = {
         let s = h / h[(2, 2)];
-        SVector::<f64, 8>::from_row_slice(&[s[(0, 0)], s[(0, 1)], s[(0, 2)], s[(1, 0)], s[(1, 1)], s[(1, 2)], s[(2, 0)], s[(2, 1)]])
+        SVector::<f64, 8>::from_row_slice(&[
+            s[(0, 0)],
+            s[(0, 1)],
+            s[(0, 2)],
+            s[(1, 0)],
+            s[(1, 1)],
+            s[(1, 2)],
+            s[(2, 0)],
+            s[(2, 1)],
+        ])
     };
-    let mat = |p: &SVector<f64, 8>| Matrix3::new(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], 1.0);
+    let mat =
+        |p: &SVector<f64, 8>| Matrix3::new(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], 1.0);
     let cost = |p: &SVector<f64, 8>| c.iter().map(|m| transfer_error(&mat(p), m)).sum::<f64>();
     let mut lambda = 1e-3;
     let mut current = cost(&p);
@@ -114,8 +135,26 @@ pub fn refine_homography(h: &Matrix3<f64>, c: &[Correspondence], iterations: usi
             }
             let u = (p[0] * x + p[1] * y + p[2]) / w;
             let v = (p[3] * x + p[4] * y + p[5]) / w;
-            let ju = SVector::<f64, 8>::from_row_slice(&[x / w, y / w, 1.0 / w, 0.0, 0.0, 0.0, -u * x / w, -u * y / w]);
-            let jv = SVector::<f64, 8>::from_row_slice(&[0.0, 0.0, 0.0, x / w, y / w, 1.0 / w, -v * x / w, -v * y / w]);
+            let ju = SVector::<f64, 8>::from_row_slice(&[
+                x / w,
+                y / w,
+                1.0 / w,
+                0.0,
+                0.0,
+                0.0,
+                -u * x / w,
+                -u * y / w,
+            ]);
+            let jv = SVector::<f64, 8>::from_row_slice(&[
+                0.0,
+                0.0,
+                0.0,
+                x / w,
+                y / w,
+                1.0 / w,
+                -v * x / w,
+                -v * y / w,
+            ]);
             jtj += ju * ju.transpose() + jv * jv.transpose();
             jtr += ju * (u - b.x) + jv * (v - b.y);
         }

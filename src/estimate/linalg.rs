@@ -38,8 +38,9 @@ pub fn null_vector_8x9(mut a: [[f64; 9]; 8]) -> Option<[f64; 9]> {
             if r != k {
                 let f = a[r][k] / piv;
                 if f != 0.0 {
-                    for c in k..9 {
-                        a[r][c] -= f * a[k][c];
+                    let pivot_row = a[k];
+                    for (v, p) in a[r].iter_mut().zip(pivot_row.iter()).skip(k) {
+                        *v -= f * p;
                     }
                 }
             }

@@ -60,11 +60,14 @@ pub struct RobustFit {
     pub rms_px: f64,
 }
 
+/// H or F from normalised data and the two normalising transforms.
+type Denormalise = fn(&Matrix3<f64>, &Matrix3<f64>, &Matrix3<f64>) -> Option<Matrix3<f64>>;
+
 struct Kind {
     sample: usize,
     minimal: fn(&[Correspondence]) -> Option<Matrix3<f64>>,
     lsq: fn(&[Correspondence]) -> Option<Matrix3<f64>>,
-    denormalise: fn(&Matrix3<f64>, &Matrix3<f64>, &Matrix3<f64>) -> Option<Matrix3<f64>>,
+    denormalise: Denormalise,
     error: fn(&Matrix3<f64>, &Correspondence) -> f64,
 }
 
@@ -92,7 +95,9 @@ pub fn estimate_homography(c: &[Correspondence], p: &RansacParams) -> Option<Rob
     // the RMS error (at least 0.5 px, at most the threshold), which drops near-miss matches.
     let mut refined = refine_homography(&fit.model, &inl, 30);
     for _ in 0..2 {
-        let rms = (inl.iter().map(|m| transfer_error(&refined, m)).sum::<f64>() / inl.len().max(1) as f64).sqrt();
+        let rms = (inl.iter().map(|m| transfer_error(&refined, m)).sum::<f64>()
+            / inl.len().max(1) as f64)
+            .sqrt();
         let tf = (1.5 * rms).clamp(0.5, p.threshold_px);
         let fine: Vec<Correspondence> = c
             .iter()
@@ -144,7 +149,13 @@ fn score(k: &Kind, m: &Matrix3<f64>, c: &[Correspondence], t2: f64) -> (f64, usi
     (s, n)
 }
 
-fn finish(k: &Kind, model: Matrix3<f64>, c: &[Correspondence], t2: f64, iterations: usize) -> RobustFit {
+fn finish(
+    k: &Kind,
+    model: Matrix3<f64>,
+    c: &[Correspondence],
+    t2: f64,
+    iterations: usize,
+) -> RobustFit {
     let errs: Vec<f64> = c.iter().map(|x| (k.error)(&model, x)).collect();
     let inliers: Vec<bool> = errs.iter().map(|&e| e < t2).collect();
     let n = inliers.iter().filter(|&&b| b).count();
@@ -180,7 +191,10 @@ fn robust(k: &Kind, c: &[Correspondence], p: &RansacParams) -> Option<RobustFit>
     let t2 = p.threshold_px * p.threshold_px;
     let ta = normalising_transform(c.iter().map(|m| m.0));
     let tb = normalising_transform(c.iter().map(|m| m.1));
-    let norm: Vec<Correspondence> = c.iter().map(|(a, b)| (apply(&ta, a), apply(&tb, b))).collect();
+    let norm: Vec<Correspondence> = c
+        .iter()
+        .map(|(a, b)| (apply(&ta, a), apply(&tb, b)))
+        .collect();
     let mut rng = Rng::new(p.seed);
     let mut best: Option<(f64, Matrix3<f64>)> = None;
     let mut best_inliers = 0usize;
@@ -200,7 +214,7 @@ fn robust(k: &Kind, c: &[Correspondence], p: &RansacParams) -> Option<RobustFit>
             continue;
         };
         let (s, ni) = score(k, &m, c, t2);
-        if best.as_ref().is_none_or(|(bs, _)| s < *bs) {
+        if best.as_ref().map_or(true, |(bs, _)| s < *bs) {
             // Local optimisation: least squares on the inliers, repeated while it improves.
             let (mut s_best, mut m_best, mut n_best) = (s, m, ni);
             for _ in 0..4 {
@@ -251,7 +265,9 @@ mod tests {
     use nalgebra::{Vector2, Vector3};
 
     fn lcg(state: &mut u64) -> f64 {
-        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (*state >> 11) as f64 / (1u64 << 53) as f64
     }
 
@@ -279,7 +295,10 @@ mod tests {
         }
         assert!(fit.n_inliers >= 100 && fit.n_inliers < 110);
         // Repeatable from its seed.
-        assert_eq!(estimate_homography(&c, &RansacParams::homography()).unwrap(), fit);
+        assert_eq!(
+            estimate_homography(&c, &RansacParams::homography()).unwrap(),
+            fit
+        );
     }
 
     #[test]
@@ -290,7 +309,11 @@ mod tests {
         let mut s = 9u64;
         let mut c = Vec::new();
         for i in 0..300 {
-            let p = Vector3::new(lcg(&mut s) * 6.0 - 3.0, lcg(&mut s) * 3.0 - 1.5, 4.0 + lcg(&mut s) * 8.0);
+            let p = Vector3::new(
+                lcg(&mut s) * 6.0 - 3.0,
+                lcg(&mut s) * 3.0 - 1.5,
+                4.0 + lcg(&mut s) * 8.0,
+            );
             let pa = k * p;
             let pb = k * (r * p + t);
             let a = Vector2::new(pa.x / pa.z, pa.y / pa.z);

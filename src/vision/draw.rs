@@ -100,7 +100,13 @@ pub fn keypoints_picture(img: &GrayImage, f: &Features) -> Canvas {
     for k in &f.keypoints {
         let r = (2.0 * k.sigma).max(2.0);
         c.circle(k.x, k.y, r, YELLOW);
-        c.line(k.x, k.y, k.x + r * k.angle.cos(), k.y + r * k.angle.sin(), YELLOW);
+        c.line(
+            k.x,
+            k.y,
+            k.x + r * k.angle.cos(),
+            k.y + r * k.angle.sin(),
+            YELLOW,
+        );
     }
     c
 }

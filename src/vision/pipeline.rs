@@ -10,7 +10,9 @@ use serde::Serialize;
 use super::matching::{match_features, Match, MatchParams};
 use super::sift::{Features, SiftParams};
 use crate::camera::Camera;
-use crate::estimate::{estimate_fundamental, estimate_homography, transfer_error, Correspondence, RansacParams};
+use crate::estimate::{
+    estimate_fundamental, estimate_homography, transfer_error, Correspondence, RansacParams,
+};
 use crate::measurement::{MeasureError, Measurement};
 
 /// All parameters of the front end.
@@ -29,7 +31,7 @@ pub struct FrontEndParams {
     /// Fewest homography inliers for a usable homography.
     pub min_inliers: usize,
     /// Fewest inliers of F off the homography's plane (transfer error above twice its
-    /// threshold) for F to count as determined; also at least 10 % of F's inliers.
+    /// threshold) for F to count as determined; also at least 5 % of F's inliers.
     pub min_off_plane: usize,
 }
 
@@ -160,7 +162,11 @@ fn ms(t: Instant) -> f64 {
 
 /// Matches B against A, then estimates H and F (SPEC §5–§6). The features are computed by
 /// the caller, so that the target's can be cached.
-pub fn estimate_pair(a: &Features, b: &Features, p: &FrontEndParams) -> Result<PairEstimate, VisionError> {
+pub fn estimate_pair(
+    a: &Features,
+    b: &Features,
+    p: &FrontEndParams,
+) -> Result<PairEstimate, VisionError> {
     let start = Instant::now();
     for (name, f) in [("image A", a), ("image B", b)] {
         if f.len() < p.min_matches {
@@ -174,12 +180,6 @@ pub fn estimate_pair(a: &Features, b: &Features, p: &FrontEndParams) -> Result<P
     let t = Instant::now();
     let matches = match_features(a, b, &p.matching);
     let t_match = ms(t);
-    if matches.len() < p.min_matches {
-        return Err(VisionError::TooFewMatches {
-            found: matches.len(),
-            needed: p.min_matches,
-        });
-    }
     let c: Vec<Correspondence> = matches
         .iter()
         .map(|m| {
@@ -191,8 +191,27 @@ pub fn estimate_pair(a: &Features, b: &Features, p: &FrontEndParams) -> Result<P
             )
         })
         .collect();
+    let mut est = estimate_from_correspondences(&c, p)?;
+    est.matches = matches;
+    est.timing.matching = t_match;
+    est.timing.total = ms(start);
+    Ok(est)
+}
+
+/// The robust homography and fundamental matrix of pixel correspondences x_A ↔ x_B, with the
+/// plane test of F (SPEC §5–§6); `matches` of the result is left empty.
+pub fn estimate_from_correspondences(
+    c: &[Correspondence],
+    p: &FrontEndParams,
+) -> Result<PairEstimate, VisionError> {
+    if c.len() < p.min_matches {
+        return Err(VisionError::TooFewMatches {
+            found: c.len(),
+            needed: p.min_matches,
+        });
+    }
     let t = Instant::now();
-    let hfit = estimate_homography(&c, &p.homography);
+    let hfit = estimate_homography(c, &p.homography);
     let t_h = ms(t);
     let hfit = match hfit {
         Some(f) if f.n_inliers >= p.min_inliers && f.model[(2, 2)].abs() > 1e-12 => f,
@@ -205,7 +224,7 @@ pub fn estimate_pair(a: &Features, b: &Features, p: &FrontEndParams) -> Result<P
     };
     let h = hfit.model / hfit.model[(2, 2)];
     let t = Instant::now();
-    let ffit = estimate_fundamental(&c, &p.fundamental);
+    let ffit = estimate_fundamental(c, &p.fundamental);
     let t_f = ms(t);
     let ht2 = (2.0 * p.homography.threshold_px).powi(2);
     let (fundamental, fundamental_inliers, state, epipoles) = match ffit {
@@ -223,7 +242,7 @@ pub fn estimate_pair(a: &Features, b: &Features, p: &FrontEndParams) -> Result<P
                 .zip(&f.inliers)
                 .filter(|(m, &inl)| inl && transfer_error(&h, m) > ht2)
                 .count();
-            let enough = off_plane >= p.min_off_plane && off_plane * 10 >= f.n_inliers;
+            let enough = off_plane >= p.min_off_plane && off_plane * 20 >= f.n_inliers;
             if enough {
                 let e = crate::estimate::epipoles(&f.model);
                 (
@@ -249,7 +268,7 @@ pub fn estimate_pair(a: &Features, b: &Features, p: &FrontEndParams) -> Result<P
         }
     };
     Ok(PairEstimate {
-        matches,
+        matches: Vec::new(),
         homography: h,
         homography_inliers: hfit.inliers,
         homography_rms_px: hfit.rms_px,
@@ -259,10 +278,9 @@ pub fn estimate_pair(a: &Features, b: &Features, p: &FrontEndParams) -> Result<P
         epipole_a: epipoles.map(|e| e.0),
         epipole_b: epipoles.map(|e| e.1),
         timing: Timing {
-            matching: t_match,
             homography: t_h,
             fundamental: t_f,
-            total: ms(start),
+            total: t_h + t_f,
             ..Timing::default()
         },
     })

@@ -117,7 +117,12 @@ pub fn blur(src: &[f32], w: usize, h: usize, sigma: f32, pool: &BufferPool) -> V
         let y = y as isize;
         simd::scale_into(out, k[r], row_of(y));
         for t in 1..=r {
-            simd::axpy_pair(out, k[r + t], row_of(y - t as isize), row_of(y + t as isize));
+            simd::axpy_pair(
+                out,
+                k[r + t],
+                row_of(y - t as isize),
+                row_of(y + t as isize),
+            );
         }
     });
     pool.give(tmp);
@@ -146,11 +151,14 @@ fn upsample(img: &GrayImage, pool: &BufferPool) -> GrayImage {
     data.par_chunks_mut(w).enumerate().for_each(|(y, out)| {
         let y0 = (y / 2).min(sh - 1);
         let y1 = if y % 2 == 1 { (y0 + 1).min(sh - 1) } else { y0 };
-        let (r0, r1) = (&img.data[y0 * sw..(y0 + 1) * sw], &img.data[y1 * sw..(y1 + 1) * sw]);
-        for x in 0..w {
+        let (r0, r1) = (
+            &img.data[y0 * sw..(y0 + 1) * sw],
+            &img.data[y1 * sw..(y1 + 1) * sw],
+        );
+        for (x, o) in out.iter_mut().enumerate() {
             let x0 = (x / 2).min(sw - 1);
             let x1 = if x % 2 == 1 { (x0 + 1).min(sw - 1) } else { x0 };
-            out[x] = 0.25 * (r0[x0] + r0[x1] + r1[x0] + r1[x1]);
+            *o = 0.25 * (r0[x0] + r0[x1] + r1[x0] + r1[x1]);
         }
     });
     GrayImage::new(w, h, data)
@@ -183,7 +191,13 @@ pub fn build(img: &GrayImage, p: &ScaleSpaceParams, pool: &BufferPool) -> Vec<Oc
         p.initial_sigma
     };
     let base_sigma = (p.sigma * p.sigma - init * init).max(0.01).sqrt();
-    let mut base = blur(&base_img.data, base_img.width, base_img.height, base_sigma, pool);
+    let mut base = blur(
+        &base_img.data,
+        base_img.width,
+        base_img.height,
+        base_sigma,
+        pool,
+    );
     let (mut w, mut h) = (base_img.width, base_img.height);
     if let Some(u) = up {
         pool.give(u.data);
@@ -253,7 +267,9 @@ mod tests {
         assert!((k.iter().sum::<f32>() - 1.0).abs() < 1e-6);
         assert_eq!(k.len(), 2 * 7 + 1);
         let (w, h) = (37, 23);
-        let src: Vec<f32> = (0..w * h).map(|i| ((i * 7919) % 101) as f32 / 100.0).collect();
+        let src: Vec<f32> = (0..w * h)
+            .map(|i| ((i * 7919) % 101) as f32 / 100.0)
+            .collect();
         let b = blur(&src, w, h, 2.0, &BufferPool::default());
         let m0: f32 = src.iter().sum::<f32>() / src.len() as f32;
         let m1: f32 = b.iter().sum::<f32>() / b.len() as f32;

@@ -265,7 +265,13 @@ fn is_extremum(v: f32, i: usize, w: usize, prev: &[f32], cur: &[f32], next: &[f3
 }
 
 /// Quadratic refinement in (x, y, σ) (Lowe §4; Brown and Lowe 2002), contrast and edge tests.
-fn refine(oc: &Octave, mut x: usize, mut y: usize, mut l: usize, p: &SiftParams) -> Option<Keypoint> {
+fn refine(
+    oc: &Octave,
+    mut x: usize,
+    mut y: usize,
+    mut l: usize,
+    p: &SiftParams,
+) -> Option<Keypoint> {
     let (w, h) = (oc.width, oc.height);
     let layers = p.scale_space.layers;
     let mut offset = [0.0f32; 3];
@@ -287,8 +293,10 @@ fn refine(oc: &Octave, mut x: usize, mut y: usize, mut l: usize, p: &SiftParams)
         let dxy = 0.25
             * (at(d1, x + 1, y + 1) - at(d1, x - 1, y + 1) - at(d1, x + 1, y - 1)
                 + at(d1, x - 1, y - 1));
-        let dxs = 0.25 * (at(d2, x + 1, y) - at(d2, x - 1, y) - at(d0, x + 1, y) + at(d0, x - 1, y));
-        let dys = 0.25 * (at(d2, x, y + 1) - at(d2, x, y - 1) - at(d0, x, y + 1) + at(d0, x, y - 1));
+        let dxs =
+            0.25 * (at(d2, x + 1, y) - at(d2, x - 1, y) - at(d0, x + 1, y) + at(d0, x - 1, y));
+        let dys =
+            0.25 * (at(d2, x, y + 1) - at(d2, x, y - 1) - at(d0, x, y + 1) + at(d0, x, y - 1));
         hess = [[dxx, dxy, dxs], [dxy, dyy, dys], [dxs, dys, dss]];
         offset = solve3(&hess, &grad)?;
         offset.iter_mut().for_each(|v| *v = -*v);
@@ -347,7 +355,8 @@ fn refine(oc: &Octave, mut x: usize, mut y: usize, mut l: usize, p: &SiftParams)
 /// Solves the 3×3 system A x = b by Cramer's rule; `None` when singular.
 fn solve3(a: &[[f32; 3]; 3], b: &[f32; 3]) -> Option<[f32; 3]> {
     let det3 = |m: &[[f32; 3]; 3]| {
-        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
             + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
     };
     let d = det3(a);
@@ -418,7 +427,11 @@ fn orientations(kp: &Keypoint, g: &Gradients, oc: &Octave) -> Vec<Keypoint> {
         let c = smooth[i];
         if c > l && c > r && c >= ORI_PEAK_RATIO * max {
             let denom = l - 2.0 * c + r;
-            let off = if denom.abs() > 0.0 { 0.5 * (l - r) / denom } else { 0.0 };
+            let off = if denom.abs() > 0.0 {
+                0.5 * (l - r) / denom
+            } else {
+                0.0
+            };
             let mut bin = i as f32 + off;
             bin = bin.rem_euclid(n as f32);
             let mut angle = bin / bin_per_rad;
@@ -443,8 +456,8 @@ fn descriptor(kp: &Keypoint, g: &Gradients, oc: &Octave) -> [f32; DESCRIPTOR_LEN
     let cy = (kp.y / scale).round() as i64;
     let hist_width = DESCR_SCALE_FACTOR * kp.octave_sigma;
     let diag = ((w * w + h * h) as f32).sqrt();
-    let radius = ((hist_width * std::f32::consts::SQRT_2 * (d as f32 + 1.0) * 0.5).round())
-        .min(diag) as i64;
+    let radius =
+        ((hist_width * std::f32::consts::SQRT_2 * (d as f32 + 1.0) * 0.5).round()).min(diag) as i64;
     let (sin_t, cos_t) = kp.angle.sin_cos();
     let (cos_t, sin_t) = (cos_t / hist_width, sin_t / hist_width);
     let bins_per_rad = n as f32 / std::f32::consts::TAU;
@@ -510,7 +523,11 @@ fn descriptor(kp: &Keypoint, g: &Gradients, oc: &Octave) -> [f32; DESCRIPTOR_LEN
             let r0 = ((rbin + 1.0) as usize).min(d);
             let c0 = ((cbin + 1.0) as usize).min(d);
             let o0 = obin as usize;
-            let (fr, fc, fo) = (rbin + 1.0 - r0 as f32, cbin + 1.0 - c0 as f32, obin - o0 as f32);
+            let (fr, fc, fo) = (
+                rbin + 1.0 - r0 as f32,
+                cbin + 1.0 - c0 as f32,
+                obin - o0 as f32,
+            );
             let o0 = o0.min(n - 1);
             let v_r1 = mag * fr;
             let v_r0 = mag - v_r1;
@@ -518,7 +535,12 @@ fn descriptor(kp: &Keypoint, g: &Gradients, oc: &Octave) -> [f32; DESCRIPTOR_LEN
             let v_rc10 = v_r1 - v_rc11;
             let v_rc01 = v_r0 * fc;
             let v_rc00 = v_r0 - v_rc01;
-            for (dr, dc, v) in [(0, 0, v_rc00), (0, 1, v_rc01), (1, 0, v_rc10), (1, 1, v_rc11)] {
+            for (dr, dc, v) in [
+                (0, 0, v_rc00),
+                (0, 1, v_rc01),
+                (1, 0, v_rc10),
+                (1, 1, v_rc11),
+            ] {
                 let base = (r0 + dr) * stride_r + (c0 + dc) * stride_c;
                 let v1 = v * fo;
                 hist[base + o0] += v - v1;
@@ -555,7 +577,12 @@ fn normalise_clip(v: &mut [f32; DESCRIPTOR_LEN]) {
     }
     let thr = DESCR_CLIP * norm;
     v.iter_mut().for_each(|x| *x = x.min(thr));
-    let norm = v.iter().map(|x| x * x).sum::<f32>().sqrt().max(f32::MIN_POSITIVE);
+    let norm = v
+        .iter()
+        .map(|x| x * x)
+        .sum::<f32>()
+        .sqrt()
+        .max(f32::MIN_POSITIVE);
     v.iter_mut().for_each(|x| *x /= norm);
 }
 

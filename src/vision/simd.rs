@@ -87,7 +87,8 @@ pub fn fast_atan2(y: f32, x: f32) -> f32 {
     let mut a = z
         * (0.999_977_26
             + z2 * (-0.332_623_47
-                + z2 * (0.193_543_46 + z2 * (-0.116_432_87 + z2 * (0.052_653_32 - 0.011_721_2 * z2)))));
+                + z2 * (0.193_543_46
+                    + z2 * (-0.116_432_87 + z2 * (0.052_653_32 - 0.011_721_2 * z2)))));
     a = if ay > ax { FRAC_PI_2 - a } else { a };
     a = if x < 0.0 { PI - a } else { a };
     if y < 0.0 {
@@ -175,7 +176,7 @@ mod tests {
     #[test]
     fn fast_atan2_is_accurate() {
         for i in 0..4000 {
-            let a = i as f32 * 0.00157 - 3.14;
+            let a = i as f32 * 0.00157 - 3.1;
             let (s, c) = a.sin_cos();
             for r in [0.001f32, 1.0, 250.0] {
                 let e = fast_atan2(r * s, r * c) - (r * s).atan2(r * c);

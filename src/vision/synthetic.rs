@@ -11,7 +11,8 @@ pub fn texture(width: usize, height: usize, seed: u64) -> GrayImage {
     let mut rng = Rng::new(seed);
     let mut data = vec![0.5f32; width * height];
     let area = (width * height) as f64;
-    for &(count_per_mpx, r_lo, r_hi) in &[(600.0, 2.0, 5.0), (200.0, 5.0, 12.0), (60.0, 12.0, 30.0)] {
+    for &(count_per_mpx, r_lo, r_hi) in &[(600.0, 2.0, 5.0), (200.0, 5.0, 12.0), (60.0, 12.0, 30.0)]
+    {
         let n = (count_per_mpx * area / 1e6 * 4.0) as usize + 4;
         for _ in 0..n {
             let cx = rng.uniform_in(0.0, width as f64);
@@ -49,7 +50,10 @@ pub fn warp(a: &GrayImage, h: &Matrix3<f64>, width: usize, height: usize, fill: 
     for y in 0..height {
         for x in 0..width {
             let p = crate::estimate::apply(&inv, &Vector2::new(x as f64, y as f64));
-            let inside = p.x >= 0.0 && p.y >= 0.0 && p.x <= (a.width - 1) as f64 && p.y <= (a.height - 1) as f64;
+            let inside = p.x >= 0.0
+                && p.y >= 0.0
+                && p.x <= (a.width - 1) as f64
+                && p.y <= (a.height - 1) as f64;
             data.push(if inside { a.bilinear(p.x, p.y) } else { fill });
         }
     }

@@ -1,0 +1,265 @@
+//! The vision front end: warps with known homographies, repeatability, two-view geometry from
+//! synthetic scenes, the homing measurement (SPEC §4–§6), and real pairs when present.
+
+use homing::camera::Camera;
+use homing::estimate::{apply, Correspondence};
+use homing::geometry::{homography_centred, psi_from_pose, Plane};
+use homing::pose::Pose;
+use homing::vision::pipeline::estimate_from_correspondences;
+use homing::vision::synthetic::{texture, warp};
+use homing::vision::{
+    detect_and_describe, estimate_pair, FrontEndParams, FundamentalState, GrayImage, SiftParams,
+};
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+fn corner_error(h: &Matrix3<f64>, truth: &Matrix3<f64>, w: f64, hh: f64) -> f64 {
+    [
+        (0.0, 0.0),
+        (w - 1.0, 0.0),
+        (w - 1.0, hh - 1.0),
+        (0.0, hh - 1.0),
+    ]
+    .iter()
+    .map(|&(x, y)| {
+        let p = Vector2::new(x, y);
+        (apply(h, &p) - apply(truth, &p)).norm()
+    })
+    .sum::<f64>()
+        / 4.0
+}
+
+#[test]
+fn known_warps_are_recovered_to_half_a_pixel() {
+    let a = texture(640, 480, 3);
+    let p = FrontEndParams::default();
+    let fa = detect_and_describe(&a, &p.sift);
+    for h in [
+        Matrix3::new(1.0, 0.0, 0.5, 0.0, 1.0, 0.25, 0.0, 0.0, 1.0),
+        Matrix3::new(0.95, 0.08, 12.0, -0.06, 1.02, -8.0, 1e-4, -5e-5, 1.0),
+        Matrix3::new(0.8, 0.25, 40.0, -0.2, 0.85, 60.0, 2e-4, 1e-4, 1.0),
+    ] {
+        let b = warp(&a, &h, 640, 480, 0.5);
+        let fb = detect_and_describe(&b, &p.sift);
+        let e = estimate_pair(&fa, &fb, &p).expect("an estimate");
+        let err = corner_error(&e.homography, &h, 640.0, 480.0);
+        assert!(err < 0.5, "corner error {err} px for {h}");
+        assert_eq!(e.homography[(2, 2)], 1.0);
+        // A single textured plane: F is not determined, and the front end says so.
+        assert!(
+            matches!(e.fundamental_state, FundamentalState::Planar { .. }),
+            "{:?}",
+            e.fundamental_state
+        );
+        assert!(e.epipole_a.is_none() && e.fundamental.is_none());
+    }
+}
+
+/// Fraction of A's keypoints that, mapped by `h` into B's image, have a keypoint of B within
+/// 2.5 px and of a scale within 25 %.
+fn repeatability(
+    a: &homing::vision::Features,
+    b: &homing::vision::Features,
+    h: &Matrix3<f64>,
+    scale: f32,
+) -> f64 {
+    let mut seen = 0;
+    let mut found = 0;
+    for k in &a.keypoints {
+        let q = apply(h, &Vector2::new(k.x as f64, k.y as f64));
+        if q.x < 20.0 || q.y < 20.0 || q.x > b.width as f64 - 20.0 || q.y > b.height as f64 - 20.0 {
+            continue;
+        }
+        seen += 1;
+        let hit = b.keypoints.iter().any(|m| {
+            let d = ((m.x as f64 - q.x).powi(2) + (m.y as f64 - q.y).powi(2)).sqrt();
+            d < 2.5 && (m.sigma / (k.sigma * scale) - 1.0).abs() < 0.25
+        });
+        if hit {
+            found += 1;
+        }
+    }
+    found as f64 / seen.max(1) as f64
+}
+
+#[test]
+fn keypoints_repeat_under_rotation_and_scaling() {
+    let a = texture(480, 480, 5);
+    let p = SiftParams::default();
+    let fa = detect_and_describe(&a, &p);
+    assert!(fa.len() > 200, "{} keypoints", fa.len());
+    let c = 240.0;
+    for (angle_deg, s) in [(30.0f64, 1.0f64), (0.0, 0.7), (45.0, 0.8), (90.0, 1.0)] {
+        let (sn, cs) = angle_deg.to_radians().sin_cos();
+        // Rotate by the angle and scale by s about the image centre.
+        let h = Matrix3::new(
+            s * cs,
+            -s * sn,
+            c - s * (cs * c - sn * c),
+            s * sn,
+            s * cs,
+            c - s * (sn * c + cs * c),
+            0.0,
+            0.0,
+            1.0,
+        );
+        let b = warp(&a, &h, 480, 480, 0.5);
+        let fb = detect_and_describe(&b, &p);
+        let r = repeatability(&fa, &fb, &h, s as f32);
+        assert!(r > 0.5, "repeatability {r:.2} at {angle_deg}° × {s}");
+        // And matching still recovers the transform.
+        let e = estimate_pair(&fa, &fb, &FrontEndParams::default()).expect("estimate");
+        assert!(corner_error(&e.homography, &h, 480.0, 480.0) < 1.0);
+    }
+}
+
+/// Correspondences of a synthetic scene seen by the seed camera from the goal (A) and from
+/// `pose` (B): points on the plane π and, optionally, points off it.
+fn scene(pose: &Pose, plane: &Plane, off_plane: usize) -> Vec<Correspondence> {
+    let cam = Camera::seed();
+    let mut rng = homing::rng::Rng::new(17);
+    let mut c = Vec::new();
+    let n = plane.normal;
+    let e1 = n.cross(&Vector3::y()).normalize();
+    let e2 = n.cross(&e1);
+    let foot = -plane.d * n;
+    let push = |x: Vector3<f64>, c: &mut Vec<Correspondence>| {
+        if let (Some(a), Some(b)) = (cam.project(&x), cam.project(&pose.to_camera(&x))) {
+            if cam.in_view(&a) && cam.in_view(&b) {
+                c.push((a, b));
+            }
+        }
+    };
+    for _ in 0..400 {
+        let x = foot + rng.uniform_in(-4.0, 4.0) * e1 + rng.uniform_in(-3.0, 3.0) * e2;
+        push(x, &mut c);
+    }
+    for _ in 0..off_plane {
+        let x = Vector3::new(
+            rng.uniform_in(-6.0, 6.0),
+            rng.uniform_in(-2.0, 2.0),
+            rng.uniform_in(3.0, 9.0),
+        );
+        push(x, &mut c);
+    }
+    c
+}
+
+#[test]
+fn homing_measurement_from_two_views_agrees_with_spec() {
+    let cam = Camera::seed();
+    let plane = Plane::seed();
+    let p = FrontEndParams::default();
+    for pose in [
+        Pose::from_degrees(-1.0, -4.0, 5.0),
+        Pose::from_degrees(1.5, -6.0, -10.0),
+        Pose::from_degrees(-0.5, -3.0, -3.0),
+    ] {
+        let c = scene(&pose, &plane, 150);
+        let est = estimate_from_correspondences(&c, &p).expect("estimate");
+        // The homography in centred coordinates with h22 = 1 is SPEC §4's (off-plane points that
+        // fall within the 3 px threshold pull it a little, as they would on real images).
+        let m = est.measurement(&cam).expect("measurement");
+        let h = homography_centred(&pose, &plane, cam.alpha_x, cam.alpha_y);
+        assert!(
+            (m.h13() - h[(0, 2)]).abs() < 0.05,
+            "h13 {} vs {}",
+            m.h13(),
+            h[(0, 2)]
+        );
+        assert!(
+            (m.h33() - h[(2, 2)]).abs() < 1e-3,
+            "h33 {} vs {}",
+            m.h33(),
+            h[(2, 2)]
+        );
+        assert!(
+            m.h[(1, 0)].abs() < 1e-4 && m.h[(1, 2)].abs() < 0.05,
+            "second row {}",
+            m.h
+        );
+        // On the plane's points alone it is exact.
+        let exact = estimate_from_correspondences(&scene(&pose, &plane, 0), &p).unwrap();
+        let me = exact.measurement(&cam).unwrap();
+        assert!((me.h - h).norm() < 1e-6 * h.norm(), "{} vs {}", me.h, h);
+        assert_eq!(m.h[(1, 1)], 1.0);
+        // F is determined (points off the plane) and ψ from its target epipole is the pose's.
+        assert!(
+            matches!(est.fundamental_state, FundamentalState::Determined { .. }),
+            "{:?}",
+            est.fundamental_state
+        );
+        let psi = m.psi.expect("ψ");
+        assert!(
+            (psi - psi_from_pose(&pose)).abs() < 1e-6,
+            "{psi} vs {}",
+            psi_from_pose(&pose)
+        );
+        // The epipoles are the projected camera centres (SPEC §6).
+        let et = cam.k() * pose.centre();
+        let ea = est.epipole_a.unwrap();
+        assert!((ea.x / ea.z - et.x / et.z).abs() < 1e-3);
+        // Without the off-plane points F is not determined, and ψ is not reported.
+        // (Exactly planar points leave the 8-point system rank-deficient: no F at all.)
+        assert!(exact.fundamental.is_none());
+        assert!(!matches!(
+            exact.fundamental_state,
+            FundamentalState::Determined { .. }
+        ));
+        assert!(me.psi.is_none());
+    }
+}
+
+#[test]
+fn textureless_images_give_a_clear_error() {
+    let flat = GrayImage::filled(320, 240, 0.5);
+    let p = FrontEndParams::default();
+    let f = detect_and_describe(&flat, &p.sift);
+    assert!(f.is_empty());
+    let tex = detect_and_describe(&texture(320, 240, 1), &p.sift);
+    let e = estimate_pair(&f, &tex, &p).unwrap_err().to_string();
+    assert!(e.contains("image A") && e.contains("texture"), "{e}");
+}
+
+/// On the Oxford pairs (all planar or pure rotation), F must be reported as not determined,
+/// and the homography must be within 3 px wherever OpenCV's is. Skipped without the data.
+#[test]
+fn real_pairs_when_present() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/pairs");
+    let Ok(text) = std::fs::read_to_string(root.join("opencv-baseline.json")) else {
+        eprintln!("skipped: ../shared/data/pairs not present");
+        return;
+    };
+    let base: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let p = FrontEndParams::default();
+    for pair in base["pairs"].as_array().unwrap() {
+        let seq = pair["seq"].as_str().unwrap();
+        let a = GrayImage::load(&root.join(seq).join(pair["a"].as_str().unwrap())).unwrap();
+        let b = GrayImage::load(&root.join(seq).join(pair["b"].as_str().unwrap())).unwrap();
+        let t =
+            std::fs::read_to_string(root.join(seq).join(pair["ground_truth"].as_str().unwrap()))
+                .unwrap();
+        let v: Vec<f64> = t.split_whitespace().map(|s| s.parse().unwrap()).collect();
+        let gt = Matrix3::from_row_slice(&v[..9]);
+        let fa = detect_and_describe(&a, &p.sift);
+        let fb = detect_and_describe(&b, &p.sift);
+        let opencv = pair["corner_err_px"]["opencv_ransac_3px"].as_f64().unwrap();
+        match estimate_pair(&fa, &fb, &p) {
+            Ok(e) => {
+                assert!(
+                    e.fundamental.is_none(),
+                    "{seq} {}: F reported on a planar pair",
+                    pair["b"]
+                );
+                let err = corner_error(&e.homography, &gt, 640.0, 480.0);
+                if opencv < 3.0 {
+                    assert!(err < 3.0, "{seq} {}: {err} px (OpenCV {opencv})", pair["b"]);
+                }
+            }
+            Err(e) => assert!(
+                opencv >= 3.0,
+                "{seq} {}: {e} where OpenCV reaches {opencv} px",
+                pair["b"]
+            ),
+        }
+    }
+}
