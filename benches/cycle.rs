@@ -1,0 +1,98 @@
+//! Bench binary (issue 3): time of the homing vision cycle at 640×480 — features of the current
+//! image, matching against the cached target features, robust homography and fundamental
+//! matrix — on the pairs of `../shared/data/pairs/`, with one thread and with all threads.
+//! Run beside `../shared/bench/opencv_cycle.py --pairs ../shared/data/pairs` for OpenCV's
+//! figures. `cargo bench --bench cycle` (HOMING_RUNS sets the repetitions, default 5).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use homing::vision::matching::match_features;
+use homing::vision::pipeline::estimate_from_correspondences;
+use homing::vision::{Detector, FrontEndParams, GrayImage};
+use nalgebra::Vector2;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn main() {
+    let root = PathBuf::from(std::env::var("HOMING_PAIRS").unwrap_or_else(|_| "../shared/data/pairs".into()));
+    let runs: usize = std::env::var("HOMING_RUNS").ok().and_then(|v| v.parse().ok()).unwrap_or(5);
+    let mut pairs = Vec::new();
+    let Ok(seqs) = std::fs::read_dir(&root) else {
+        println!("skipped: {} not found", root.display());
+        return;
+    };
+    let mut seqs: Vec<PathBuf> = seqs.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()).collect();
+    seqs.sort();
+    for d in seqs {
+        let mut gts: Vec<String> = std::fs::read_dir(&d)
+            .unwrap()
+            .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+            .filter(|n| n.starts_with('H') && n.ends_with('p'))
+            .collect();
+        gts.sort();
+        for g in gts {
+            let (a, b) = g[1..g.len() - 1].split_once("to").unwrap();
+            pairs.push((d.join(format!("img{a}.png")), d.join(format!("img{b}.png"))));
+        }
+    }
+    let params = FrontEndParams::default();
+    for threads in [1, std::thread::available_parallelism().map_or(1, |n| n.get())] {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let (mut feat, mut mat, mut hom, mut fun, mut cyc) = (vec![], vec![], vec![], vec![], vec![]);
+        pool.install(|| {
+            let det = Detector::new(params.sift);
+            for (pa, pb) in &pairs {
+                let a = GrayImage::load(pa).unwrap();
+                let b = GrayImage::load(pb).unwrap();
+                let fa = det.detect(&a); // the cached target
+                det.detect(&b); // warm the buffer pool
+                let (mut tf, mut tm, mut th, mut tff, mut tc) = (vec![], vec![], vec![], vec![], vec![]);
+                for _ in 0..runs {
+                    let t0 = Instant::now();
+                    let fb = det.detect(&b);
+                    let t1 = Instant::now();
+                    let m = match_features(&fa, &fb, &params.matching);
+                    let t2 = Instant::now();
+                    let c: Vec<_> = m
+                        .iter()
+                        .map(|m| {
+                            let (ka, kb) = (&fa.keypoints[m.a], &fb.keypoints[m.b]);
+                            (Vector2::new(ka.x as f64, ka.y as f64), Vector2::new(kb.x as f64, kb.y as f64))
+                        })
+                        .collect();
+                    let e = estimate_from_correspondences(&c, &params);
+                    let t3 = Instant::now();
+                    let ms = |x: Instant, y: Instant| (y - x).as_secs_f64() * 1e3;
+                    tf.push(ms(t0, t1));
+                    tm.push(ms(t1, t2));
+                    if let Ok(e) = &e {
+                        th.push(e.timing.homography);
+                        tff.push(e.timing.fundamental);
+                    }
+                    tc.push(ms(t0, t3));
+                }
+                feat.push(median(tf));
+                mat.push(median(tm));
+                if !th.is_empty() {
+                    hom.push(median(th));
+                    fun.push(median(tff));
+                }
+                cyc.push(median(tc));
+            }
+        });
+        println!(
+            "threads {threads}: median over {} pairs (each the median of {runs} runs): features of one image {:.1} ms, matching {:.1} ms, homography {:.2} ms, fundamental {:.2} ms, whole cycle {:.1} ms (max {:.1} ms)",
+            pairs.len(),
+            median(feat),
+            median(mat),
+            median(hom),
+            median(fun),
+            median(cyc.clone()),
+            cyc.iter().cloned().fold(0.0, f64::max)
+        );
+    }
+}
