@@ -18,14 +18,22 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() {
-    let root = PathBuf::from(std::env::var("HOMING_PAIRS").unwrap_or_else(|_| "../shared/data/pairs".into()));
-    let runs: usize = std::env::var("HOMING_RUNS").ok().and_then(|v| v.parse().ok()).unwrap_or(5);
+    let root = PathBuf::from(
+        std::env::var("HOMING_PAIRS").unwrap_or_else(|_| "../shared/data/pairs".into()),
+    );
+    let runs: usize = std::env::var("HOMING_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(5);
     let mut pairs = Vec::new();
     let Ok(seqs) = std::fs::read_dir(&root) else {
         println!("skipped: {} not found", root.display());
         return;
     };
-    let mut seqs: Vec<PathBuf> = seqs.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()).collect();
+    let mut seqs: Vec<PathBuf> = seqs
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
     seqs.sort();
     for d in seqs {
         let mut gts: Vec<String> = std::fs::read_dir(&d)
@@ -40,9 +48,16 @@ fn main() {
         }
     }
     let params = FrontEndParams::default();
-    for threads in [1, std::thread::available_parallelism().map_or(1, |n| n.get())] {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        let (mut feat, mut mat, mut hom, mut fun, mut cyc) = (vec![], vec![], vec![], vec![], vec![]);
+    for threads in [
+        1,
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
+    ] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let (mut feat, mut mat, mut hom, mut fun, mut cyc) =
+            (vec![], vec![], vec![], vec![], vec![]);
         pool.install(|| {
             let det = Detector::new(params.sift);
             for (pa, pb) in &pairs {
@@ -50,7 +65,8 @@ fn main() {
                 let b = GrayImage::load(pb).unwrap();
                 let fa = det.detect(&a); // the cached target
                 det.detect(&b); // warm the buffer pool
-                let (mut tf, mut tm, mut th, mut tff, mut tc) = (vec![], vec![], vec![], vec![], vec![]);
+                let (mut tf, mut tm, mut th, mut tff, mut tc) =
+                    (vec![], vec![], vec![], vec![], vec![]);
                 for _ in 0..runs {
                     let t0 = Instant::now();
                     let fb = det.detect(&b);
@@ -61,7 +77,10 @@ fn main() {
                         .iter()
                         .map(|m| {
                             let (ka, kb) = (&fa.keypoints[m.a], &fb.keypoints[m.b]);
-                            (Vector2::new(ka.x as f64, ka.y as f64), Vector2::new(kb.x as f64, kb.y as f64))
+                            (
+                                Vector2::new(ka.x as f64, ka.y as f64),
+                                Vector2::new(kb.x as f64, kb.y as f64),
+                            )
                         })
                         .collect();
                     let e = estimate_from_correspondences(&c, &params);

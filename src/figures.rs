@@ -301,3 +301,102 @@ pub fn montecarlo_figure(scenario: &Scenario, runs: &[crate::montecarlo::McRun])
         size: (1000, 1000),
     }
 }
+
+/// Measured against true h13, h33 and ψ of an image-based run (the true values from the same
+/// poses with the analytic measurement, SPEC §4, §6).
+pub fn measured_vs_true_figure(
+    scenario: &Scenario,
+    samples: &[Sample],
+    truth: &[Option<crate::measurement::Measurement>],
+) -> Figure {
+    let frames: Vec<(&Sample, &crate::measurement::Measurement)> = samples
+        .iter()
+        .zip(truth)
+        .filter(|(s, _)| s.frame.as_ref().is_some_and(|f| f.rejected.is_none()))
+        .filter_map(|(s, t)| t.as_ref().map(|t| (s, t)))
+        .collect();
+    let pts =
+        |f: &dyn Fn(&Sample, &crate::measurement::Measurement) -> Option<f64>| -> Vec<(f64, f64)> {
+            frames
+                .iter()
+                .filter_map(|(s, t)| f(s, t).map(|v| (s.t, v)))
+                .collect()
+        };
+    let mk = |title: &str, unit: &str, m: Vec<(f64, f64)>, t: Vec<(f64, f64)>| Panel {
+        title: title.into(),
+        x_label: "time [s]".into(),
+        y_label: unit.into(),
+        series: vec![
+            Series {
+                label: "measured (images)".into(),
+                points: m,
+                color: colors::BLUE,
+                style: crate::plot::Style::Points(2),
+            },
+            Series::line("true (analytic)", t, colors::RED),
+        ],
+        equal_aspect: false,
+    };
+    Figure {
+        title: format!("{}: measured against true outputs", scenario.name),
+        rows: 1,
+        cols: 3,
+        panels: vec![
+            mk(
+                "h13",
+                "h13 [px]",
+                pts(&|s, _| Some(s.h[(0, 2)])),
+                pts(&|_, t| Some(t.h13())),
+            ),
+            mk(
+                "h33",
+                "h33",
+                pts(&|s, _| Some(s.h[(2, 2)])),
+                pts(&|_, t| Some(t.h33())),
+            ),
+            mk(
+                "ψ",
+                "ψ [deg]",
+                pts(&|s, _| s.psi.map(f64::to_degrees)),
+                pts(&|_, t| t.psi.map(f64::to_degrees)),
+            ),
+        ],
+        size: (1500, 450),
+    }
+}
+
+/// Several runs' paths in the x–z plane, overlaid, with the start and the target marked.
+pub fn paths_figure(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Figure {
+    let palette = [colors::BLUE, colors::ORANGE, colors::GREEN, colors::PURPLE];
+    let mut series: Vec<Series> = runs
+        .iter()
+        .zip(palette.iter().cycle())
+        .map(|((name, s), c)| {
+            let t = thinned(s);
+            Series::line(name, t.iter().map(|x| (x.pose.x, x.pose.z)).collect(), *c)
+        })
+        .collect();
+    series.push(Series::marker(
+        "start",
+        (scenario.start.x, scenario.start.z),
+        colors::GREY,
+    ));
+    series.push(Series::marker(
+        "target",
+        (scenario.target.x, scenario.target.z),
+        colors::RED,
+    ));
+    Figure {
+        title: format!("{}: paths", scenario.name),
+        rows: 1,
+        cols: 1,
+        panels: vec![Panel {
+            title: "path in the x–z plane".into(),
+            x_label: "x [m]".into(),
+            y_label: "z [m]".into(),
+            series,
+            equal_aspect: true,
+        }],
+        size: (900, 900),
+    }
+}

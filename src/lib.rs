@@ -19,10 +19,12 @@ pub mod measurement;
 pub mod montecarlo;
 pub mod plot;
 pub mod pose;
+pub mod render;
 pub mod report;
 pub mod rng;
 pub mod robot;
 pub mod scenario;
+pub mod servo;
 pub mod sim;
 pub mod sweep;
 

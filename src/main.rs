@@ -137,6 +137,42 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The closed loop on rendered images (SPEC §11): render, SIFT, homography and ψ from the
+    /// target epipole, control, motion. Without a scenario: the embedded default.
+    Servo {
+        /// Scenario file (TOML) with a [servo] section.
+        scenario: Option<PathBuf>,
+        /// Output folder (default: out/<scenario name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the summary as JSON on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Sensor noise σ in the current images (overrides servo.noise_sigma).
+        #[arg(long)]
+        noise: Option<f32>,
+        /// Photometric gain of the current images against the target (overrides servo.gain).
+        #[arg(long)]
+        gain: Option<f32>,
+        /// Show a gray occluder over the left half of the wall from 10 s to 14 s.
+        #[arg(long)]
+        occluder: bool,
+    },
+    /// Render the camera image of a world (default: the embedded world) from a pose.
+    Render {
+        /// Pose x,z,phi_deg in the world frame (m, m, degrees).
+        #[arg(long, allow_hyphen_values = true)]
+        pose: String,
+        /// World file (TOML); default the embedded world.
+        #[arg(long)]
+        world: Option<PathBuf>,
+        /// Output PNG (default render.png); an existing file is not overwritten.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Samples per pixel along each axis.
+        #[arg(long, default_value_t = 2)]
+        supersampling: usize,
+    },
     /// List the built-in presets, one per line.
     Presets,
 }
@@ -226,6 +262,23 @@ fn output_dir(out: Option<PathBuf>, default: &str) -> Result<PathBuf, Failure> {
         )));
     }
     Ok(dir)
+}
+
+/// Parses `x,z,phi_deg`.
+fn parse_pose(text: &str) -> Result<homing::Pose, String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| {
+            format!("--pose '{text}': three comma-separated numbers x,z,phi_deg expected: {e}")
+        })?;
+    if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
+        return Err(format!(
+            "--pose '{text}': three finite numbers x,z,phi_deg expected"
+        ));
+    }
+    Ok(homing::Pose::from_degrees(v[0], v[1], v[2]))
 }
 
 /// A progress bar on stderr when it is a terminal, hidden otherwise.
@@ -394,6 +447,107 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             out,
         } => {
             run_features(&image, &vision.options(), json, &out)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Servo {
+            scenario,
+            out,
+            json,
+            noise,
+            gain,
+            occluder,
+        } => {
+            let mut s = match scenario {
+                Some(p) => Scenario::load(&p),
+                None => Scenario::from_toml_str(homing::scenario::SERVO_DEFAULT, "servo-default"),
+            }
+            .map_err(|e| Failure::BadInput(e.to_string()))?;
+            if let Some(n) = noise {
+                s.servo.noise_sigma = n;
+            }
+            if let Some(g) = gain {
+                s.servo.gain = g;
+            }
+            if occluder {
+                s.servo.occluder = Some((
+                    [
+                        [-7.5, -3.0, 9.9],
+                        [0.0, -3.0, 9.9],
+                        [0.0, 2.0, 9.9],
+                        [-7.5, 2.0, 9.9],
+                    ],
+                    0.25,
+                    10.0,
+                    14.0,
+                ));
+            }
+            s.validate().map_err(|e| Failure::BadInput(e.to_string()))?;
+            let dir = output_dir(out, &s.name)?;
+            let (run, sensor) =
+                homing::servo::run_servo(&s).map_err(|e| Failure::BadInput(e.to_string()))?;
+            let analytic = s.run(true);
+            let summary = homing::report::write_servo_outputs(&dir, &s, &run, &analytic, &sensor)
+                .map_err(Failure::Other)?;
+            if json {
+                let text =
+                    serde_json::to_string_pretty(&summary).map_err(|e| Failure::Other(e.into()))?;
+                println!("{text}");
+            } else {
+                println!("{}", summary.run.human());
+                let v = &summary.vision;
+                println!(
+                    "vision        {} frames, {} without estimate, {} without F; cycle mean {:.1} ms, worst {:.1} ms (rendering {:.1} ms)",
+                    v.frames, v.frames_without_estimate, v.frames_without_fundamental, v.mean_cycle_ms, v.worst_cycle_ms, v.mean_render_ms
+                );
+                println!(
+                    "vs truth      RMS h13 {:.3} px, h33 {:.5}, ψ {:.3}°",
+                    v.rms_h13, v.rms_h33, v.rms_psi_deg
+                );
+                let a = &summary.analytic_final_error;
+                println!(
+                    "analytic run  final error x = {:+.4} m, z = {:+.4} m, φ = {:+.3}°",
+                    a.x_m, a.z_m, a.phi_deg
+                );
+                println!("outputs       {}", dir.display());
+            }
+            Ok(if run.summary.status.is_ok() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(EXIT_STOPPED)
+            })
+        }
+        Command::Render {
+            pose,
+            world,
+            out,
+            supersampling,
+        } => {
+            let q = parse_pose(&pose).map_err(Failure::BadInput)?;
+            if supersampling == 0 || supersampling > 8 {
+                return Err(Failure::BadInput(format!(
+                    "--supersampling {supersampling}: must be 1 to 8"
+                )));
+            }
+            let world = match world {
+                Some(p) => {
+                    homing::render::World::load(&p).map_err(|e| Failure::BadInput(e.to_string()))?
+                }
+                None => homing::render::World::default_world(),
+            };
+            let out = out.unwrap_or_else(|| PathBuf::from("render.png"));
+            if out.exists() {
+                return Err(Failure::BadInput(format!(
+                    "--out '{}' exists: choose another file (nothing is overwritten)",
+                    out.display()
+                )));
+            }
+            let opts = homing::render::RenderOptions {
+                supersampling,
+                ..Default::default()
+            };
+            let img = homing::render::render(&world, &q, &homing::Camera::seed(), &opts, &[]);
+            img.save_png(&out).map_err(Failure::Other)?;
+            println!("{}", out.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::Presets => {

@@ -39,6 +39,10 @@ pub enum MeasureError {
         /// Signed distance of the camera centre to the plane, m.
         distance: f64,
     },
+    /// The images gave no usable estimate (too few matches or inliers, or a homography far
+    /// from the planar-motion form).
+    #[error("no usable estimate from the images: {0}")]
+    Vision(String),
     /// The homography has h22 = 0 or non-finite entries and cannot be scaled (SPEC §4).
     #[error("homography cannot be normalised to h22 = 1 (h22 = {h22:.3e})")]
     Unnormalisable {
@@ -103,6 +107,38 @@ fn inhomogeneous_x(e: Vector3<f64>) -> Option<f64> {
 pub trait Sensor {
     /// The measurement at time `t` with the robot at `pose`.
     fn measure(&mut self, t: f64, pose: &Pose) -> Result<Measurement, MeasureError>;
+
+    /// Figures of the last frame (image-based sensors), taken once per measurement.
+    fn take_frame_stats(&mut self) -> Option<FrameStats> {
+        None
+    }
+}
+
+/// Per-frame figures of an image-based measurement.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
+pub struct FrameStats {
+    /// Keypoints in the current image.
+    pub keypoints: usize,
+    /// Descriptor matches against the target.
+    pub matches: usize,
+    /// Homography inliers.
+    pub inliers: usize,
+    /// Whether F was determined (ψ available).
+    pub fundamental_determined: bool,
+    /// Rendering time, ms (the simulated camera; not part of the vision cycle).
+    pub render_ms: f64,
+    /// Features of the current image, ms.
+    pub features_ms: f64,
+    /// Matching, ms.
+    pub matching_ms: f64,
+    /// Homography, ms.
+    pub homography_ms: f64,
+    /// Fundamental matrix, ms.
+    pub fundamental_ms: f64,
+    /// The whole vision cycle (features, matching, H, F), ms.
+    pub cycle_ms: f64,
+    /// Why the frame gave no usable estimate, if it did not.
+    pub rejected: Option<String>,
 }
 
 /// White Gaussian noise added to h13 and h33 after normalisation, as in the seed's study (SPEC §10).

@@ -362,3 +362,241 @@ fn csv_field(s: &str) -> String {
         s.to_string()
     }
 }
+
+/// Vision figures of an image-based run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct VisionSummary {
+    /// Frames taken.
+    pub frames: usize,
+    /// Frames whose estimate was refused by the front end (too few inliers, not planar motion).
+    pub frames_without_estimate: usize,
+    /// Frames in which F was not determined (no ψ).
+    pub frames_without_fundamental: usize,
+    /// Mean time of the vision cycle (features, matching, H, F), ms.
+    pub mean_cycle_ms: f64,
+    /// Worst time of the vision cycle, ms.
+    pub worst_cycle_ms: f64,
+    /// Mean rendering time (the simulated camera), ms.
+    pub mean_render_ms: f64,
+    /// RMS of measured − true h13 over frames with an estimate, px.
+    pub rms_h13: f64,
+    /// RMS of measured − true h33.
+    pub rms_h33: f64,
+    /// RMS of measured − true ψ over frames with ψ, degrees.
+    pub rms_psi_deg: f64,
+}
+
+/// `summary.json` of `homing servo`: the simulate summary, the vision figures, and the final
+/// error of the same start run with the analytic measurement.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ServoSummary {
+    /// As for `homing simulate`.
+    #[serde(flatten)]
+    pub run: Summary,
+    /// Vision figures.
+    pub vision: VisionSummary,
+    /// Final error of the analytic-measurement run from the same start.
+    pub analytic_final_error: PoseReport,
+}
+
+/// The true (analytic) measurement at each sample of an image-based run.
+fn truths(scenario: &Scenario, samples: &[Sample]) -> Vec<Option<crate::measurement::Measurement>> {
+    let exact = crate::measurement::AnalyticSensor::new(
+        scenario.camera,
+        scenario.plane,
+        scenario.controller_camera,
+        None,
+    );
+    samples.iter().map(|s| exact.exact(&s.error).ok()).collect()
+}
+
+fn vision_summary(
+    samples: &[Sample],
+    truth: &[Option<crate::measurement::Measurement>],
+) -> VisionSummary {
+    let frames: Vec<(&Sample, &Option<crate::measurement::Measurement>)> = samples
+        .iter()
+        .zip(truth)
+        .filter(|(s, _)| s.frame.is_some())
+        .collect();
+    let n = frames.len().max(1) as f64;
+    let stats = |f: fn(&crate::measurement::FrameStats) -> f64| {
+        frames
+            .iter()
+            .map(|(s, _)| f(s.frame.as_ref().expect("filtered")))
+            .collect::<Vec<f64>>()
+    };
+    let cycle = stats(|f| f.cycle_ms);
+    let render = stats(|f| f.render_ms);
+    let good: Vec<_> = frames
+        .iter()
+        .filter(|(s, t)| s.frame.as_ref().is_some_and(|f| f.rejected.is_none()) && t.is_some())
+        .collect();
+    let rms = |f: &dyn Fn(&Sample, &crate::measurement::Measurement) -> Option<f64>| {
+        let v: Vec<f64> = good
+            .iter()
+            .filter_map(|(s, t)| f(s, t.as_ref().expect("filtered")))
+            .collect();
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+        }
+    };
+    VisionSummary {
+        frames: frames.len(),
+        frames_without_estimate: frames
+            .iter()
+            .filter(|(s, _)| s.frame.as_ref().is_some_and(|f| f.rejected.is_some()))
+            .count(),
+        frames_without_fundamental: frames
+            .iter()
+            .filter(|(s, _)| s.frame.as_ref().is_some_and(|f| !f.fundamental_determined))
+            .count(),
+        mean_cycle_ms: cycle.iter().sum::<f64>() / n,
+        worst_cycle_ms: cycle.iter().cloned().fold(0.0, f64::max),
+        mean_render_ms: render.iter().sum::<f64>() / n,
+        rms_h13: rms(&|s, t| Some(s.h[(0, 2)] - t.h13())),
+        rms_h33: rms(&|s, t| Some(s.h[(2, 2)] - t.h33())),
+        rms_psi_deg: rms(&|s, t| Some((s.psi? - t.psi?).to_degrees())),
+    }
+}
+
+/// Writes what `homing servo` produces: the outputs of `simulate` (with vision columns and the
+/// true h13, h33, ψ in the CSV), the figure of measured against true values, the paths of the
+/// image-based and the analytic run overlaid, and camera frames with their inlier matches.
+pub fn write_servo_outputs(
+    dir: &Path,
+    scenario: &Scenario,
+    run: &Run,
+    analytic: &Run,
+    sensor: &crate::servo::ImageSensor,
+) -> anyhow::Result<ServoSummary> {
+    let truth = truths(scenario, &run.samples);
+    let summary = ServoSummary {
+        run: Summary::new(scenario, run),
+        vision: vision_summary(&run.samples, &truth),
+        analytic_final_error: analytic.summary.final_error.into(),
+    };
+    write_file(
+        dir,
+        "summary.json",
+        &(serde_json::to_string_pretty(&summary)? + "\n"),
+    )?;
+    let base = trajectory_csv(&run.samples);
+    let mut csv = String::with_capacity(base.len() * 2);
+    for (i, line) in base.lines().enumerate() {
+        csv.push_str(line);
+        if i == 0 {
+            csv.push_str(",h13_true,h33_true,psi_true_deg,keypoints,matches,inliers,f_determined,render_ms,cycle_ms,frame_rejected\n");
+            continue;
+        }
+        let s = &run.samples[i - 1];
+        let t = &truth[i - 1];
+        let _ = write!(
+            csv,
+            ",{},{},{}",
+            t.as_ref()
+                .map(|m| format!("{:.9e}", m.h13()))
+                .unwrap_or_default(),
+            t.as_ref()
+                .map(|m| format!("{:.9e}", m.h33()))
+                .unwrap_or_default(),
+            t.as_ref()
+                .and_then(|m| m.psi)
+                .map(|p| format!("{:.6}", p.to_degrees()))
+                .unwrap_or_default()
+        );
+        match &s.frame {
+            Some(f) => {
+                let _ = writeln!(
+                    csv,
+                    ",{},{},{},{},{:.2},{:.2},{}",
+                    f.keypoints,
+                    f.matches,
+                    f.inliers,
+                    f.fundamental_determined,
+                    f.render_ms,
+                    f.cycle_ms,
+                    csv_field(f.rejected.as_deref().unwrap_or(""))
+                );
+            }
+            None => csv.push_str(",,,,,,,\n"),
+        }
+    }
+    write_file(dir, "trajectory.csv", &csv)?;
+    crate::plot::save(
+        &crate::figures::state_figure(scenario, &run.samples),
+        dir,
+        "state",
+    )?;
+    crate::plot::save(
+        &crate::figures::homography_figure(scenario, &run.samples),
+        dir,
+        "homography",
+    )?;
+    crate::plot::save(
+        &crate::figures::error_figure(scenario, &run.samples),
+        dir,
+        "error",
+    )?;
+    crate::plot::save(
+        &crate::figures::measured_vs_true_figure(scenario, &run.samples, &truth),
+        dir,
+        "measured_vs_true",
+    )?;
+    crate::plot::save(
+        &crate::figures::paths_figure(
+            scenario,
+            &[
+                ("images (servo)", &run.samples),
+                ("analytic (simulate)", &analytic.samples),
+            ],
+        ),
+        dir,
+        "paths",
+    )?;
+    // Camera frames at the start, the middle and the end, with their inlier matches.
+    let frames: Vec<(usize, &Sample)> = run
+        .samples
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.frame.is_some())
+        .collect();
+    if let (Some(first), Some(last)) = (frames.first(), frames.last()) {
+        let mid = frames[frames.len() / 2];
+        for (name, (_, s)) in [("start", first), ("middle", &mid), ("end", last)] {
+            let k = frames
+                .iter()
+                .position(|(_, x)| std::ptr::eq(*x, *s))
+                .unwrap_or(0) as u64;
+            let img = sensor.current_image(&s.pose, s.t, k);
+            let det = crate::vision::Detector::new(crate::vision::SiftParams::default());
+            let fb = det.detect(&img);
+            let fa = sensor.target_features();
+            let mut params =
+                crate::vision::FrontEndParams::default().with_seed(scenario.servo.seed);
+            params.matching.ratio = scenario.servo.ratio;
+            let canvas = match crate::vision::estimate_pair(fa, &fb, &params) {
+                Ok(e) => crate::vision::draw::matches_picture(
+                    sensor.target_image(),
+                    &img,
+                    fa,
+                    &fb,
+                    &e.matches,
+                    &e.homography_inliers,
+                ),
+                Err(_) => crate::vision::draw::matches_picture(
+                    sensor.target_image(),
+                    &img,
+                    fa,
+                    &fb,
+                    &[],
+                    &[],
+                ),
+            };
+            canvas.save(&dir.join(format!("frame-{name}.png")))?;
+        }
+    }
+    Ok(summary)
+}

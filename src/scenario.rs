@@ -27,6 +27,9 @@ pub const PRESETS: &[(&str, &str)] = &[
     ("thesis-vii", include_str!("../scenarios/thesis-vii.toml")),
 ];
 
+/// The embedded default scenario of `homing servo` (`scenarios/servo-default.toml`).
+pub const SERVO_DEFAULT: &str = include_str!("../scenarios/servo-default.toml");
+
 /// Most integration steps a run may have (guards memory and time against a mistyped step).
 pub const MAX_STEPS: f64 = 1e7;
 
@@ -105,6 +108,8 @@ pub struct Scenario {
     pub noise_seed: u64,
     /// Where the scenario came from (path or preset name), for error messages.
     pub source_name: String,
+    /// Settings of the image-based loop.
+    pub servo: ServoSettings,
 }
 
 #[derive(Debug, Deserialize)]
@@ -128,6 +133,79 @@ struct ScenarioFile {
     simulation: SimulationFile,
     #[serde(default)]
     noise: NoiseFile,
+    #[serde(default)]
+    servo: ServoFile,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ServoFile {
+    world: Option<String>,
+    supersampling: Option<usize>,
+    noise_sigma: Option<f32>,
+    gain: Option<f32>,
+    offset: Option<f32>,
+    ratio: Option<f32>,
+    threshold_px: Option<f64>,
+    seed: Option<u64>,
+    max_h21: Option<f64>,
+    max_h23_px: Option<f64>,
+    occluder: Option<OccluderFile>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OccluderFile {
+    corners: [[f64; 3]; 4],
+    gray: Option<f32>,
+    from: f64,
+    to: f64,
+}
+
+/// Settings of `homing servo`: the world, the rendering of the current images, the front end
+/// and the planar-motion check (the `[servo]` section).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServoSettings {
+    /// World file; `None`: the embedded default world.
+    pub world: Option<std::path::PathBuf>,
+    /// Supersampling per axis.
+    pub supersampling: usize,
+    /// σ of the sensor noise in the current images.
+    pub noise_sigma: f32,
+    /// Photometric gain of the current images against the target image.
+    pub gain: f32,
+    /// Photometric offset.
+    pub offset: f32,
+    /// Lowe's ratio.
+    pub ratio: f32,
+    /// Homography inlier threshold, px.
+    pub threshold_px: f64,
+    /// Seed of the robust estimators and of the image noise.
+    pub seed: u64,
+    /// Largest |h21| accepted.
+    pub max_h21: f64,
+    /// Largest |h23| accepted, px.
+    pub max_h23_px: f64,
+    /// An occluder: corners (world), gray level, and the time window in s.
+    pub occluder: Option<([[f64; 3]; 4], f32, f64, f64)>,
+}
+
+impl Default for ServoSettings {
+    fn default() -> Self {
+        ServoSettings {
+            world: None,
+            supersampling: 2,
+            noise_sigma: 0.0,
+            gain: 1.0,
+            offset: 0.0,
+            ratio: 0.8,
+            threshold_px: 3.0,
+            seed: 1,
+            max_h21: 0.05,
+            max_h23_px: 25.0,
+            occluder: None,
+        }
+    }
 }
 
 #[derive(Debug, Deserialize)]
@@ -376,7 +454,61 @@ impl Scenario {
                 ),
             ));
         }
+        self.check_servo()?;
         self.check_start()
+    }
+
+    fn check_servo(&self) -> Result<(), ScenarioError> {
+        let v = &self.servo;
+        if v.supersampling == 0 || v.supersampling > 8 {
+            return Err(self.invalid(
+                "servo.supersampling",
+                format!("must be 1 to 8, got {}", v.supersampling),
+            ));
+        }
+        for (key, x) in [
+            ("servo.noise_sigma", v.noise_sigma),
+            ("servo.gain", v.gain),
+            ("servo.offset", v.offset),
+        ] {
+            if !x.is_finite() {
+                return Err(self.invalid(key, format!("must be a finite number, got {x}")));
+            }
+        }
+        if v.noise_sigma < 0.0 {
+            return Err(self.invalid(
+                "servo.noise_sigma",
+                format!("must be ≥ 0, got {}", v.noise_sigma),
+            ));
+        }
+        if v.gain <= 0.0 {
+            return Err(self.invalid("servo.gain", format!("must be > 0, got {}", v.gain)));
+        }
+        if !(v.ratio > 0.0 && v.ratio <= 1.0) {
+            return Err(self.invalid("servo.ratio", format!("must be in (0, 1], got {}", v.ratio)));
+        }
+        positive(self, "servo.threshold_px", v.threshold_px)?;
+        positive(self, "servo.max_h21", v.max_h21)?;
+        positive(self, "servo.max_h23_px", v.max_h23_px)?;
+        if let Some((c, g, from, to)) = &v.occluder {
+            if c.iter().flatten().any(|x| !x.is_finite()) || !from.is_finite() || !to.is_finite() {
+                return Err(
+                    self.invalid("servo.occluder", "corners and times must be finite numbers")
+                );
+            }
+            if from > to {
+                return Err(self.invalid(
+                    "servo.occluder.from",
+                    format!("must not exceed servo.occluder.to ({from} > {to})"),
+                ));
+            }
+            if !(0.0..=1.0).contains(g) {
+                return Err(
+                    self.invalid("servo.occluder.gray", format!("must be in [0, 1], got {g}"))
+                );
+            }
+        }
+        Ok(())
     }
 
     /// The start must see the front of the plane ahead of it, with h33 > 0 (SPEC §8).
@@ -547,6 +679,29 @@ fn resolve(f: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioError
         noise_sigma: f.noise.sigma.unwrap_or(0.0),
         noise_seed: f.noise.seed.unwrap_or(1),
         source_name: source_name.to_string(),
+        servo: {
+            let d = ServoSettings::default();
+            let v = f.servo;
+            let base = Path::new(source_name)
+                .parent()
+                .map(Path::to_path_buf)
+                .unwrap_or_default();
+            ServoSettings {
+                world: v.world.filter(|w| w != "default").map(|w| base.join(w)),
+                supersampling: v.supersampling.unwrap_or(d.supersampling),
+                noise_sigma: v.noise_sigma.unwrap_or(d.noise_sigma),
+                gain: v.gain.unwrap_or(d.gain),
+                offset: v.offset.unwrap_or(d.offset),
+                ratio: v.ratio.unwrap_or(d.ratio),
+                threshold_px: v.threshold_px.unwrap_or(d.threshold_px),
+                seed: v.seed.unwrap_or(d.seed),
+                max_h21: v.max_h21.unwrap_or(d.max_h21),
+                max_h23_px: v.max_h23_px.unwrap_or(d.max_h23_px),
+                occluder: v
+                    .occluder
+                    .map(|o| (o.corners, o.gray.unwrap_or(0.2), o.from, o.to)),
+            }
+        },
     })
 }
 

@@ -7,7 +7,7 @@ use serde::Serialize;
 use crate::camera::Camera;
 use crate::control::{Case, Controller, ControllerConfig, Desired};
 use crate::geometry::PlanePatch;
-use crate::measurement::{Measurement, Sensor};
+use crate::measurement::{FrameStats, Measurement, Sensor};
 use crate::pose::{Pose, TargetFrame};
 use crate::robot::{step, Command};
 
@@ -75,6 +75,8 @@ pub struct Sample {
     pub desired: Desired,
     /// The latest measured ψ in radians.
     pub psi: Option<f64>,
+    /// Figures of the image taken at this sample, for image-based sensors (control updates only).
+    pub frame: Option<FrameStats>,
 }
 
 /// How a run ended.
@@ -222,6 +224,7 @@ pub fn run_closed_loop<S: Sensor>(
     let mut fresh;
     let mut last_good = 0.0;
     let mut rejection: Option<String> = None;
+    let mut pending_frame: Option<FrameStats> = None;
     for k in 0..=steps {
         let t = k as f64 * params.dt;
         let rel = frame.relative(&q);
@@ -238,6 +241,7 @@ pub fn run_closed_loop<S: Sensor>(
                 }
             }
             fresh = k == 0;
+            let mut frame = None;
             if k > 0 {
                 match sensor.measure(t, &rel) {
                     Ok(mm) => {
@@ -250,6 +254,8 @@ pub fn run_closed_loop<S: Sensor>(
                     }
                 }
             }
+            frame = frame.or_else(|| sensor.take_frame_stats());
+            pending_frame = frame;
             if fresh {
                 match ctl.update(t, &m) {
                     Ok((c, d)) => {
@@ -304,6 +310,7 @@ pub fn run_closed_loop<S: Sensor>(
                 h: m.h,
                 desired,
                 psi: m.psi,
+                frame: pending_frame.take(),
             });
         }
         if k == steps {

@@ -1,0 +1,237 @@
+//! A renderer of scenes made of textured planar quads, seen by the robot's camera (SPEC §3),
+//! so that the closed loop can run on pixels (SPEC §11). Textures are mip-mapped and every
+//! pixel is supersampled, so distant textures do not alias; photometric changes (gain, offset),
+//! Gaussian sensor noise and occluders are applied on request.
+
+pub mod world;
+
+pub use world::{Quad, World, WorldError};
+
+use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
+
+use crate::camera::Camera;
+use crate::pose::Pose;
+use crate::rng::Rng;
+use crate::vision::GrayImage;
+
+/// How an image is rendered.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RenderOptions {
+    /// Supersampling: n × n samples per pixel.
+    pub supersampling: usize,
+    /// Multiplicative photometric change.
+    pub gain: f32,
+    /// Additive photometric change.
+    pub offset: f32,
+    /// σ of white Gaussian sensor noise (image values in [0, 1]).
+    pub noise_sigma: f32,
+    /// Seed of the noise (combine with the frame number for a sequence).
+    pub noise_seed: u64,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        RenderOptions {
+            supersampling: 2,
+            gain: 1.0,
+            offset: 0.0,
+            noise_sigma: 0.0,
+            noise_seed: 1,
+        }
+    }
+}
+
+/// Per quad and frame: the homography G from pixel coordinates to texture coordinates, and the
+/// linear form whose reciprocal gives the ray depth, t(p) = k / (w · p).
+struct Projected<'a> {
+    quad: &'a Quad,
+    g: Matrix3<f64>,
+    w: Vector3<f64>,
+    k: f64,
+}
+
+fn project_quad<'a>(q: &'a Quad, pose: &Pose, camera: &Camera) -> Option<Projected<'a>> {
+    // Ray through pixel p = (u, v, 1): d = Rᵀ K⁻¹ p from the centre c.
+    let m = pose.rotation().transpose() * camera.k().try_inverse()?;
+    let c = pose.centre();
+    let n = q.normal;
+    let k = q.offset - n.dot(&c);
+    let a1 = q.e1.dot(&(c - q.corners[0]));
+    let a2 = q.e2.dot(&(c - q.corners[0]));
+    let n_m = m.transpose() * n;
+    let e1_m = m.transpose() * q.e1;
+    let e2_m = m.transpose() * q.e2;
+    let plane = Matrix3::from_rows(&[
+        (a1 * n_m + k * e1_m).transpose(),
+        (a2 * n_m + k * e2_m).transpose(),
+        n_m.transpose(),
+    ]);
+    Some(Projected {
+        quad: q,
+        g: q.plane_to_texture * plane,
+        w: n_m,
+        k,
+    })
+}
+
+/// Renders the world as seen by `camera` at `pose` (world frame).
+pub fn render(
+    world: &World,
+    pose: &Pose,
+    camera: &Camera,
+    opts: &RenderOptions,
+    extra: &[Quad],
+) -> GrayImage {
+    let quads: Vec<Projected> = world
+        .quads
+        .iter()
+        .chain(extra)
+        .filter_map(|q| project_quad(q, pose, camera))
+        .collect();
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    let ss = opts.supersampling.max(1);
+    let inv = 1.0 / (ss * ss) as f32;
+    let mut data = vec![0.0f32; w * h];
+    data.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, out) in row.iter_mut().enumerate() {
+            let mut acc = 0.0f32;
+            for sy in 0..ss {
+                for sx in 0..ss {
+                    let u = x as f64 + (sx as f64 + 0.5) / ss as f64 - 0.5;
+                    let v = y as f64 + (sy as f64 + 0.5) / ss as f64 - 0.5;
+                    acc += sample(&quads, u, v, ss, world.background);
+                }
+            }
+            *out = acc * inv;
+        }
+    });
+    if opts.gain != 1.0 || opts.offset != 0.0 || opts.noise_sigma > 0.0 {
+        let mut rng = Rng::new(opts.noise_seed);
+        for v in &mut data {
+            let n = if opts.noise_sigma > 0.0 {
+                opts.noise_sigma * rng.gaussian() as f32
+            } else {
+                0.0
+            };
+            *v = opts.gain * *v + opts.offset + n;
+        }
+    }
+    // An 8-bit camera: clamp and quantise.
+    for v in &mut data {
+        *v = (v.clamp(0.0, 1.0) * 255.0).round() / 255.0;
+    }
+    GrayImage::new(w, h, data)
+}
+
+/// The nearest quad hit by the ray through (u, v), filtered from its mip-map at the footprint of
+/// one sample; the background where nothing is hit.
+fn sample(quads: &[Projected], u: f64, v: f64, ss: usize, background: f32) -> f32 {
+    let mut best_t = f64::INFINITY;
+    let mut value = background;
+    for p in quads {
+        let den = p.w.x * u + p.w.y * v + p.w.z;
+        let t = p.k / den;
+        if !(t > 1e-6 && t < best_t) {
+            continue;
+        }
+        let g = &p.g;
+        let hx = g[(0, 0)] * u + g[(0, 1)] * v + g[(0, 2)];
+        let hy = g[(1, 0)] * u + g[(1, 1)] * v + g[(1, 2)];
+        let hz = g[(2, 0)] * u + g[(2, 1)] * v + g[(2, 2)];
+        let (tx, ty) = (hx / hz, hy / hz);
+        let tex = &p.quad.texture;
+        if !(tx >= 0.0 && ty >= 0.0 && tx < tex.width() as f64 && ty < tex.height() as f64) {
+            continue;
+        }
+        // Footprint: the Jacobian of the pixel → texel map, scaled to one sample.
+        let dxu = (g[(0, 0)] - tx * g[(2, 0)]) / hz;
+        let dyu = (g[(1, 0)] - ty * g[(2, 0)]) / hz;
+        let dxv = (g[(0, 1)] - tx * g[(2, 1)]) / hz;
+        let dyv = (g[(1, 1)] - ty * g[(2, 1)]) / hz;
+        let rho = (dxu.hypot(dyu)).max(dxv.hypot(dyv)) / ss as f64;
+        best_t = t;
+        value = tex.sample(tx, ty, rho);
+    }
+    value
+}
+
+/// A texture with its mip-map (each level the 2 × 2 box average of the one before).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MipMap {
+    levels: Vec<GrayImage>,
+}
+
+impl MipMap {
+    /// The mip-map of an image.
+    pub fn new(base: GrayImage) -> Self {
+        let mut levels = vec![base];
+        loop {
+            let l = levels.last().expect("non-empty");
+            if l.width < 2 || l.height < 2 {
+                break;
+            }
+            let (w, h) = (l.width / 2, l.height / 2);
+            let mut d = Vec::with_capacity(w * h);
+            for y in 0..h {
+                for x in 0..w {
+                    d.push(
+                        0.25 * (l.at(2 * x, 2 * y)
+                            + l.at(2 * x + 1, 2 * y)
+                            + l.at(2 * x, 2 * y + 1)
+                            + l.at(2 * x + 1, 2 * y + 1)),
+                    );
+                }
+            }
+            levels.push(GrayImage::new(w, h, d));
+        }
+        MipMap { levels }
+    }
+
+    /// Width of level 0 in texels.
+    pub fn width(&self) -> usize {
+        self.levels[0].width
+    }
+
+    /// Height of level 0 in texels.
+    pub fn height(&self) -> usize {
+        self.levels[0].height
+    }
+
+    /// Trilinear sample at level-0 texel coordinates (x, y) (texel centres at +0.5) for a
+    /// footprint of `rho` level-0 texels.
+    pub fn sample(&self, x: f64, y: f64, rho: f64) -> f32 {
+        let lod = if rho > 1.0 { rho.log2() } else { 0.0 };
+        let max = (self.levels.len() - 1) as f64;
+        let lod = lod.min(max);
+        let l0 = lod.floor() as usize;
+        let f = (lod - l0 as f64) as f32;
+        let at = |l: usize| {
+            let s = (1u64 << l) as f64;
+            self.levels[l].bilinear(x / s - 0.5, y / s - 0.5)
+        };
+        if f == 0.0 || l0 + 1 >= self.levels.len() {
+            at(l0)
+        } else {
+            at(l0) * (1.0 - f) + at(l0 + 1) * f
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mipmap_levels_average() {
+        let base = GrayImage::new(4, 4, (0..16).map(|i| i as f32 / 15.0).collect());
+        let m = MipMap::new(base);
+        assert_eq!(m.levels.len(), 3);
+        let l1 = &m.levels[1];
+        assert!((l1.at(0, 0) - (0.0 + 1.0 + 4.0 + 5.0) / 4.0 / 15.0).abs() < 1e-6);
+        // The coarsest level is the mean.
+        let mean: f32 = (0..16).map(|i| i as f32 / 15.0).sum::<f32>() / 16.0;
+        assert!((m.levels[2].at(0, 0) - mean).abs() < 1e-6);
+        assert!((m.sample(2.0, 2.0, 100.0) - mean).abs() < 1e-6);
+    }
+}
