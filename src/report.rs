@@ -149,10 +149,10 @@ impl Summary {
             "view          {}",
             match self.plane_left_view_t_s {
                 Some(t) => format!("plane patch left the field of view at t = {t:.2} s"),
-                None => format!(
-                    "plane patch stayed in view (smallest margin {:.1} px)",
-                    self.min_view_margin_px.unwrap_or(f64::NAN)
-                ),
+                None => match self.min_view_margin_px {
+                    Some(m) => format!("plane patch stayed in view (smallest margin {m:.1} px)"),
+                    None => "not checked (no measurement)".to_string(),
+                },
             }
         );
         if self.rejected_frames > 0 {
@@ -420,6 +420,7 @@ fn vision_summary(
         .filter(|(s, _)| s.frame.is_some())
         .collect();
     let n = frames.len().max(1) as f64;
+    // (With no frame every mean below is 0.)
     let stats = |f: fn(&crate::measurement::FrameStats) -> f64| {
         frames
             .iter()

@@ -100,6 +100,12 @@ pub struct Scenario {
     pub t1: f64,
     /// T2, s.
     pub t2: f64,
+    /// ψ from the homography where the epipoles are undetermined (`controller.psi_from_homography`).
+    pub psi_from_homography: bool,
+    /// Window of the ψ̇ estimate, s (`controller.psi_rate_window`; 0: the seed's difference).
+    pub psi_rate_window: f64,
+    /// How long the last ψ stands in for a missing one, s (`controller.psi_hold_time`).
+    pub psi_hold_time: f64,
     /// Timing.
     pub sim: SimParams,
     /// σ of the noise on h13 and h33 (0: none).
@@ -240,6 +246,9 @@ struct PlaneFile {
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ControllerFile {
+    psi_from_homography: Option<bool>,
+    psi_rate_window: Option<f64>,
+    psi_hold_time: Option<f64>,
     nz: Option<f64>,
     d: Option<f64>,
     focal_mm: Option<f64>,
@@ -368,6 +377,18 @@ impl Scenario {
             return Err(self.invalid(
                 "simulation.hold_time",
                 format!("must be a finite number ≥ 0, got {}", self.sim.hold_time),
+            ));
+        }
+        if !self.psi_hold_time.is_finite() || self.psi_hold_time < 0.0 {
+            return Err(self.invalid(
+                "controller.psi_hold_time",
+                format!("must be a finite number ≥ 0, got {}", self.psi_hold_time),
+            ));
+        }
+        if !self.psi_rate_window.is_finite() || self.psi_rate_window < 0.0 {
+            return Err(self.invalid(
+                "controller.psi_rate_window",
+                format!("must be a finite number ≥ 0, got {}", self.psi_rate_window),
             ));
         }
         if !self.noise_sigma.is_finite() || self.noise_sigma < 0.0 {
@@ -546,6 +567,9 @@ impl Scenario {
             },
             t1: self.t1,
             t2: self.t2,
+            psi_from_homography: self.psi_from_homography,
+            psi_rate_window: self.psi_rate_window,
+            psi_hold_time: self.psi_hold_time,
         }
     }
 
@@ -664,6 +688,9 @@ fn resolve(f: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioError
             k13: f.gains.k13.unwrap_or(1.0),
             k33: f.gains.k33.unwrap_or(1.0),
         },
+        psi_from_homography: k.psi_from_homography.unwrap_or(false),
+        psi_rate_window: k.psi_rate_window.unwrap_or(0.0),
+        psi_hold_time: k.psi_hold_time.unwrap_or(0.0),
         t1: f.trajectory.t1.unwrap_or(40.0),
         t2: f.trajectory.t2.unwrap_or(80.0),
         sim: SimParams {

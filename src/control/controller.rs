@@ -20,6 +20,26 @@ pub struct ControllerConfig {
     pub t1: f64,
     /// T2 in seconds (when h13ᵈ = 0 and h33ᵈ = 1 are reached).
     pub t2: f64,
+    /// Take ψ from the homography (with the controller's nz/d, assuming a frontal plane) when
+    /// the measurement has no epipole, instead of rejecting the frame.
+    pub psi_from_homography: bool,
+    /// Window in seconds of the least-squares slope that estimates ψ̇ (0: the seed's backward
+    /// difference of the last two measurements).
+    pub psi_rate_window: f64,
+    /// Seconds for which a measurement without ψ may use the last measured ψ (0: none).
+    pub psi_hold_time: f64,
+}
+
+impl ControllerConfig {
+    /// The measurement with ψ filled in from the homography where it has none and the
+    /// configuration allows it.
+    fn complete(&self, m: &Measurement) -> Measurement {
+        let mut m = m.clone();
+        if m.psi.is_none() && self.psi_from_homography {
+            m.psi = crate::geometry::psi_from_homography(&m.h, self.model.alpha_x, self.model.nz_over_d);
+        }
+        m
+    }
 }
 
 /// Why the controller cannot produce a command.
@@ -43,7 +63,10 @@ impl Controller {
     /// A controller initialised from the first measurement (the case test and h13(0), h33(0),
     /// ψ(0) of SPEC §9 are taken from it).
     pub fn new(config: ControllerConfig, m0: &Measurement) -> Result<Self, ControlError> {
-        let trajectory = SeedTrajectory::new(config.t1, config.t2, m0)?;
+        let m0 = config.complete(m0);
+        let mut trajectory = SeedTrajectory::new(config.t1, config.t2, &m0)?;
+        trajectory.set_rate_window(config.psi_rate_window);
+        trajectory.set_psi_hold(config.psi_hold_time);
         Ok(Controller {
             config,
             trajectory: Box::new(trajectory),
@@ -52,6 +75,8 @@ impl Controller {
 
     /// The command for the measurement taken at time `t`, with the desired values it tracked.
     pub fn update(&mut self, t: f64, m: &Measurement) -> Result<(Command, Desired), ControlError> {
+        let m = self.config.complete(m);
+        let m = &m;
         let desired = self.trajectory.evaluate(t, m)?;
         let cmd = control_law(
             m.h13(),

@@ -126,7 +126,10 @@ pub struct SeedTrajectory {
     /// (h13, ψ) at the start of the ψ-proportional phase: (h13(0), ψ(0)) in case 1, set at the
     /// first sample after T1 in case 2.
     anchor: Option<(f64, f64)>,
-    last_psi: Option<(f64, f64)>,
+    /// Recent (t, ψ) for the rate estimate.
+    psi_history: std::collections::VecDeque<(f64, f64)>,
+    rate_window: f64,
+    psi_hold: f64,
 }
 
 impl SeedTrajectory {
@@ -157,8 +160,49 @@ impl SeedTrajectory {
             h33_0: m0.h33(),
             case,
             anchor,
-            last_psi: None,
+            psi_history: std::collections::VecDeque::new(),
+            rate_window: 0.0,
+            psi_hold: 0.0,
         })
+    }
+
+    /// Estimates ψ̇ as the least-squares slope over the last `window` seconds instead of the
+    /// seed's two-point backward difference (0 keeps the seed's).
+    pub fn set_rate_window(&mut self, window: f64) {
+        self.rate_window = window.max(0.0);
+    }
+
+    /// Lets a measurement without ψ use the last measured ψ (with ψ̇ = 0) for up to `hold`
+    /// seconds after it (0 keeps the seed's behaviour: ψ is required).
+    pub fn set_psi_hold(&mut self, hold: f64) {
+        self.psi_hold = hold.max(0.0);
+    }
+
+    /// ψ̇ from the history: the slope of a least-squares line through the samples within the
+    /// window (at least the last two).
+    fn psi_rate(&self) -> f64 {
+        let n = self.psi_history.len();
+        if n < 2 {
+            return 0.0;
+        }
+        let (t_last, _) = self.psi_history[n - 1];
+        let pts: Vec<(f64, f64)> = self
+            .psi_history
+            .iter()
+            .enumerate()
+            .filter(|(i, (t, _))| *i + 2 >= n || t_last - t <= self.rate_window + 1e-9)
+            .map(|(_, p)| *p)
+            .collect();
+        let m = pts.len() as f64;
+        let tm = pts.iter().map(|p| p.0).sum::<f64>() / m;
+        let pm = pts.iter().map(|p| p.1).sum::<f64>() / m;
+        let num: f64 = pts.iter().map(|p| (p.0 - tm) * (p.1 - pm)).sum();
+        let den: f64 = pts.iter().map(|p| (p.0 - tm).powi(2)).sum();
+        if den > 0.0 {
+            num / den
+        } else {
+            0.0
+        }
     }
 
     /// h33ᵈ and ḣ33ᵈ (SPEC §9).
@@ -184,20 +228,30 @@ impl SeedTrajectory {
 
 impl DesiredTrajectory for SeedTrajectory {
     fn evaluate(&mut self, t: f64, m: &Measurement) -> Result<Desired, TrajectoryError> {
-        let psi_dot = match (m.psi, self.last_psi) {
-            (Some(p), Some((t_prev, p_prev))) if t > t_prev => (p - p_prev) / (t - t_prev),
-            _ => 0.0,
-        };
         if let Some(p) = m.psi {
-            self.last_psi = Some((t, p));
+            if self.psi_history.back().is_none_or(|(tp, _)| *tp < t) {
+                self.psi_history.push_back((t, p));
+            }
+            while self.psi_history.len() > 2
+                && t - self.psi_history[0].0 > self.rate_window + 1e-9
+            {
+                self.psi_history.pop_front();
+            }
         }
+        // ψ of this measurement, or the last one within the hold time (then ψ̇ = 0).
+        let held = match (m.psi, self.psi_history.back()) {
+            (None, Some(&(tl, pl))) if t - tl <= self.psi_hold + 1e-9 => Some(pl),
+            _ => None,
+        };
+        let psi_now = m.psi.or(held);
+        let psi_dot = if m.psi.is_some() { self.psi_rate() } else { 0.0 };
         let (h33, h33_dot) = self.h33(t);
         let (h13, h13_dot) = if t > self.t2 {
             (0.0, 0.0)
         } else if self.case == Case::ThreeStep && t <= self.t1 {
             self.h13_turn(t)
         } else {
-            let psi = m.psi.ok_or(TrajectoryError::PsiUndefined { t })?;
+            let psi = psi_now.ok_or(TrajectoryError::PsiUndefined { t })?;
             let (h13_a, psi_a) = match self.anchor {
                 Some(a) => a,
                 None => {

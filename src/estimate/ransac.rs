@@ -214,7 +214,7 @@ fn robust(k: &Kind, c: &[Correspondence], p: &RansacParams) -> Option<RobustFit>
             continue;
         };
         let (s, ni) = score(k, &m, c, t2);
-        if best.as_ref().map_or(true, |(bs, _)| s < *bs) {
+        if best.as_ref().is_none_or(|(bs, _)| s < *bs) {
             // Local optimisation: least squares on the inliers, repeated while it improves.
             let (mut s_best, mut m_best, mut n_best) = (s, m, ni);
             for _ in 0..4 {

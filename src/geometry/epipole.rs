@@ -34,6 +34,27 @@ pub fn psi_from_epipole(e_centred: &Vector3<f64>, alpha_x: f64) -> Option<f64> {
     Some(psi_from_ratio(e_centred.x / alpha_x, e_centred.z))
 }
 
+/// ψ from a centred homography (h22 = 1) when the epipoles are undetermined (near the goal, or
+/// a scene without parallax): with a frontal plane (nx = ny = 0) SPEC §4 gives h11 = cos φ and
+/// αx h31 = −sin φ, then a = (h13/αx − sin φ)/(nz/d), b = (h33 − cos φ)/(nz/d), and
+/// x = a cos φ − b sin φ, z = a sin φ + b cos φ, ψ = −arctan(x/z). Uses the controller's nz/d;
+/// `None` at the goal itself (x = z = 0) or for non-finite input.
+pub fn psi_from_homography(h: &nalgebra::Matrix3<f64>, alpha_x: f64, nz_over_d: f64) -> Option<f64> {
+    if nz_over_d == 0.0 || alpha_x == 0.0 {
+        return None;
+    }
+    let phi = (-alpha_x * h[(2, 0)]).atan2(h[(0, 0)]);
+    let (s, c) = phi.sin_cos();
+    let a = (h[(0, 2)] / alpha_x - s) / nz_over_d;
+    let b = (h[(2, 2)] - c) / nz_over_d;
+    let x = a * c - b * s;
+    let z = a * s + b * c;
+    if !(x.is_finite() && z.is_finite()) || (x == 0.0 && z == 0.0) {
+        return None;
+    }
+    Some(psi_from_ratio(x, z))
+}
+
 /// −arctan(num/den), continuous through den = 0 and in (−π/2, π/2].
 fn psi_from_ratio(num: f64, den: f64) -> f64 {
     if den == 0.0 {
@@ -86,6 +107,19 @@ mod tests {
             let psi = psi_from_epipole(&e, cam.alpha_x).unwrap();
             prop_assert!((psi - psi_from_pose(&q)).abs() < 1e-12);
             prop_assert!((psi - (-(x / z).atan())).abs() < 1e-12);
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn psi_from_homography_equals_psi_from_pose(
+            x in -10.0f64..10.0, z in -30.0f64..-0.2, phi in -1.2f64..1.2, d in 2.0f64..20.0,
+        ) {
+            let plane = crate::geometry::Plane { normal: Vector3::new(0.0, 0.0, -1.0), d };
+            let q = Pose { x, z, phi };
+            let h = crate::geometry::homography_entries(&q, &plane, 800.0, 800.0);
+            let psi = psi_from_homography(&h, 800.0, -1.0 / d).unwrap();
+            prop_assert!((psi - psi_from_pose(&q)).abs() < 1e-9);
         }
     }
 
