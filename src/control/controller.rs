@@ -36,7 +36,11 @@ impl ControllerConfig {
     fn complete(&self, m: &Measurement) -> Measurement {
         let mut m = m.clone();
         if m.psi.is_none() && self.psi_from_homography {
-            m.psi = crate::geometry::psi_from_homography(&m.h, self.model.alpha_x, self.model.nz_over_d);
+            m.psi = crate::geometry::psi_from_homography(
+                &m.h,
+                self.model.alpha_x,
+                self.model.nz_over_d,
+            );
         }
         m
     }

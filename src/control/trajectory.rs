@@ -232,8 +232,7 @@ impl DesiredTrajectory for SeedTrajectory {
             if self.psi_history.back().is_none_or(|(tp, _)| *tp < t) {
                 self.psi_history.push_back((t, p));
             }
-            while self.psi_history.len() > 2
-                && t - self.psi_history[0].0 > self.rate_window + 1e-9
+            while self.psi_history.len() > 2 && t - self.psi_history[0].0 > self.rate_window + 1e-9
             {
                 self.psi_history.pop_front();
             }
@@ -244,7 +243,11 @@ impl DesiredTrajectory for SeedTrajectory {
             _ => None,
         };
         let psi_now = m.psi.or(held);
-        let psi_dot = if m.psi.is_some() { self.psi_rate() } else { 0.0 };
+        let psi_dot = if m.psi.is_some() {
+            self.psi_rate()
+        } else {
+            0.0
+        };
         let (h33, h33_dot) = self.h33(t);
         let (h13, h13_dot) = if t > self.t2 {
             (0.0, 0.0)

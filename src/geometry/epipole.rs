@@ -39,7 +39,11 @@ pub fn psi_from_epipole(e_centred: &Vector3<f64>, alpha_x: f64) -> Option<f64> {
 /// αx h31 = −sin φ, then a = (h13/αx − sin φ)/(nz/d), b = (h33 − cos φ)/(nz/d), and
 /// x = a cos φ − b sin φ, z = a sin φ + b cos φ, ψ = −arctan(x/z). Uses the controller's nz/d;
 /// `None` at the goal itself (x = z = 0) or for non-finite input.
-pub fn psi_from_homography(h: &nalgebra::Matrix3<f64>, alpha_x: f64, nz_over_d: f64) -> Option<f64> {
+pub fn psi_from_homography(
+    h: &nalgebra::Matrix3<f64>,
+    alpha_x: f64,
+    nz_over_d: f64,
+) -> Option<f64> {
     if nz_over_d == 0.0 || alpha_x == 0.0 {
         return None;
     }

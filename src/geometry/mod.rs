@@ -6,7 +6,9 @@ pub mod homography;
 pub mod plane;
 pub mod visibility;
 
-pub use epipole::{current_epipole, psi_from_epipole, psi_from_homography, psi_from_pose, target_epipole};
+pub use epipole::{
+    current_epipole, psi_from_epipole, psi_from_homography, psi_from_pose, target_epipole,
+};
 pub use homography::{homography_centred, homography_entries, homography_pixel, normalise_h22};
 pub use plane::Plane;
 pub use visibility::PlanePatch;

@@ -1,0 +1,205 @@
+//! The closed loop on pixels: the renderer against the analytic homography, the target image,
+//! bad world files, and a short image-based run to the goal.
+
+use homing::camera::Camera;
+use homing::estimate::apply;
+use homing::geometry::{homography_pixel, Plane};
+use homing::pose::Pose;
+use homing::render::{render, RenderOptions, World};
+use homing::scenario::Scenario;
+use homing::vision::{detect_and_describe, estimate_pair, FrontEndParams};
+use nalgebra::Vector2;
+
+fn wall_world() -> World {
+    // One textured wall on the seed plane z = 10 m, from the embedded textures' folder.
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/world");
+    World::from_toml_str(
+        "background = 0.3\n[[quad]]\ncorners = [[-6.0, -4.0, 10.0], [6.0, -4.0, 10.0], [6.0, 4.0, 10.0], [-6.0, 4.0, 10.0]]\ntexture = \"camera.png\"\n",
+        "wall.toml",
+        &dir,
+    )
+    .unwrap()
+}
+
+#[test]
+fn rendered_views_give_the_analytic_homography() {
+    let world = wall_world();
+    let cam = Camera::seed();
+    let opts = RenderOptions::default();
+    let goal = render(&world, &Pose::ORIGIN, &cam, &opts, &[]);
+    let fa = detect_and_describe(&goal, &FrontEndParams::default().sift);
+    for q in [
+        Pose::from_degrees(-0.5, -2.0, 4.0),
+        Pose::from_degrees(0.8, -3.0, -6.0),
+    ] {
+        let img = render(&world, &q, &cam, &opts, &[]);
+        let fb = detect_and_describe(&img, &FrontEndParams::default().sift);
+        let e = estimate_pair(&fa, &fb, &FrontEndParams::default()).expect("estimate");
+        let h = homography_pixel(&q, &Plane::seed(), &cam);
+        let err = [(0.0, 0.0), (639.0, 0.0), (639.0, 479.0), (0.0, 479.0)]
+            .iter()
+            .map(|&(x, y)| {
+                let p = Vector2::new(x, y);
+                (apply(&e.homography, &p) - apply(&h, &p)).norm()
+            })
+            .sum::<f64>()
+            / 4.0;
+        assert!(err < 1.0, "corner error {err} px at {q:?}");
+    }
+}
+
+#[test]
+fn rendering_the_goal_again_gives_the_target_image() {
+    let s = Scenario::from_toml_str(homing::scenario::SERVO_DEFAULT, "servo-default").unwrap();
+    let sensor = homing::servo::image_sensor(&s).unwrap();
+    let again = render(
+        &World::default_world(),
+        &s.target,
+        &s.camera,
+        &RenderOptions::default(),
+        &[],
+    );
+    assert_eq!(&again, sensor.target_image());
+    // And a view from elsewhere differs.
+    let other = render(
+        &World::default_world(),
+        &Pose::from_degrees(0.3, -1.0, 2.0),
+        &s.camera,
+        &RenderOptions::default(),
+        &[],
+    );
+    assert_ne!(&other, sensor.target_image());
+}
+
+#[test]
+fn photometric_changes_and_noise_are_applied() {
+    let world = wall_world();
+    let cam = Camera::seed();
+    let base = render(&world, &Pose::ORIGIN, &cam, &RenderOptions::default(), &[]);
+    let bright = render(
+        &world,
+        &Pose::ORIGIN,
+        &cam,
+        &RenderOptions {
+            gain: 1.2,
+            ..Default::default()
+        },
+        &[],
+    );
+    let mean = |i: &homing::vision::GrayImage| i.data.iter().sum::<f32>() / i.data.len() as f32;
+    assert!(mean(&bright) > mean(&base) * 1.1);
+    let noisy = render(
+        &world,
+        &Pose::ORIGIN,
+        &cam,
+        &RenderOptions {
+            noise_sigma: 0.05,
+            ..Default::default()
+        },
+        &[],
+    );
+    let diff: f32 = noisy
+        .data
+        .iter()
+        .zip(&base.data)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f32>()
+        / base.data.len() as f32;
+    assert!(
+        (diff.sqrt() - 0.05).abs() < 0.01,
+        "noise RMS {}",
+        diff.sqrt()
+    );
+    // An occluder in front of the wall covers the image centre.
+    let occ = homing::render::Quad::new(
+        "occ",
+        [
+            [-1.0, -1.0, 5.0],
+            [1.0, -1.0, 5.0],
+            [1.0, 1.0, 5.0],
+            [-1.0, 1.0, 5.0],
+        ],
+        homing::vision::GrayImage::filled(16, 16, 0.0),
+    )
+    .unwrap();
+    let hidden = render(
+        &world,
+        &Pose::ORIGIN,
+        &cam,
+        &RenderOptions::default(),
+        &[occ],
+    );
+    assert_eq!(hidden.at(320, 240), 0.0);
+    assert_ne!(base.at(320, 240), 0.0);
+}
+
+#[test]
+fn bad_world_files_give_clear_errors() {
+    let dir = std::env::temp_dir().join(format!("homing-world-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cases: &[(&str, &[&str])] = &[
+        ("[[quad]]\ncorners = [[0.0, 0.0, 5.0], [1.0, 0.0, 5.0], [1.0, 1.0, 5.0], [0.0, 1.0, 5.0]]\ntexture = \"nope.png\"\n", &["quad 1", "nope.png", "does not exist"]),
+        ("[[quad]]\ncorners = [[0.0, 0.0, 5.0], [1.0, 0.0, 5.0], [2.0, 0.0, 5.0], [3.0, 0.0, 5.0]]\ngray = 0.5\n", &["quad 1", "degenerate"]),
+        ("[[quad]]\ncorners = [[0.0, 0.0, 5.0], [1.0, 0.0, 5.0], [1.0, 1.0, 6.0], [0.0, 1.0, 4.0]]\ngray = 0.5\n", &["quad 1", "not on one plane"]),
+        ("[[quad]]\ncorners = [[0.0, 0.0, -5.0], [1.0, 0.0, -5.0], [1.0, 1.0, -5.0], [0.0, 1.0, -5.0]]\ngray = 0.5\n", &["quad 1", "behind"]),
+        ("[[quad]]\ncorners = [[0.0, 0.0, 5.0], [2.0, 0.0, 5.0], [0.5, 0.5, 5.0], [0.0, 2.0, 5.0]]\ngray = 0.5\n", &["convex"]),
+        ("[[quad]]\ncorners = [[0.0, 0.0, 5.0], [1.0, 0.0, 5.0], [1.0, 1.0, 5.0], [0.0, 1.0, 5.0]]\ngray = 0.5\nshiny = true\n", &["unknown field", "shiny"]),
+        ("fog = 1\n", &["unknown field", "fog"]),
+        ("background = 0.5\n", &["no [[quad]]"]),
+        ("[[quad]]\ncorners = [[0.0, 0.0, 5.0], [1.0, 0.0, 5.0], [1.0, 1.0, 5.0]]\ngray = 0.5\n", &["corners"]),
+    ];
+    for (i, (text, needles)) in cases.iter().enumerate() {
+        let p = dir.join(format!("w{i}.toml"));
+        std::fs::write(&p, text).unwrap();
+        let e = World::load(&p).unwrap_err().to_string();
+        assert!(e.contains(&format!("w{i}.toml")), "{e}");
+        for n in *needles {
+            assert!(e.contains(n), "case {i}: expected {n:?} in {e}");
+        }
+    }
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_homing"))
+        .args([
+            "render",
+            "--pose",
+            "0,0,0",
+            "--world",
+            dir.join("w0.toml").to_str().unwrap(),
+            "--out",
+            dir.join("x.png").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nope.png"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A short image-based run from close to the goal reaches it, from images alone.
+#[test]
+fn short_servo_run_reaches_the_goal() {
+    let text = homing::scenario::SERVO_DEFAULT
+        .replace("x = -0.6\n", "x = -0.3\n")
+        .replace("z = -5.5\n", "z = -2.5\n")
+        .replace("phi_deg = -9.0\n", "phi_deg = -8.0\n")
+        .replace("t1 = 20.0", "t1 = 6.0")
+        .replace("t2 = 40.0", "t2 = 12.0")
+        .replace("duration = 50.0", "duration = 15.0")
+        .replace("supersampling = 2", "supersampling = 1");
+    let s = Scenario::from_toml_str(&text, "short.toml").unwrap();
+    let (run, _) = homing::servo::run_servo(&s).unwrap();
+    assert!(
+        run.summary.status.is_ok(),
+        "{}",
+        run.summary.status.describe()
+    );
+    let e = run.summary.final_error;
+    assert!(e.x.hypot(e.z) < 0.05, "final distance {}", e.x.hypot(e.z));
+    assert!(
+        e.phi.to_degrees().abs() < 1.0,
+        "final heading {}",
+        e.phi.to_degrees()
+    );
+    assert!(run.samples.iter().all(|x| x.cmd.is_finite()));
+    let frames = run.samples.iter().filter(|x| x.frame.is_some()).count();
+    assert_eq!(frames, (15.0f64 / 0.2).round() as usize + 1);
+}
