@@ -80,7 +80,7 @@ impl Controller {
     /// The command for the measurement taken at time `t`, with the desired values it tracked.
     pub fn update(&mut self, t: f64, m: &Measurement) -> Result<(Command, Desired), ControlError> {
         let m = self.config.complete(m);
-        let m = &m;
+        let m: &Measurement = &m;
         let desired = self.trajectory.evaluate(t, m)?;
         let cmd = control_law(
             m.h13(),

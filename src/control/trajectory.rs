@@ -186,20 +186,21 @@ impl SeedTrajectory {
             return 0.0;
         }
         let (t_last, _) = self.psi_history[n - 1];
-        let pts: Vec<(f64, f64)> = self
-            .psi_history
-            .iter()
-            .enumerate()
-            .filter(|(i, (t, _))| *i + 2 >= n || t_last - t <= self.rate_window + 1e-9)
-            .map(|(_, p)| *p)
-            .collect();
-        let m = pts.len() as f64;
-        let tm = pts.iter().map(|p| p.0).sum::<f64>() / m;
-        let pm = pts.iter().map(|p| p.1).sum::<f64>() / m;
-        let num: f64 = pts.iter().map(|p| (p.0 - tm) * (p.1 - pm)).sum();
-        let den: f64 = pts.iter().map(|p| (p.0 - tm).powi(2)).sum();
+        // Sums over the samples in the window (always at least the last two), no allocation.
+        let (mut m, mut st, mut sp, mut stt, mut stp) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for (i, &(t, p)) in self.psi_history.iter().enumerate() {
+            if i + 2 >= n || t_last - t <= self.rate_window + 1e-9 {
+                let dt = t - t_last;
+                m += 1.0;
+                st += dt;
+                sp += p;
+                stt += dt * dt;
+                stp += dt * p;
+            }
+        }
+        let den = m * stt - st * st;
         if den > 0.0 {
-            num / den
+            (m * stp - st * sp) / den
         } else {
             0.0
         }

@@ -48,14 +48,18 @@ impl PlanePatch {
     pub fn view_margin(&self, pose: &Pose, camera: &Camera) -> f64 {
         // X = R(φ) (X* − c) written out for the planar rotation of SPEC §2 (y is unchanged).
         let (s, c) = pose.phi.sin_cos();
+        let (w, h) = (f64::from(camera.width), f64::from(camera.height));
         let mut margin = f64::INFINITY;
         for x in &self.corners {
             let (dx, dz) = (x.x - pose.x, x.z - pose.z);
-            let p = Vector3::new(c * dx + s * dz, x.y, -s * dx + c * dz);
-            margin = margin.min(match camera.project(&p) {
-                Some(uv) => camera.fov_margin(&uv),
-                None => f64::NEG_INFINITY,
-            });
+            let zc = -s * dx + c * dz;
+            if zc <= 0.0 {
+                return f64::NEG_INFINITY;
+            }
+            let inv = 1.0 / zc;
+            let u = camera.alpha_x * (c * dx + s * dz) * inv + camera.x0;
+            let v = camera.alpha_y * x.y * inv + camera.y0;
+            margin = margin.min(u.min(w - u).min(v).min(h - v));
         }
         margin
     }
