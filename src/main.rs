@@ -38,18 +38,10 @@ enum Command {
     /// Run the closed loop with the analytic measurement (SPEC §4–§9) and write summary.json,
     /// trajectory.csv and figures. Without a scenario: the preset thesis-i.
     Simulate {
-        /// Scenario file (TOML).
-        #[arg(conflicts_with = "preset")]
-        scenario: Option<PathBuf>,
-        /// A built-in preset (see `homing presets`).
-        #[arg(long)]
-        preset: Option<String>,
-        /// Output folder (default: out/<scenario name>).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Print the summary as JSON on stdout instead of the human summary.
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        input: ScenarioArgs,
+        #[command(flatten)]
+        output: OutputArgs,
     },
     /// Robustness study (SPEC §10): vary one parameter, run the closed loop at each value, and
     /// report the final pose error (sweep.csv, summary.json, sweep.png/svg).
@@ -69,18 +61,10 @@ enum Command {
         /// Runs per value with different noise seeds (default 10 for noise, else 1).
         #[arg(long)]
         runs: Option<usize>,
-        /// Scenario file (TOML); default the preset thesis-i.
-        #[arg(conflicts_with = "preset")]
-        scenario: Option<PathBuf>,
-        /// A built-in preset.
-        #[arg(long)]
-        preset: Option<String>,
-        /// Output folder (default: out/<scenario>-sweep-<param>).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Print the summary as JSON on stdout.
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        input: ScenarioArgs,
+        #[command(flatten)]
+        output: OutputArgs,
     },
     /// Monte Carlo convergence map: N start poses drawn in a region (target frame), the closed
     /// loop from each (runs.csv, summary.json, map.png/svg).
@@ -95,18 +79,10 @@ enum Command {
         /// (default -10,10,-30,-5,-30,30).
         #[arg(long, allow_hyphen_values = true)]
         region: Option<String>,
-        /// Scenario file (TOML) for everything but the start; default the preset thesis-i.
-        #[arg(conflicts_with = "preset")]
-        scenario: Option<PathBuf>,
-        /// A built-in preset.
-        #[arg(long)]
-        preset: Option<String>,
-        /// Output folder (default: out/<scenario>-montecarlo).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Print the summary as JSON on stdout.
-        #[arg(long)]
-        json: bool,
+        #[command(flatten)]
+        input: ScenarioArgs,
+        #[command(flatten)]
+        output: OutputArgs,
     },
     /// Estimate the homography (A → B, pixels, H[2][2] = 1) and the fundamental matrix
     /// (x_Bᵀ F x_A = 0) between two images with this project's SIFT front end.
@@ -177,6 +153,28 @@ enum Command {
     Presets,
 }
 
+/// Which scenario: a file, or a preset (default: thesis-i; for montecarlo the start is ignored).
+#[derive(clap::Args)]
+struct ScenarioArgs {
+    /// Scenario file (TOML).
+    #[arg(conflicts_with = "preset")]
+    scenario: Option<PathBuf>,
+    /// A built-in preset (see `homing presets`).
+    #[arg(long)]
+    preset: Option<String>,
+}
+
+/// Where results go.
+#[derive(clap::Args)]
+struct OutputArgs {
+    /// Output folder (default: out/<scenario name>, with -sweep-<param> or -montecarlo).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the summary as JSON on stdout instead of the human summary.
+    #[arg(long)]
+    json: bool,
+}
+
 #[derive(clap::Args)]
 struct VisionArgs {
     /// Lowe's ratio for matching.
@@ -243,8 +241,8 @@ fn main() -> ExitCode {
     }
 }
 
-fn load_scenario(file: Option<PathBuf>, preset: Option<String>) -> Result<Scenario, Failure> {
-    let s = match (file, preset) {
+fn load_scenario(args: ScenarioArgs) -> Result<Scenario, Failure> {
+    let s = match (args.scenario, args.preset) {
         (Some(path), _) => Scenario::load(&path),
         (None, Some(name)) => Scenario::preset(&name),
         (None, None) => Scenario::preset("thesis-i"),
@@ -305,11 +303,10 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             to,
             steps,
             runs,
-            scenario,
-            preset,
-            out,
-            json,
+            input,
+            output,
         } => {
+            let OutputArgs { out, json } = output;
             let param = SweepParam::from_name(&param).ok_or_else(|| {
                 let names: Vec<&str> = SweepParam::ALL.iter().map(|p| p.name()).collect();
                 Failure::BadInput(format!(
@@ -327,7 +324,7 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             };
             spec.validate()
                 .map_err(|e| Failure::BadInput(e.to_string()))?;
-            let scenario = load_scenario(scenario, preset)?;
+            let scenario = load_scenario(input)?;
             let dir = output_dir(out, &format!("{}-sweep-{}", scenario.name, param.name()))?;
             let bar = progress_bar(spec.steps * spec.runs, &format!("sweep {}", param.name()));
             let points = sweep(&scenario, &spec, &|| bar.inc(1));
@@ -376,11 +373,10 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             runs,
             seed,
             region,
-            scenario,
-            preset,
-            out,
-            json,
+            input,
+            output,
         } => {
+            let OutputArgs { out, json } = output;
             if runs == 0 {
                 return Err(Failure::BadInput("--runs: must be at least 1".into()));
             }
@@ -391,7 +387,7 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
                 Some(text) => Region::parse(&text).map_err(|e| Failure::BadInput(e.to_string()))?,
                 None => Region::default(),
             };
-            let scenario = load_scenario(scenario, preset)?;
+            let scenario = load_scenario(input)?;
             let dir = output_dir(out, &format!("{}-montecarlo", scenario.name))?;
             let bar = progress_bar(runs, "montecarlo");
             let results = montecarlo(&scenario, runs, seed, &region, &|| bar.inc(1));
@@ -557,13 +553,9 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Simulate {
-            scenario,
-            preset,
-            out,
-            json,
-        } => {
-            let scenario = load_scenario(scenario, preset)?;
+        Command::Simulate { input, output } => {
+            let OutputArgs { out, json } = output;
+            let scenario = load_scenario(input)?;
             let dir = output_dir(out, &scenario.name)?;
             let run = scenario.run(true);
             let summary = write_run_outputs(&dir, &scenario, &run).map_err(Failure::Other)?;

@@ -4,7 +4,7 @@
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
 use super::linalg::{null_vector_8x9, smallest_eigenvector};
-use super::{apply, normalising_transform, Correspondence};
+use super::{fit_normalised, Correspondence};
 
 fn row(c: &Correspondence) -> [f64; 9] {
     let (x, y, u, v) = (c.0.x, c.0.y, c.1.x, c.1.y);
@@ -47,13 +47,7 @@ pub fn eight_point_normalised(c: &[Correspondence]) -> Option<Matrix3<f64>> {
 
 /// The normalised 8-point fundamental matrix of pixel correspondences (n ≥ 8), unit norm.
 pub fn fit_fundamental(c: &[Correspondence]) -> Option<Matrix3<f64>> {
-    let ta = normalising_transform(c.iter().map(|m| m.0));
-    let tb = normalising_transform(c.iter().map(|m| m.1));
-    let n: Vec<Correspondence> = c
-        .iter()
-        .map(|(a, b)| (apply(&ta, a), apply(&tb, b)))
-        .collect();
-    denormalise(&eight_point_normalised(&n)?, &ta, &tb)
+    fit_normalised(c, eight_point_normalised, denormalise)
 }
 
 /// F = T_bᵀ Fn T_a, unit norm.

@@ -4,7 +4,7 @@
 use nalgebra::{Matrix3, SMatrix, SVector, Vector2};
 
 use super::linalg::{null_vector_8x9, smallest_eigenvector};
-use super::{apply, normalising_transform, Correspondence};
+use super::{fit_normalised, Correspondence};
 
 fn dlt_rows(a: &Vector2<f64>, b: &Vector2<f64>) -> [[f64; 9]; 2] {
     let (x, y, u, v) = (a.x, a.y, b.x, b.y);
@@ -59,14 +59,7 @@ pub fn dlt_normalised(c: &[Correspondence]) -> Option<Matrix3<f64>> {
 /// The Hartley-normalised DLT homography of pixel correspondences (SPEC §5.3): normalise each
 /// image, solve, denormalise; scaled so that ‖H‖ = 1 with h33 ≥ 0.
 pub fn fit_homography(c: &[Correspondence]) -> Option<Matrix3<f64>> {
-    let ta = normalising_transform(c.iter().map(|m| m.0));
-    let tb = normalising_transform(c.iter().map(|m| m.1));
-    let n: Vec<Correspondence> = c
-        .iter()
-        .map(|(a, b)| (apply(&ta, a), apply(&tb, b)))
-        .collect();
-    let hn = dlt_normalised(&n)?;
-    denormalise(&hn, &ta, &tb)
+    fit_normalised(c, dlt_normalised, denormalise)
 }
 
 /// H = T_b⁻¹ Hn T_a, scaled to unit norm.
@@ -192,6 +185,7 @@ pub fn refine_homography(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::estimate::apply;
 
     fn truth() -> Matrix3<f64> {
         Matrix3::new(1.1, 0.05, 12.0, -0.03, 0.95, -7.0, 2e-4, -1e-4, 1.0)

@@ -31,6 +31,22 @@ pub fn normalising_transform(points: impl Iterator<Item = Vector2<f64>> + Clone)
     Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0)
 }
 
+/// Fits a two-view model in Hartley-normalised coordinates: normalises both images' points,
+/// calls `fit` on them, and maps the result back with `denormalise(model, T_a, T_b)`.
+pub fn fit_normalised(
+    c: &[Correspondence],
+    fit: impl Fn(&[Correspondence]) -> Option<Matrix3<f64>>,
+    denormalise: impl Fn(&Matrix3<f64>, &Matrix3<f64>, &Matrix3<f64>) -> Option<Matrix3<f64>>,
+) -> Option<Matrix3<f64>> {
+    let ta = normalising_transform(c.iter().map(|m| m.0));
+    let tb = normalising_transform(c.iter().map(|m| m.1));
+    let n: Vec<Correspondence> = c
+        .iter()
+        .map(|(a, b)| (apply(&ta, a), apply(&tb, b)))
+        .collect();
+    denormalise(&fit(&n)?, &ta, &tb)
+}
+
 /// Applies a homogeneous transform to a point.
 #[inline]
 pub fn apply(t: &Matrix3<f64>, p: &Vector2<f64>) -> Vector2<f64> {
