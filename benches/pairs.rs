@@ -45,6 +45,18 @@ fn main() {
     if std::env::var("HOMING_UPSAMPLE").is_ok_and(|v| v == "1") {
         params.sift.scale_space.upsample = true;
     }
+    if let Some(r) = std::env::var("HOMING_RATIO")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        params.matching.ratio = r;
+    }
+    if let Some(t) = std::env::var("HOMING_THRESHOLD")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        params.homography.threshold_px = t;
+    }
     if let Some(c) = std::env::var("HOMING_CONTRAST")
         .ok()
         .and_then(|v| v.parse().ok())

@@ -185,7 +185,12 @@ impl SeedTrajectory {
         if n < 2 {
             return 0.0;
         }
-        let (t_last, _) = self.psi_history[n - 1];
+        let (t_last, p_last) = self.psi_history[n - 1];
+        if self.rate_window == 0.0 {
+            // The seed's backward difference.
+            let (t_prev, p_prev) = self.psi_history[n - 2];
+            return (p_last - p_prev) / (t_last - t_prev);
+        }
         // Sums over the samples in the window (always at least the last two), no allocation.
         let (mut m, mut st, mut sp, mut stt, mut stp) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for (i, &(t, p)) in self.psi_history.iter().enumerate() {
