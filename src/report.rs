@@ -229,6 +229,18 @@ pub fn write_file(dir: &Path, name: &str, contents: &str) -> anyhow::Result<()> 
     std::fs::write(&path, contents).with_context(|| format!("cannot write '{}'", path.display()))
 }
 
+/// The figures of a run, `state`, `homography` and `error` (seed figures 6.2–6.4), as PNG and SVG.
+pub fn write_run_figures(
+    dir: &Path,
+    scenario: &Scenario,
+    samples: &[Sample],
+) -> anyhow::Result<()> {
+    use crate::figures::{error_figure, homography_figure, state_figure};
+    crate::plot::save(&state_figure(scenario, samples), dir, "state")?;
+    crate::plot::save(&homography_figure(scenario, samples), dir, "homography")?;
+    crate::plot::save(&error_figure(scenario, samples), dir, "error")
+}
+
 /// Writes everything `homing simulate` produces into `dir`: `summary.json`, `trajectory.csv`
 /// and the figures `state`, `homography` and `error` as PNG and SVG. Returns the summary.
 pub fn write_run_outputs(dir: &Path, scenario: &Scenario, run: &Run) -> anyhow::Result<Summary> {
@@ -236,21 +248,7 @@ pub fn write_run_outputs(dir: &Path, scenario: &Scenario, run: &Run) -> anyhow::
     let json = serde_json::to_string_pretty(&summary)?;
     write_file(dir, "summary.json", &(json + "\n"))?;
     write_file(dir, "trajectory.csv", &trajectory_csv(&run.samples))?;
-    crate::plot::save(
-        &crate::figures::state_figure(scenario, &run.samples),
-        dir,
-        "state",
-    )?;
-    crate::plot::save(
-        &crate::figures::homography_figure(scenario, &run.samples),
-        dir,
-        "homography",
-    )?;
-    crate::plot::save(
-        &crate::figures::error_figure(scenario, &run.samples),
-        dir,
-        "error",
-    )?;
+    write_run_figures(dir, scenario, &run.samples)?;
     Ok(summary)
 }
 
@@ -526,21 +524,7 @@ pub fn write_servo_outputs(
         }
     }
     write_file(dir, "trajectory.csv", &csv)?;
-    crate::plot::save(
-        &crate::figures::state_figure(scenario, &run.samples),
-        dir,
-        "state",
-    )?;
-    crate::plot::save(
-        &crate::figures::homography_figure(scenario, &run.samples),
-        dir,
-        "homography",
-    )?;
-    crate::plot::save(
-        &crate::figures::error_figure(scenario, &run.samples),
-        dir,
-        "error",
-    )?;
+    write_run_figures(dir, scenario, &run.samples)?;
     crate::plot::save(
         &crate::figures::measured_vs_true_figure(scenario, &run.samples, &truth),
         dir,
