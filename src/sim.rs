@@ -241,7 +241,6 @@ pub fn run_closed_loop<S: Sensor>(
                 }
             }
             fresh = k == 0;
-            let mut frame = None;
             if k > 0 {
                 match sensor.measure(t, &rel) {
                     Ok(mm) => {
@@ -254,8 +253,8 @@ pub fn run_closed_loop<S: Sensor>(
                     }
                 }
             }
-            frame = frame.or_else(|| sensor.take_frame_stats());
-            pending_frame = frame;
+            // The figures of this measurement's image (image-based sensors), for the log.
+            pending_frame = sensor.take_frame_stats();
             if fresh {
                 match ctl.update(t, &m) {
                     Ok((c, d)) => {
