@@ -4,7 +4,9 @@
 use serde::Serialize;
 
 use super::law::{control_law, Gains, LawError, LawModel};
-use super::trajectory::{Case, Desired, DesiredTrajectory, SeedTrajectory, TrajectoryError};
+use super::trajectory::{
+    Case, Desired, DesiredTrajectory, PsiTracker, SeedTrajectory, TrajectoryError,
+};
 use crate::measurement::Measurement;
 use crate::robot::Command;
 
@@ -69,8 +71,10 @@ impl Controller {
     pub fn new(config: ControllerConfig, m0: &Measurement) -> Result<Self, ControlError> {
         let m0 = config.complete(m0);
         let mut trajectory = SeedTrajectory::new(config.t1, config.t2, &m0)?;
-        trajectory.set_rate_window(config.psi_rate_window);
-        trajectory.set_psi_hold(config.psi_hold_time);
+        trajectory.set_psi_tracker(PsiTracker::new(
+            config.psi_rate_window,
+            config.psi_hold_time,
+        ));
         Ok(Controller {
             config,
             trajectory: Box::new(trajectory),

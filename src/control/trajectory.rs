@@ -126,10 +126,79 @@ pub struct SeedTrajectory {
     /// (h13, ψ) at the start of the ψ-proportional phase: (h13(0), ψ(0)) in case 1, set at the
     /// first sample after T1 in case 2.
     anchor: Option<(f64, f64)>,
-    /// Recent (t, ψ) for the rate estimate.
-    psi_history: std::collections::VecDeque<(f64, f64)>,
+    psi: PsiTracker,
+}
+
+/// ψ and its rate from the stream of measurements: ψ̇ by the seed's backward difference or a
+/// least-squares slope over a window, and a bounded hold of the last ψ when a measurement has
+/// none. Shared by the desired trajectories.
+#[derive(Debug, Clone, Default)]
+pub struct PsiTracker {
+    history: std::collections::VecDeque<(f64, f64)>,
     rate_window: f64,
-    psi_hold: f64,
+    hold: f64,
+}
+
+impl PsiTracker {
+    /// A tracker with a rate window and a hold time, in seconds (0, 0: the seed's behaviour).
+    pub fn new(rate_window: f64, hold: f64) -> Self {
+        PsiTracker {
+            history: std::collections::VecDeque::new(),
+            rate_window: rate_window.max(0.0),
+            hold: hold.max(0.0),
+        }
+    }
+
+    /// Takes the measurement's ψ at time `t`; returns (ψ, ψ̇), with the last ψ and ψ̇ = 0 when
+    /// the measurement has none and the hold allows, or `None`.
+    pub fn update(&mut self, t: f64, psi: Option<f64>) -> Option<(f64, f64)> {
+        match psi {
+            Some(p) => {
+                if self.history.back().is_none_or(|(tp, _)| *tp < t) {
+                    self.history.push_back((t, p));
+                }
+                while self.history.len() > 2 && t - self.history[0].0 > self.rate_window + 1e-9 {
+                    self.history.pop_front();
+                }
+                Some((p, self.rate()))
+            }
+            None => match self.history.back() {
+                Some(&(tl, pl)) if t - tl <= self.hold + 1e-9 => Some((pl, 0.0)),
+                _ => None,
+            },
+        }
+    }
+
+    /// ψ̇: the backward difference of the last two samples (window 0) or the slope of a
+    /// least-squares line through the samples within the window.
+    fn rate(&self) -> f64 {
+        let n = self.history.len();
+        if n < 2 {
+            return 0.0;
+        }
+        let (t_last, p_last) = self.history[n - 1];
+        if self.rate_window == 0.0 {
+            let (t_prev, p_prev) = self.history[n - 2];
+            return (p_last - p_prev) / (t_last - t_prev);
+        }
+        let (mut m, mut st, mut sp, mut stt, mut stp) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for (i, &(t, p)) in self.history.iter().enumerate() {
+            if i + 2 >= n || t_last - t <= self.rate_window + 1e-9 {
+                let dt = t - t_last;
+                m += 1.0;
+                st += dt;
+                sp += p;
+                stt += dt * dt;
+                stp += dt * p;
+            }
+        }
+        let den = m * stt - st * st;
+        if den > 0.0 {
+            (m * stp - st * sp) / den
+        } else {
+            0.0
+        }
+    }
 }
 
 impl SeedTrajectory {
@@ -160,55 +229,13 @@ impl SeedTrajectory {
             h33_0: m0.h33(),
             case,
             anchor,
-            psi_history: std::collections::VecDeque::new(),
-            rate_window: 0.0,
-            psi_hold: 0.0,
+            psi: PsiTracker::default(),
         })
     }
 
-    /// Estimates ψ̇ as the least-squares slope over the last `window` seconds instead of the
-    /// seed's two-point backward difference (0 keeps the seed's).
-    pub fn set_rate_window(&mut self, window: f64) {
-        self.rate_window = window.max(0.0);
-    }
-
-    /// Lets a measurement without ψ use the last measured ψ (with ψ̇ = 0) for up to `hold`
-    /// seconds after it (0 keeps the seed's behaviour: ψ is required).
-    pub fn set_psi_hold(&mut self, hold: f64) {
-        self.psi_hold = hold.max(0.0);
-    }
-
-    /// ψ̇ from the history: the slope of a least-squares line through the samples within the
-    /// window (at least the last two).
-    fn psi_rate(&self) -> f64 {
-        let n = self.psi_history.len();
-        if n < 2 {
-            return 0.0;
-        }
-        let (t_last, p_last) = self.psi_history[n - 1];
-        if self.rate_window == 0.0 {
-            // The seed's backward difference.
-            let (t_prev, p_prev) = self.psi_history[n - 2];
-            return (p_last - p_prev) / (t_last - t_prev);
-        }
-        // Sums over the samples in the window (always at least the last two), no allocation.
-        let (mut m, mut st, mut sp, mut stt, mut stp) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for (i, &(t, p)) in self.psi_history.iter().enumerate() {
-            if i + 2 >= n || t_last - t <= self.rate_window + 1e-9 {
-                let dt = t - t_last;
-                m += 1.0;
-                st += dt;
-                sp += p;
-                stt += dt * dt;
-                stp += dt * p;
-            }
-        }
-        let den = m * stt - st * st;
-        if den > 0.0 {
-            (m * stp - st * sp) / den
-        } else {
-            0.0
-        }
+    /// How ψ̇ is estimated and how long a missing ψ may be bridged (see [`PsiTracker`]).
+    pub fn set_psi_tracker(&mut self, tracker: PsiTracker) {
+        self.psi = tracker;
     }
 
     /// h33ᵈ and ḣ33ᵈ (SPEC §9).
@@ -234,33 +261,14 @@ impl SeedTrajectory {
 
 impl DesiredTrajectory for SeedTrajectory {
     fn evaluate(&mut self, t: f64, m: &Measurement) -> Result<Desired, TrajectoryError> {
-        if let Some(p) = m.psi {
-            if self.psi_history.back().is_none_or(|(tp, _)| *tp < t) {
-                self.psi_history.push_back((t, p));
-            }
-            while self.psi_history.len() > 2 && t - self.psi_history[0].0 > self.rate_window + 1e-9
-            {
-                self.psi_history.pop_front();
-            }
-        }
-        // ψ of this measurement, or the last one within the hold time (then ψ̇ = 0).
-        let held = match (m.psi, self.psi_history.back()) {
-            (None, Some(&(tl, pl))) if t - tl <= self.psi_hold + 1e-9 => Some(pl),
-            _ => None,
-        };
-        let psi_now = m.psi.or(held);
-        let psi_dot = if m.psi.is_some() {
-            self.psi_rate()
-        } else {
-            0.0
-        };
+        let tracked = self.psi.update(t, m.psi);
         let (h33, h33_dot) = self.h33(t);
         let (h13, h13_dot) = if t > self.t2 {
             (0.0, 0.0)
         } else if self.case == Case::ThreeStep && t <= self.t1 {
             self.h13_turn(t)
         } else {
-            let psi = psi_now.ok_or(TrajectoryError::PsiUndefined { t })?;
+            let (psi, psi_dot) = tracked.ok_or(TrajectoryError::PsiUndefined { t })?;
             let (h13_a, psi_a) = match self.anchor {
                 Some(a) => a,
                 None => {
