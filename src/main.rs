@@ -42,6 +42,9 @@ enum Command {
         input: ScenarioArgs,
         #[command(flatten)]
         output: OutputArgs,
+        /// Desired trajectories: seed (SPEC §9) or smooth (experimental, see README).
+        #[arg(long)]
+        trajectory: Option<String>,
     },
     /// Robustness study (SPEC §10): vary one parameter, run the closed loop at each value, and
     /// report the final pose error (sweep.csv, summary.json, sweep.png/svg).
@@ -553,9 +556,31 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Simulate { input, output } => {
+        Command::Simulate {
+            input,
+            output,
+            trajectory,
+        } => {
             let OutputArgs { out, json } = output;
-            let scenario = load_scenario(input)?;
+            let mut scenario = load_scenario(input)?;
+            match trajectory.as_deref() {
+                None => {}
+                Some("seed") => scenario.trajectory = homing::control::TrajectoryKind::Seed,
+                Some("smooth")
+                    if !matches!(
+                        scenario.trajectory,
+                        homing::control::TrajectoryKind::Smooth { .. }
+                    ) =>
+                {
+                    scenario.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
+                }
+                Some("smooth") => {}
+                Some(other) => {
+                    return Err(Failure::BadInput(format!(
+                        "--trajectory '{other}': unknown (seed or smooth)"
+                    )))
+                }
+            }
             let dir = output_dir(out, &scenario.name)?;
             let run = scenario.run(true);
             let summary = write_run_outputs(&dir, &scenario, &run).map_err(Failure::Other)?;

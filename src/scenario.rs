@@ -100,6 +100,8 @@ pub struct Scenario {
     pub t1: f64,
     /// T2, s.
     pub t2: f64,
+    /// Which desired trajectory (`trajectory.kind`: "seed" or "smooth", with `trajectory.gamma`).
+    pub trajectory: crate::control::TrajectoryKind,
     /// ψ from the homography where the epipoles are undetermined (`controller.psi_from_homography`).
     pub psi_from_homography: bool,
     /// Window of the ψ̇ estimate, s (`controller.psi_rate_window`; 0: the seed's difference).
@@ -267,6 +269,8 @@ struct GainsFile {
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct TrajectoryFile {
+    kind: Option<String>,
+    gamma: Option<f64>,
     t1: Option<f64>,
     t2: Option<f64>,
 }
@@ -435,6 +439,14 @@ impl Scenario {
         positive(self, "gains.k13", self.gains.k13)?;
         positive(self, "gains.k33", self.gains.k33)?;
         positive(self, "trajectory.t1", self.t1)?;
+        if let crate::control::TrajectoryKind::Smooth { gamma } = self.trajectory {
+            if !(gamma > 0.0 && gamma.is_finite()) {
+                return Err(self.invalid(
+                    "trajectory.gamma",
+                    format!("must be a finite number > 0, got {gamma}"),
+                ));
+            }
+        }
         if self.t1 >= self.t2 {
             return Err(self.invalid(
                 "trajectory.t1",
@@ -570,6 +582,7 @@ impl Scenario {
             psi_from_homography: self.psi_from_homography,
             psi_rate_window: self.psi_rate_window,
             psi_hold_time: self.psi_hold_time,
+            trajectory: self.trajectory,
         }
     }
 
@@ -691,6 +704,21 @@ fn resolve(f: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioError
         psi_from_homography: k.psi_from_homography.unwrap_or(false),
         psi_rate_window: k.psi_rate_window.unwrap_or(0.0),
         psi_hold_time: k.psi_hold_time.unwrap_or(0.0),
+        trajectory: match (f.trajectory.kind.as_deref(), f.trajectory.gamma) {
+            (None | Some("seed"), None) => crate::control::TrajectoryKind::Seed,
+            (None | Some("seed"), Some(_)) => {
+                return Err(err("trajectory.gamma", "applies to kind = \"smooth\" only"))
+            }
+            (Some("smooth"), g) => crate::control::TrajectoryKind::Smooth {
+                gamma: g.unwrap_or(1.0),
+            },
+            (Some(other), _) => {
+                return Err(err(
+                    "trajectory.kind",
+                    &format!("unknown trajectory '{other}' (\"seed\" or \"smooth\")"),
+                ))
+            }
+        },
         t1: f.trajectory.t1.unwrap_or(40.0),
         t2: f.trajectory.t2.unwrap_or(80.0),
         sim: SimParams {

@@ -148,3 +148,56 @@ fn noisy_runs_are_repeatable() {
     let c = s.run(false).summary;
     assert_ne!(a.final_error, c.final_error);
 }
+
+/// The smooth trajectory (experimental, issue 6): where it converges it reaches the goal pose
+/// itself, without the seed's jump at T2, and h13ᵈ starts at the measured h13 (no jump at 0).
+#[test]
+fn smooth_trajectory_arrives_without_jumps_where_it_converges() {
+    for name in ["thesis-i", "thesis-ii", "thesis-iii", "thesis-v"] {
+        let mut s = Scenario::preset(name).unwrap();
+        s.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
+        let r = s.run(true);
+        assert!(
+            r.summary.status.is_ok(),
+            "{name}: {}",
+            r.summary.status.describe()
+        );
+        let e = r.summary.final_error;
+        assert!(e.x.hypot(e.z) < 1e-3, "{name}: {} m", e.x.hypot(e.z));
+        assert!(
+            e.phi.to_degrees().abs() < 0.01,
+            "{name}: {}°",
+            e.phi.to_degrees()
+        );
+        // No jump anywhere: the largest change of ω between two 10 ms commands stays tiny.
+        assert!(
+            r.summary.max_omega_step.to_degrees() < 0.05,
+            "{name}: ω step {}",
+            r.summary.max_omega_step.to_degrees()
+        );
+        assert_eq!(r.summary.case.map(|c| c.name()), Some("smooth"));
+        // Continuous desired values: no step in h13ᵈ or h33ᵈ between samples.
+        for w in r.samples.windows(2) {
+            assert!(
+                (w[1].desired.h13 - w[0].desired.h13).abs() < 2.0,
+                "{name} at {}",
+                w[1].t
+            );
+            assert!(
+                (w[1].desired.h33 - w[0].desired.h33).abs() < 1e-3,
+                "{name} at {}",
+                w[1].t
+            );
+        }
+    }
+    // ψ(0) = 0 needs no special case: straight behind the target, turned away a little.
+    let mut s = Scenario::from_toml_str(
+        "[start]\nx = 0.0\nz = -15.0\nphi_deg = 3.0\n",
+        "behind.toml",
+    )
+    .unwrap();
+    s.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
+    let r = s.run(false);
+    assert!(r.summary.status.is_ok(), "{}", r.summary.status.describe());
+    assert!(r.summary.final_error.x.hypot(r.summary.final_error.z) < 1e-3);
+}

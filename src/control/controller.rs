@@ -4,6 +4,7 @@
 use serde::Serialize;
 
 use super::law::{control_law, Gains, LawError, LawModel};
+use super::smooth::{SmoothParams, SmoothTrajectory};
 use super::trajectory::{
     Case, Desired, DesiredTrajectory, PsiTracker, SeedTrajectory, TrajectoryError,
 };
@@ -30,6 +31,21 @@ pub struct ControllerConfig {
     pub psi_rate_window: f64,
     /// Seconds for which a measurement without ψ may use the last measured ψ (0: none).
     pub psi_hold_time: f64,
+    /// Which desired trajectory.
+    pub trajectory: TrajectoryKind,
+}
+
+/// The family of desired trajectories.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub enum TrajectoryKind {
+    /// The seed's (SPEC §9), with T1 and T2.
+    Seed,
+    /// The smooth one ([`SmoothTrajectory`]): h13ᵈ reaches the manifold at T1, h33ᵈ reaches 1
+    /// at T2, ψ decays as (ρ/ρ0)^γ.
+    Smooth {
+        /// γ.
+        gamma: f64,
+    },
 }
 
 impl ControllerConfig {
@@ -59,7 +75,8 @@ pub enum ControlError {
     Law(#[from] LawError),
 }
 
-/// The closed-loop controller of SPEC §8 with the seed's trajectories of SPEC §9.
+/// The closed-loop controller of SPEC §8 with the seed's trajectories of SPEC §9 or the smooth
+/// ones of [`SmoothTrajectory`].
 pub struct Controller {
     config: ControllerConfig,
     trajectory: Box<dyn DesiredTrajectory>,
@@ -70,15 +87,25 @@ impl Controller {
     /// ψ(0) of SPEC §9 are taken from it).
     pub fn new(config: ControllerConfig, m0: &Measurement) -> Result<Self, ControlError> {
         let m0 = config.complete(m0);
-        let mut trajectory = SeedTrajectory::new(config.t1, config.t2, &m0)?;
-        trajectory.set_psi_tracker(PsiTracker::new(
-            config.psi_rate_window,
-            config.psi_hold_time,
-        ));
-        Ok(Controller {
-            config,
-            trajectory: Box::new(trajectory),
-        })
+        let tracker = PsiTracker::new(config.psi_rate_window, config.psi_hold_time);
+        let trajectory: Box<dyn DesiredTrajectory> = match config.trajectory {
+            TrajectoryKind::Seed => {
+                let mut t = SeedTrajectory::new(config.t1, config.t2, &m0)?;
+                t.set_psi_tracker(tracker);
+                Box::new(t)
+            }
+            TrajectoryKind::Smooth { gamma } => Box::new(SmoothTrajectory::new(
+                SmoothParams {
+                    t_blend: config.t1,
+                    t_end: config.t2,
+                    gamma,
+                    alpha_x: config.model.alpha_x,
+                },
+                &m0,
+                tracker,
+            )?),
+        };
+        Ok(Controller { config, trajectory })
     }
 
     /// The command for the measurement taken at time `t`, with the desired values it tracked.

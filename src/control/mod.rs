@@ -6,8 +6,12 @@
 
 pub mod controller;
 pub mod law;
+pub mod smooth;
 pub mod trajectory;
 
-pub use controller::{ControlError, Controller, ControllerConfig};
+pub use controller::{ControlError, Controller, ControllerConfig, TrajectoryKind};
 pub use law::{control_law, decoupling_matrix, Gains, LawError, LawModel};
-pub use trajectory::{Case, Desired, DesiredTrajectory, SeedTrajectory, TrajectoryError};
+pub use smooth::{SmoothParams, SmoothTrajectory};
+pub use trajectory::{
+    Case, Desired, DesiredTrajectory, PsiTracker, SeedTrajectory, TrajectoryError,
+};

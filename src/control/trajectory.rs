@@ -48,6 +48,9 @@ pub enum Case {
     /// e_cx(0)·e_tx(0) > 0: first turn to h13ᵈ(T1) = −(2/3) h13(0), then follow ψ.
     #[serde(rename = "three-step")]
     ThreeStep,
+    /// The smooth trajectory, which has no case test.
+    #[serde(rename = "smooth")]
+    Smooth,
 }
 
 impl Case {
@@ -56,6 +59,7 @@ impl Case {
         match self {
             Case::TwoStep => "two-step",
             Case::ThreeStep => "three-step",
+            Case::Smooth => "smooth",
         }
     }
 
@@ -220,7 +224,7 @@ impl SeedTrajectory {
                 }
                 Some((m0.h13(), psi0))
             }
-            Case::ThreeStep => None,
+            Case::ThreeStep | Case::Smooth => None,
         };
         Ok(SeedTrajectory {
             t1,
