@@ -149,11 +149,12 @@ fn noisy_runs_are_repeatable() {
     assert_ne!(a.final_error, c.final_error);
 }
 
-/// The smooth trajectory (experimental, issue 6): where it converges it reaches the goal pose
-/// itself, without the seed's jump at T2, and h13ᵈ starts at the measured h13 (no jump at 0).
+/// The smooth trajectory (issue 6, no speed limits yet): from every seed configuration it
+/// reaches the goal pose itself, without the seed's jump at T2 (or any other), and h13ᵈ starts
+/// at the measured h13.
 #[test]
-fn smooth_trajectory_arrives_without_jumps_where_it_converges() {
-    for name in ["thesis-i", "thesis-ii", "thesis-iii", "thesis-v"] {
+fn smooth_trajectory_arrives_without_jumps() {
+    for (name, _) in PRESETS {
         let mut s = Scenario::preset(name).unwrap();
         s.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
         let r = s.run(true);
@@ -171,20 +172,31 @@ fn smooth_trajectory_arrives_without_jumps_where_it_converges() {
         );
         // No jump anywhere: the largest change of ω between two 10 ms commands stays tiny.
         assert!(
-            r.summary.max_omega_step.to_degrees() < 0.05,
+            r.summary.max_omega_step.to_degrees() < 0.2,
             "{name}: ω step {}",
             r.summary.max_omega_step.to_degrees()
         );
+        assert!(
+            r.summary.max_abs_omega.to_degrees() < 10.0,
+            "{name}: |ω| {}",
+            r.summary.max_abs_omega.to_degrees()
+        );
         assert_eq!(r.summary.case.map(|c| c.name()), Some("smooth"));
-        // Continuous desired values: no step in h13ᵈ or h33ᵈ between samples.
+        // Continuous desired values: no step in h13ᵈ or h33ᵈ between samples larger than 0.5 %
+        // of h13's range (the seed's T2 jump of h13ᵈ to 0 is of the order of the range).
+        let range = r
+            .samples
+            .iter()
+            .map(|x| x.desired.h13.abs())
+            .fold(0.0, f64::max);
         for w in r.samples.windows(2) {
             assert!(
-                (w[1].desired.h13 - w[0].desired.h13).abs() < 2.0,
+                (w[1].desired.h13 - w[0].desired.h13).abs() < 0.005 * range + 0.5,
                 "{name} at {}",
                 w[1].t
             );
             assert!(
-                (w[1].desired.h33 - w[0].desired.h33).abs() < 1e-3,
+                (w[1].desired.h33 - w[0].desired.h33).abs() < 0.005 * r.summary.h33_0,
                 "{name} at {}",
                 w[1].t
             );

@@ -1,7 +1,15 @@
-//! A desired trajectory that always arrives (issue "past the seed"): h33ᵈ is a quintic from
-//! h33(0) to 1 over T (zero slope at both ends), and h13ᵈ blends, with a quintic over T_b,
-//! from the measured h13(0) to a function of the measured ψ and h33 chosen so that tracking it
-//! puts the robot on the manifold φ = ψ + δ(ψ), δ = arctan(γ ψ).
+//! A desired trajectory that always arrives (issue "past the seed"), in two phases:
+//!
+//! 1. **Turn onto the manifold** (0 ≤ t ≤ T1). A turn in place keeps (h13/αx, h33) on a circle
+//!    (SPEC §4: h13/αx = A sin φ + B cos φ, h33 = A cos φ − B sin φ with A = 1 + z nz/d,
+//!    B = x nz/d, so the point rotates by exactly the turn angle). (h13ᵈ/αx, h33ᵈ) moves along
+//!    that circle, by a quintic in time, from the measured start to the angle θ* at which the
+//!    manifold condition below holds: v stays near 0 while the robot turns.
+//! 2. **Approach along the manifold** (T1 < t ≤ T2). h33ᵈ is a quintic from h33(T1) to 1 at
+//!    T2 (zero slope at both ends), and h13ᵈ the manifold value from the measured ψ and h33, so
+//!    that tracking it keeps the robot on φ = ψ + δ(ψ), δ = arctan(γ ψ). Any mismatch left at T1
+//!    decays by a quintic over the first quarter of the approach. After T2, h13ᵈ goes to 0
+//!    from its value at T2 by a quintic over T2/10 (ψ means nothing at the goal itself).
 //!
 //! **Why it arrives.** With the target at the origin, distance ρ and ψ the direction of the line
 //! of sight (SPEC §6; with the robot at (x, z) = ρ (sin ψ, −cos ψ)), the unicycle gives
@@ -41,9 +49,59 @@ pub struct SmoothParams {
 #[derive(Debug, Clone)]
 pub struct SmoothTrajectory {
     p: SmoothParams,
-    h13_0: f64,
-    h33_0: f64,
+    /// Radius √C of the circle (h13/αx, h33) keeps under a turn in place.
+    radius: f64,
+    /// Angle θ = atan2(h13/αx, h33) at the start and at the manifold.
+    theta_0: f64,
+    theta_star: f64,
+    /// h33 on reaching the manifold (start of the approach).
+    h33_star: f64,
+    /// h13ᵈ of the turn minus the manifold value at the first sample of the approach; decays
+    /// to 0 over the first quarter of the approach (keeps h13ᵈ continuous at T1).
+    approach_offset: Option<f64>,
+    /// h13ᵈ at the first sample after T, decaying to 0 (ψ means nothing at the goal itself).
+    final_offset: Option<f64>,
+    /// The last h13ᵈ of the approach.
+    last_h13d: f64,
     psi: PsiTracker,
+}
+
+/// The angle θ on the circle of radius r, (h13/αx, h33) = r (sin θ, cos θ), nearest to θ0 where
+/// the manifold condition h13/αx = f(ψ, h33) holds; `None` if there is none within ±π/2.
+fn manifold_angle(r: f64, theta0: f64, psi: f64, gamma: f64) -> Option<f64> {
+    let g = |th: f64| r * th.sin() - manifold_output(psi, r * th.cos(), gamma).0;
+    let n = 720;
+    let step = std::f64::consts::FRAC_PI_2 / n as f64;
+    if g(theta0) == 0.0 {
+        return Some(theta0);
+    }
+    for k in 0..n {
+        for dir in [1.0, -1.0] {
+            let (a, b) = (
+                theta0 + dir * k as f64 * step,
+                theta0 + dir * (k + 1) as f64 * step,
+            );
+            let (ga, gb) = (g(a), g(b));
+            if ga == 0.0 {
+                return Some(a);
+            }
+            if ga * gb < 0.0 {
+                let (mut lo, mut hi, mut glo) = (a, b, ga);
+                for _ in 0..80 {
+                    let mid = 0.5 * (lo + hi);
+                    let gm = g(mid);
+                    if (gm < 0.0) == (glo < 0.0) {
+                        lo = mid;
+                        glo = gm;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                return Some(0.5 * (lo + hi));
+            }
+        }
+    }
+    None
 }
 
 /// The quintic smoothstep s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ on [0, 1] and its derivative; constant
@@ -88,10 +146,21 @@ impl SmoothTrajectory {
                 t2: p.t_end,
             });
         }
+        let psi0 = m0.psi.ok_or(TrajectoryError::PsiUndefined { t: 0.0 })?;
+        let u = m0.h13() / p.alpha_x;
+        let radius = u.hypot(m0.h33());
+        let theta_0 = u.atan2(m0.h33());
+        let theta_star =
+            manifold_angle(radius, theta_0, psi0, p.gamma).ok_or(TrajectoryError::NoManifold)?;
         Ok(SmoothTrajectory {
             p,
-            h13_0: m0.h13(),
-            h33_0: m0.h33(),
+            radius,
+            theta_0,
+            theta_star,
+            h33_star: radius * theta_star.cos(),
+            approach_offset: None,
+            final_offset: None,
+            last_h13d: 0.0,
             psi,
         })
     }
@@ -99,23 +168,57 @@ impl SmoothTrajectory {
 
 impl DesiredTrajectory for SmoothTrajectory {
     fn evaluate(&mut self, t: f64, m: &Measurement) -> Result<Desired, TrajectoryError> {
-        let (psi, psi_dot) = self
+        let (psi, _psi_dot) = self
             .psi
             .update(t, m.psi)
             .ok_or(TrajectoryError::PsiUndefined { t })?;
-        // (Holding h33ᵈ = h33(0) during the blend was tried: the robot then backs away while it
-        // turns, since ḣ33 = (nz/d) v − (h13/αx) ω; a quintic from t = 0 behaves better.)
-        let (s, ds) = smoothstep5(t / self.p.t_end);
-        let h33 = self.h33_0 + (1.0 - self.h33_0) * s;
-        let h33_dot = (1.0 - self.h33_0) * ds / self.p.t_end;
-        let (f, df_dpsi, df_dh33) = manifold_output(psi, m.h33(), self.p.gamma);
+        if t <= self.p.t_blend {
+            // Turn in place onto the manifold: along the circle of (h13/αx, h33) that a pure
+            // rotation keeps, from θ0 to θ* (a quintic in time), so that v stays near 0.
+            let (s, ds) = smoothstep5(t / self.p.t_blend);
+            let th = self.theta_0 + (self.theta_star - self.theta_0) * s;
+            let dth = (self.theta_star - self.theta_0) * ds / self.p.t_blend;
+            let (st, ct) = th.sin_cos();
+            return Ok(Desired {
+                h13: self.p.alpha_x * self.radius * st,
+                h13_dot: self.p.alpha_x * self.radius * ct * dth,
+                h33: self.radius * ct,
+                h33_dot: -self.radius * st * dth,
+            });
+        }
+        let span = self.p.t_end - self.p.t_blend;
+        if t > self.p.t_end {
+            // At the goal ψ is undetermined: h13ᵈ goes smoothly to 0 from its value at T.
+            let start = *self.final_offset.get_or_insert(self.last_h13d);
+            let tau = 0.1 * self.p.t_end;
+            let (s, ds) = smoothstep5((t - self.p.t_end) / tau);
+            return Ok(Desired {
+                h13: start * (1.0 - s),
+                h13_dot: -start * ds / tau,
+                h33: 1.0,
+                h33_dot: 0.0,
+            });
+        }
+        // Approach along the manifold: h33ᵈ a quintic from h33* to 1 at T, h13ᵈ its value on
+        // the manifold from the measured ψ and h33, plus the decaying offset from the turn.
+        let (s, ds) = smoothstep5((t - self.p.t_blend) / span);
+        let h33 = self.h33_star + (1.0 - self.h33_star) * s;
+        let h33_dot = (1.0 - self.h33_star) * ds / span;
+        let (f, _df_dpsi, df_dh33) = manifold_output(psi, m.h33(), self.p.gamma);
         let on = self.p.alpha_x * f;
-        let on_dot = self.p.alpha_x * (df_dpsi * psi_dot + df_dh33 * h33_dot);
-        let (b, db) = smoothstep5(t / self.p.t_blend);
-        let db = db / self.p.t_blend;
+        let turn_end = self.p.alpha_x * self.radius * self.theta_star.sin();
+        let offset = *self.approach_offset.get_or_insert(turn_end - on);
+        let tau = 0.25 * span;
+        let (b, db) = smoothstep5((t - self.p.t_blend) / tau);
+        let h13 = on + offset * (1.0 - b);
+        self.last_h13d = h13;
         Ok(Desired {
-            h13: (1.0 - b) * self.h13_0 + b * on,
-            h13_dot: db * (on - self.h13_0) + b * on_dot,
+            h13,
+            // The ψ̇ part of the feed-forward, αx ∂f/∂ψ ψ̇, is left out on purpose: with ψ̇ from
+            // differences of measurements it closes a fast loop whose gain grows like 1/ρ, which
+            // went unstable at a 10 ms step near the goal (preset vi); the feedback k13 e13
+            // absorbs the omission.
+            h13_dot: self.p.alpha_x * df_dh33 * h33_dot - offset * db / tau,
             h33,
             h33_dot,
         })

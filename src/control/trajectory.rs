@@ -95,6 +95,10 @@ pub enum TrajectoryError {
     /// The epipole x coordinates at the start are not available for the case test.
     #[error("the epipoles at the start are undetermined: the case test of SPEC §9 needs them")]
     EpipolesUndefined,
+    /// No heading reachable by turning in place puts the robot on the smooth trajectory's
+    /// manifold (within ±90° of the current one).
+    #[error("no heading within ±90° puts the robot on the smooth trajectory's manifold")]
+    NoManifold,
     /// T1 and T2 are not 0 < T1 < T2.
     #[error("trajectory times must satisfy 0 < T1 < T2 (got T1 = {t1}, T2 = {t2})")]
     BadTimes {
