@@ -78,6 +78,10 @@ pub struct Summary {
     pub rejected_frames: usize,
     /// The last of them and why.
     pub last_rejection: Option<String>,
+    /// Length of the path driven, m.
+    pub path_length_m: f64,
+    /// Time from which the robot stayed within 1 cm and 0.1° of the target, s (null: never).
+    pub arrival_time_s: Option<f64>,
     /// Start pose (world).
     pub start: PoseReport,
     /// Target pose (world).
@@ -111,6 +115,8 @@ impl Summary {
             min_view_margin_px: s.min_view_margin.map(|m| m.max(-1e9)),
             rejected_frames: s.rejected_frames,
             last_rejection: s.last_rejection.clone(),
+            path_length_m: s.path_length,
+            arrival_time_s: s.arrival_time,
             start: scenario.start.into(),
             target: scenario.target.into(),
         }
@@ -144,6 +150,14 @@ impl Summary {
             self.max_omega_step_t_s
         );
         let _ = writeln!(o, "ψ(T2)         {}", fmt_deg(self.psi_t2_deg));
+        let _ = writeln!(
+            o,
+            "path          {:.2} m, arrived (1 cm, 0.1°) {}",
+            self.path_length_m,
+            self.arrival_time_s
+                .map(|t| format!("at t = {t:.2} s"))
+                .unwrap_or_else(|| "never".into())
+        );
         let _ = writeln!(
             o,
             "view          {}",

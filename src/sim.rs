@@ -11,6 +11,11 @@ use crate::measurement::{FrameStats, Measurement, Sensor};
 use crate::pose::{Pose, TargetFrame};
 use crate::robot::{step, Command};
 
+/// Distance to the target within which a run counts as arrived, m (with the heading bound).
+pub const ARRIVAL_POSITION_M: f64 = 0.01;
+/// Heading error within which a run counts as arrived, rad (0.1°).
+pub const ARRIVAL_HEADING_RAD: f64 = 0.1 * std::f64::consts::PI / 180.0;
+
 /// Timing of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct SimParams {
@@ -138,6 +143,11 @@ pub struct RunSummary {
     pub min_view_margin: Option<f64>,
     /// First time at which part of the plane patch was out of view, if ever.
     pub left_view_at: Option<f64>,
+    /// Length of the path driven, m.
+    pub path_length: f64,
+    /// Time from which the pose error stayed within [`ARRIVAL_POSITION_M`] and
+    /// [`ARRIVAL_HEADING_RAD`] to the end of the run, if it did.
+    pub arrival_time: Option<f64>,
     /// Control updates at which the measurement was unusable and the last command was held.
     pub rejected_frames: usize,
     /// The last such frame and why, if any.
@@ -190,6 +200,8 @@ pub fn run_closed_loop<S: Sensor>(
         simulated: 0.0,
         min_view_margin: None,
         left_view_at: None,
+        path_length: 0.0,
+        arrival_time: None,
         rejected_frames: 0,
         last_rejection: None,
         status: Status::Ok,
@@ -230,6 +242,11 @@ pub fn run_closed_loop<S: Sensor>(
         let rel = frame.relative(&q);
         summary.simulated = t;
         summary.final_error = rel;
+        if rel.x.hypot(rel.z) <= ARRIVAL_POSITION_M && rel.phi.abs() <= ARRIVAL_HEADING_RAD {
+            summary.arrival_time.get_or_insert(t);
+        } else {
+            summary.arrival_time = None;
+        }
         if until_update == 0 {
             until_update = period;
             if let Some(v) = view {
@@ -321,6 +338,7 @@ pub fn run_closed_loop<S: Sensor>(
             summary.status = stop(t, "the robot state became non-finite".to_string());
             break;
         }
+        summary.path_length += (next.x - q.x).hypot(next.z - q.z);
         q = next;
     }
     Run { samples, summary }

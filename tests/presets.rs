@@ -213,3 +213,27 @@ fn smooth_trajectory_arrives_without_jumps() {
     assert!(r.summary.status.is_ok(), "{}", r.summary.status.describe());
     assert!(r.summary.final_error.x.hypot(r.summary.final_error.z) < 1e-3);
 }
+
+/// Path length and arrival time: the path is at least the straight distance, and a run that ends
+/// at the goal has arrived by then; the seed's configuration i never arrives (its residual).
+#[test]
+fn path_length_and_arrival_time() {
+    let (s, r) = run("thesis-ii");
+    let straight = s.start.relative_to(&s.target);
+    let straight = straight.x.hypot(straight.z);
+    assert!(r.summary.path_length >= straight - 1e-9 && r.summary.path_length < 1.2 * straight);
+    let sum: f64 = r
+        .samples
+        .windows(2)
+        .map(|w| (w[1].pose.x - w[0].pose.x).hypot(w[1].pose.z - w[0].pose.z))
+        .sum();
+    assert!((sum - r.summary.path_length).abs() < 1e-6);
+    let at = r.summary.arrival_time.expect("arrives");
+    assert!(at > 0.0 && at <= s.sim.duration);
+    let after = r.samples.iter().filter(|x| x.t >= at);
+    for x in after {
+        assert!(x.error.x.hypot(x.error.z) <= homing::sim::ARRIVAL_POSITION_M);
+    }
+    let (_, r1) = run("thesis-i");
+    assert!(r1.summary.arrival_time.is_none());
+}
