@@ -42,9 +42,12 @@ enum Command {
         input: ScenarioArgs,
         #[command(flatten)]
         output: OutputArgs,
-        /// Desired trajectories: seed (SPEC §9) or smooth (experimental, see README).
+        /// Desired trajectories: seed (SPEC §9) or smooth (issue 6, with the robot's limits).
         #[arg(long)]
         trajectory: Option<String>,
+        /// Simulated time in s (overrides simulation.duration; re-timed runs need longer).
+        #[arg(long)]
+        duration: Option<f64>,
     },
     /// Robustness study (SPEC §10): vary one parameter, run the closed loop at each value, and
     /// report the final pose error (sweep.csv, summary.json, sweep.png/svg).
@@ -560,9 +563,13 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             input,
             output,
             trajectory,
+            duration,
         } => {
             let OutputArgs { out, json } = output;
             let mut scenario = load_scenario(input)?;
+            if let Some(d) = duration {
+                scenario.sim.duration = d;
+            }
             match trajectory.as_deref() {
                 None => {}
                 Some("seed") => scenario.trajectory = homing::control::TrajectoryKind::Seed,
@@ -573,6 +580,10 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
                     ) =>
                 {
                     scenario.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
+                    // As for `kind = "smooth"` in a file: the robot's limits apply.
+                    scenario
+                        .limits
+                        .get_or_insert_with(homing::control::Limits::default);
                 }
                 Some("smooth") => {}
                 Some(other) => {
@@ -581,6 +592,9 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
                     )))
                 }
             }
+            scenario
+                .validate()
+                .map_err(|e| Failure::BadInput(e.to_string()))?;
             let dir = output_dir(out, &scenario.name)?;
             let run = scenario.run(true);
             let summary = write_run_outputs(&dir, &scenario, &run).map_err(Failure::Other)?;

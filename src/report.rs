@@ -80,6 +80,10 @@ pub struct Summary {
     pub last_rejection: Option<String>,
     /// Length of the path driven, m.
     pub path_length_m: f64,
+    /// Commands the limit guard changed (0 without `[limits]`).
+    pub limits_clipped: usize,
+    /// Slowest rate of the trajectory's clock under re-timing (1: never slowed).
+    pub min_trajectory_rate: f64,
     /// Time from which the robot stayed within 1 cm and 0.1° of the target, s (null: never).
     pub arrival_time_s: Option<f64>,
     /// Start pose (world).
@@ -116,6 +120,8 @@ impl Summary {
             rejected_frames: s.rejected_frames,
             last_rejection: s.last_rejection.clone(),
             path_length_m: s.path_length,
+            limits_clipped: s.clipped_commands,
+            min_trajectory_rate: s.min_rate,
             arrival_time_s: s.arrival_time,
             start: scenario.start.into(),
             target: scenario.target.into(),

@@ -102,6 +102,9 @@ pub struct Scenario {
     pub t2: f64,
     /// Which desired trajectory (`trajectory.kind`: "seed" or "smooth", with `trajectory.gamma`).
     pub trajectory: crate::control::TrajectoryKind,
+    /// Robot limits (`[limits]`), enforced when `Some`: by default with the smooth trajectory
+    /// only, so that the seed's study stays the seed's.
+    pub limits: Option<crate::control::Limits>,
     /// ψ from the homography where the epipoles are undetermined (`controller.psi_from_homography`).
     pub psi_from_homography: bool,
     /// Window of the ψ̇ estimate, s (`controller.psi_rate_window`; 0: the seed's difference).
@@ -143,6 +146,18 @@ struct ScenarioFile {
     noise: NoiseFile,
     #[serde(default)]
     servo: ServoFile,
+    #[serde(default)]
+    limits: LimitsFile,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LimitsFile {
+    enabled: Option<bool>,
+    v_max: Option<f64>,
+    omega_max_dps: Option<f64>,
+    a_max: Option<f64>,
+    alpha_max_dps2: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -439,6 +454,18 @@ impl Scenario {
         positive(self, "gains.k13", self.gains.k13)?;
         positive(self, "gains.k33", self.gains.k33)?;
         positive(self, "trajectory.t1", self.t1)?;
+        if let Some(l) = &self.limits {
+            for (key, v) in [
+                ("limits.v_max", l.v_max),
+                ("limits.omega_max_dps", l.omega_max),
+                ("limits.a_max", l.a_max),
+                ("limits.alpha_max_dps2", l.alpha_max),
+            ] {
+                if !(v > 0.0 && v.is_finite()) {
+                    return Err(self.invalid(key, format!("must be a finite number > 0, got {v}")));
+                }
+            }
+        }
         if let crate::control::TrajectoryKind::Smooth { gamma } = self.trajectory {
             if !(gamma > 0.0 && gamma.is_finite()) {
                 return Err(self.invalid(
@@ -583,6 +610,7 @@ impl Scenario {
             psi_rate_window: self.psi_rate_window,
             psi_hold_time: self.psi_hold_time,
             trajectory: self.trajectory,
+            limits: self.limits,
         }
     }
 
@@ -718,6 +746,17 @@ fn resolve(f: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioError
                     &format!("unknown trajectory '{other}' (\"seed\" or \"smooth\")"),
                 ))
             }
+        },
+        limits: {
+            let l = &f.limits;
+            let smooth = f.trajectory.kind.as_deref() == Some("smooth");
+            let d = crate::control::Limits::default();
+            l.enabled.unwrap_or(smooth).then(|| crate::control::Limits {
+                v_max: l.v_max.unwrap_or(d.v_max),
+                omega_max: l.omega_max_dps.map_or(d.omega_max, f64::to_radians),
+                a_max: l.a_max.unwrap_or(d.a_max),
+                alpha_max: l.alpha_max_dps2.map_or(d.alpha_max, f64::to_radians),
+            })
         },
         t1: f.trajectory.t1.unwrap_or(40.0),
         t2: f.trajectory.t2.unwrap_or(80.0),

@@ -145,6 +145,10 @@ pub struct RunSummary {
     pub left_view_at: Option<f64>,
     /// Length of the path driven, m.
     pub path_length: f64,
+    /// Commands the limit guard changed (0 without limits).
+    pub clipped_commands: usize,
+    /// The slowest the trajectory's clock ran under re-timing (1: never re-timed).
+    pub min_rate: f64,
     /// Time from which the pose error stayed within [`ARRIVAL_POSITION_M`] and
     /// [`ARRIVAL_HEADING_RAD`] to the end of the run, if it did.
     pub arrival_time: Option<f64>,
@@ -201,6 +205,8 @@ pub fn run_closed_loop<S: Sensor>(
         min_view_margin: None,
         left_view_at: None,
         path_length: 0.0,
+        clipped_commands: 0,
+        min_rate: 1.0,
         arrival_time: None,
         rejected_frames: 0,
         last_rejection: None,
@@ -341,5 +347,7 @@ pub fn run_closed_loop<S: Sensor>(
         summary.path_length += (next.x - q.x).hypot(next.z - q.z);
         q = next;
     }
+    summary.clipped_commands = ctl.clipped();
+    summary.min_rate = ctl.min_rate();
     Run { samples, summary }
 }

@@ -149,14 +149,15 @@ fn noisy_runs_are_repeatable() {
     assert_ne!(a.final_error, c.final_error);
 }
 
-/// The smooth trajectory (issue 6, no speed limits yet): from every seed configuration it
-/// reaches the goal pose itself, without the seed's jump at T2 (or any other), and h13ᵈ starts
-/// at the measured h13.
+/// The smooth trajectory (issue 6) without limits: from every seed configuration it reaches
+/// the goal pose itself, without the seed's jump at T2 (or any other), and h13ᵈ starts at the
+/// measured h13.
 #[test]
 fn smooth_trajectory_arrives_without_jumps() {
     for (name, _) in PRESETS {
         let mut s = Scenario::preset(name).unwrap();
         s.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
+        s.limits = None;
         let r = s.run(true);
         assert!(
             r.summary.status.is_ok(),
@@ -236,4 +237,56 @@ fn path_length_and_arrival_time() {
     }
     let (_, r1) = run("thesis-i");
     assert!(r1.summary.arrival_time.is_none());
+}
+
+/// With a Pioneer's limits the smooth trajectory is re-timed: every command stays inside the
+/// limits, the robot still reaches the goal pose, later, and the clipping guard rarely acts.
+#[test]
+fn smooth_trajectory_respects_the_limits() {
+    let l = homing::control::Limits::default();
+    for (name, _) in PRESETS {
+        let mut s = Scenario::preset(name).unwrap();
+        s.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
+        s.limits = Some(l);
+        s.sim.duration = 400.0;
+        let r = s.run(true);
+        assert!(
+            r.summary.status.is_ok(),
+            "{name}: {}",
+            r.summary.status.describe()
+        );
+        let e = r.summary.final_error;
+        assert!(e.x.hypot(e.z) < 1e-3, "{name}: {} m", e.x.hypot(e.z));
+        assert!(
+            e.phi.to_degrees().abs() < 0.01,
+            "{name}: {}°",
+            e.phi.to_degrees()
+        );
+        let dt = s.sim.dt;
+        for w in r.samples.windows(2) {
+            let (a, b) = (w[0].cmd, w[1].cmd);
+            assert!(
+                b.v.abs() <= l.v_max + 1e-12 && b.omega.abs() <= l.omega_max + 1e-12,
+                "{name} at {}",
+                w[1].t
+            );
+            assert!(
+                (b.v - a.v).abs() <= l.a_max * dt + 1e-12,
+                "{name}: v̇ at {}",
+                w[1].t
+            );
+            assert!(
+                (b.omega - a.omega).abs() <= l.alpha_max * dt + 1e-12,
+                "{name}: ω̇ at {}",
+                w[1].t
+            );
+        }
+        assert!(
+            r.summary.clipped_commands < r.samples.len() / 100,
+            "{name}: clipped {}",
+            r.summary.clipped_commands
+        );
+        let arrival = r.summary.arrival_time.expect("arrives");
+        assert!(arrival > 0.0);
+    }
 }

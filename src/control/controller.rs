@@ -33,7 +33,42 @@ pub struct ControllerConfig {
     pub psi_hold_time: f64,
     /// Which desired trajectory.
     pub trajectory: TrajectoryKind,
+    /// The robot's limits, if they are enforced.
+    pub limits: Option<Limits>,
 }
+
+/// Speed and acceleration limits of the robot (defaults: a Pioneer-class robot).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Limits {
+    /// |v| ≤ v_max, m/s.
+    pub v_max: f64,
+    /// |ω| ≤ ω_max, rad/s.
+    pub omega_max: f64,
+    /// |v̇| ≤ a_max, m/s².
+    pub a_max: f64,
+    /// |ω̇| ≤ α_max, rad/s².
+    pub alpha_max: f64,
+}
+
+impl Default for Limits {
+    /// 0.5 m/s, 30°/s, 0.5 m/s², 60°/s².
+    fn default() -> Self {
+        Limits {
+            v_max: 0.5,
+            omega_max: 30f64.to_radians(),
+            a_max: 0.5,
+            alpha_max: 60f64.to_radians(),
+        }
+    }
+}
+
+/// Re-timing: when the command comes within this fraction of a speed limit the trajectory's
+/// clock is slowed in proportion; below [`RATE_RECOVER_BELOW`] it speeds up again.
+const RATE_SLOW_ABOVE: f64 = 0.8;
+/// See [`RATE_SLOW_ABOVE`].
+const RATE_RECOVER_BELOW: f64 = 0.6;
+/// Largest increase of the clock rate per second.
+const RATE_RECOVERY_PER_S: f64 = 0.1;
 
 /// The family of desired trajectories.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -80,6 +115,10 @@ pub enum ControlError {
 pub struct Controller {
     config: ControllerConfig,
     trajectory: Box<dyn DesiredTrajectory>,
+    rate: f64,
+    last: Option<(f64, Command)>,
+    clipped: usize,
+    min_rate: f64,
 }
 
 impl Controller {
@@ -105,7 +144,14 @@ impl Controller {
                 tracker,
             )?),
         };
-        Ok(Controller { config, trajectory })
+        Ok(Controller {
+            config,
+            trajectory,
+            rate: 1.0,
+            last: None,
+            clipped: 0,
+            min_rate: 1.0,
+        })
     }
 
     /// The command for the measurement taken at time `t`, with the desired values it tracked.
@@ -113,14 +159,60 @@ impl Controller {
         let m = self.config.complete(m);
         let m: &Measurement = &m;
         let desired = self.trajectory.evaluate(t, m)?;
-        let cmd = control_law(
+        let mut cmd = control_law(
             m.h13(),
             m.h33(),
             &desired,
             &self.config.gains,
             &self.config.model,
         )?;
+        if let Some(l) = self.config.limits {
+            cmd = self.limit(t, cmd, &l);
+        }
+        self.last = Some((t, cmd));
         Ok((cmd, desired))
+    }
+
+    /// Re-times the trajectory so that the commands stay inside the limits (its clock slows as
+    /// a command nears a speed limit and recovers when it is well inside), then clips as the
+    /// last guard: speeds saturated, changes bounded by the accelerations.
+    fn limit(&mut self, t: f64, cmd: Command, l: &Limits) -> Command {
+        let ratio = (cmd.v.abs() / l.v_max).max(cmd.omega.abs() / l.omega_max);
+        let dt = self.last.map_or(0.0, |(tl, _)| (t - tl).max(0.0));
+        if ratio > RATE_SLOW_ABOVE {
+            self.rate = (self.rate * RATE_SLOW_ABOVE / ratio).max(0.01);
+        } else if ratio < RATE_RECOVER_BELOW {
+            self.rate = (self.rate + RATE_RECOVERY_PER_S * dt).min(1.0);
+        }
+        self.min_rate = self.min_rate.min(self.rate);
+        self.trajectory.set_rate(self.rate);
+        let prev = self.last.map_or(Command::STOP, |(_, c)| c);
+        let step = |x: f64, p: f64, max: f64, acc: f64| {
+            let x = x.clamp(-max, max);
+            if dt > 0.0 {
+                x.clamp(p - acc * dt, p + acc * dt)
+            } else {
+                x
+            }
+        };
+        let out = Command {
+            v: step(cmd.v, prev.v, l.v_max, l.a_max),
+            omega: step(cmd.omega, prev.omega, l.omega_max, l.alpha_max),
+        };
+        if out != cmd {
+            self.clipped += 1;
+        }
+        out
+    }
+
+    /// Commands the limit guard changed so far.
+    pub fn clipped(&self) -> usize {
+        self.clipped
+    }
+
+    /// The slowest the trajectory's clock ran (1: never re-timed).
+    pub fn min_rate(&self) -> f64 {
+        self.min_rate
     }
 
     /// The case of SPEC §9 the start fell into.

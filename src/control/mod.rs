@@ -9,7 +9,7 @@ pub mod law;
 pub mod smooth;
 pub mod trajectory;
 
-pub use controller::{ControlError, Controller, ControllerConfig, TrajectoryKind};
+pub use controller::{ControlError, Controller, ControllerConfig, Limits, TrajectoryKind};
 pub use law::{control_law, decoupling_matrix, Gains, LawError, LawModel};
 pub use smooth::{SmoothParams, SmoothTrajectory};
 pub use trajectory::{

@@ -63,6 +63,10 @@ pub struct SmoothTrajectory {
     final_offset: Option<f64>,
     /// The last h13ᵈ of the approach.
     last_h13d: f64,
+    /// The trajectory's own clock ϑ (advances at `rate` × real time) and the last real time.
+    clock: f64,
+    last_t: Option<f64>,
+    rate: f64,
     psi: PsiTracker,
 }
 
@@ -161,17 +165,52 @@ impl SmoothTrajectory {
             approach_offset: None,
             final_offset: None,
             last_h13d: 0.0,
+            clock: 0.0,
+            last_t: None,
+            rate: 1.0,
             psi,
         })
     }
 }
 
 impl DesiredTrajectory for SmoothTrajectory {
-    fn evaluate(&mut self, t: f64, m: &Measurement) -> Result<Desired, TrajectoryError> {
+    fn set_rate(&mut self, rate: f64) {
+        self.rate = rate.clamp(1e-3, 1.0);
+    }
+
+    fn evaluate(&mut self, real_t: f64, m: &Measurement) -> Result<Desired, TrajectoryError> {
+        // The trajectory's clock: ϑ̇ = rate; every time derivative below is d/dϑ × rate.
+        if let Some(tl) = self.last_t {
+            self.clock += self.rate * (real_t - tl).max(0.0);
+        }
+        self.last_t = Some(real_t);
+        let t = self.clock;
+        let r = self.rate;
+        let d = self.evaluate_at(t, real_t, m)?;
+        Ok(Desired {
+            h13_dot: d.h13_dot * r,
+            h33_dot: d.h33_dot * r,
+            ..d
+        })
+    }
+
+    fn case(&self) -> Case {
+        Case::Smooth
+    }
+}
+
+impl SmoothTrajectory {
+    /// The desired values at clock time `t` (derivatives with respect to the clock).
+    fn evaluate_at(
+        &mut self,
+        t: f64,
+        real_t: f64,
+        m: &Measurement,
+    ) -> Result<Desired, TrajectoryError> {
         let (psi, _psi_dot) = self
             .psi
-            .update(t, m.psi)
-            .ok_or(TrajectoryError::PsiUndefined { t })?;
+            .update(real_t, m.psi)
+            .ok_or(TrajectoryError::PsiUndefined { t: real_t })?;
         if t <= self.p.t_blend {
             // Turn in place onto the manifold: along the circle of (h13/αx, h33) that a pure
             // rotation keeps, from θ0 to θ* (a quintic in time), so that v stays near 0.
@@ -222,10 +261,6 @@ impl DesiredTrajectory for SmoothTrajectory {
             h33,
             h33_dot,
         })
-    }
-
-    fn case(&self) -> Case {
-        Case::Smooth
     }
 }
 

@@ -117,6 +117,10 @@ pub trait DesiredTrajectory: Send {
 
     /// Which case of SPEC §9 the start fell into.
     fn case(&self) -> Case;
+
+    /// Slows the trajectory's clock to `rate` ∈ (0, 1] of real time from the next evaluation on
+    /// (re-timing under robot limits). Trajectories without a clock ignore it.
+    fn set_rate(&mut self, _rate: f64) {}
 }
 
 /// The seed's desired trajectories (SPEC §9):
