@@ -69,6 +69,8 @@ const RATE_SLOW_ABOVE: f64 = 0.8;
 const RATE_RECOVER_BELOW: f64 = 0.6;
 /// Largest increase of the clock rate per second.
 const RATE_RECOVERY_PER_S: f64 = 0.1;
+/// Time constant of the low-pass filter on the command that the re-timing watches, s.
+const RATE_FILTER_S: f64 = 0.5;
 
 /// The family of desired trajectories.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -119,6 +121,7 @@ pub struct Controller {
     last: Option<(f64, Command)>,
     clipped: usize,
     min_rate: f64,
+    filtered: Command,
 }
 
 impl Controller {
@@ -151,6 +154,7 @@ impl Controller {
             last: None,
             clipped: 0,
             min_rate: 1.0,
+            filtered: Command::STOP,
         })
     }
 
@@ -167,7 +171,21 @@ impl Controller {
             &self.config.model,
         )?;
         if let Some(l) = self.config.limits {
-            cmd = self.limit(t, cmd, &l);
+            // The re-timing looks at the feed-forward part of the command only (the desired
+            // rates through L⁻¹, SPEC §8), so that measurement noise in the feedback part does
+            // not stall the clock; the guard bounds the whole command.
+            let ff = control_law(
+                m.h13(),
+                m.h33(),
+                &Desired {
+                    h13: m.h13(),
+                    h33: m.h33(),
+                    ..desired
+                },
+                &self.config.gains,
+                &self.config.model,
+            )?;
+            cmd = self.limit(t, cmd, ff, &l);
         }
         self.last = Some((t, cmd));
         Ok((cmd, desired))
@@ -176,9 +194,20 @@ impl Controller {
     /// Re-times the trajectory so that the commands stay inside the limits (its clock slows as
     /// a command nears a speed limit and recovers when it is well inside), then clips as the
     /// last guard: speeds saturated, changes bounded by the accelerations.
-    fn limit(&mut self, t: f64, cmd: Command, l: &Limits) -> Command {
-        let ratio = (cmd.v.abs() / l.v_max).max(cmd.omega.abs() / l.omega_max);
+    fn limit(&mut self, t: f64, cmd: Command, ff: Command, l: &Limits) -> Command {
         let dt = self.last.map_or(0.0, |(tl, _)| (t - tl).max(0.0));
+        // The whole command, low-passed (signed, so that zero-mean noise averages out).
+        let a = if dt > 0.0 {
+            dt / (RATE_FILTER_S + dt)
+        } else {
+            1.0
+        };
+        self.filtered = Command {
+            v: self.filtered.v + a * (cmd.v - self.filtered.v),
+            omega: self.filtered.omega + a * (cmd.omega - self.filtered.omega),
+        };
+        let ratio_of = |c: &Command| (c.v.abs() / l.v_max).max(c.omega.abs() / l.omega_max);
+        let ratio = ratio_of(&ff).max(ratio_of(&self.filtered));
         if ratio > RATE_SLOW_ABOVE {
             self.rate = (self.rate * RATE_SLOW_ABOVE / ratio).max(0.01);
         } else if ratio < RATE_RECOVER_BELOW {
