@@ -65,7 +65,7 @@ impl Camera {
         Matrix3::from_diagonal(&Vector3::new(self.alpha_x, self.alpha_y, 1.0))
     }
 
-    /// The translation T with p_centred = T p_pixel (homogeneous), T = [[1,0,−x0],[0,1,−y0],[0,0,1]].
+    /// The translation T with p_centred = T p_pixel (homogeneous), `T = [[1,0,−x0],[0,1,−y0],[0,0,1]]`.
     pub fn centring(&self) -> Matrix3<f64> {
         Matrix3::new(1.0, 0.0, -self.x0, 0.0, 1.0, -self.y0, 0.0, 0.0, 1.0)
     }

@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! # homing — homography-based visual homing of a unicycle robot with one camera
 //!
 //! The method of `SPEC.md` (Tepe 2010, after Sagüés, López-Nicolás and Guerrero): the

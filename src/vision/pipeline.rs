@@ -136,7 +136,7 @@ pub struct Timing {
 pub struct PairEstimate {
     /// Descriptor matches (A → B).
     pub matches: Vec<Match>,
-    /// H with x_B ≅ H x_A, scaled so that H[2][2] = 1.
+    /// H with x_B ≅ H x_A, scaled so that `H[2][2] = 1`.
     pub homography: Matrix3<f64>,
     /// Inlier flag of the homography per match.
     pub homography_inliers: Vec<bool>,

@@ -16,7 +16,7 @@ pub struct Octave {
     pub height: usize,
     /// Gaussian images, σ = σ0 · 2^(i/layers) in this octave's pixels.
     pub gauss: Vec<Vec<f32>>,
-    /// Differences gauss[i+1] − gauss[i].
+    /// Differences `gauss[i+1] − gauss[i]`.
     pub dog: Vec<Vec<f32>>,
 }
 

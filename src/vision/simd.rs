@@ -44,7 +44,7 @@ fn conv_row_impl(out: &mut [f32], padded: &[f32], k: &[f32]) {
 }
 
 multiversion! {
-    /// out[x] = Σ_t k[t] · padded[x + t] for a symmetric kernel `k` of odd length 2r + 1, with
+    /// `out[x] = Σ_t k[t] · padded[x + t]` for a symmetric kernel `k` of odd length 2r + 1, with
     /// `padded.len() == out.len() + 2r`.
     pub fn conv_row(out: &mut [f32], padded: &[f32], k: &[f32]) => conv_row_impl / conv_row_avx2
 }
