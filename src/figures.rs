@@ -400,3 +400,53 @@ pub fn paths_figure(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Figure {
         size: (900, 900),
     }
 }
+
+/// Two or more runs of one scenario compared: their paths in the x–z plane, v and ω against
+/// time, overlaid (the seed's against the smooth trajectory, say).
+pub fn comparison_figure(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Figure {
+    let palette = [colors::BLUE, colors::ORANGE, colors::GREEN, colors::PURPLE];
+    let mut path = Vec::new();
+    let mut v = Vec::new();
+    let mut w = Vec::new();
+    for ((name, s), c) in runs.iter().zip(palette.iter().cycle()) {
+        let t = thinned(s);
+        path.push(Series::line(
+            name,
+            t.iter().map(|x| (x.pose.x, x.pose.z)).collect(),
+            *c,
+        ));
+        v.push(Series::line(name, over_time(&t, |x| x.cmd.v), *c));
+        w.push(Series::line(
+            name,
+            over_time(&t, |x| x.cmd.omega.to_degrees()),
+            *c,
+        ));
+    }
+    path.push(Series::marker(
+        "start",
+        (scenario.start.x, scenario.start.z),
+        colors::GREY,
+    ));
+    path.push(Series::marker(
+        "target",
+        (scenario.target.x, scenario.target.z),
+        colors::RED,
+    ));
+    Figure {
+        title: format!("{}: trajectories compared", scenario.name),
+        rows: 1,
+        cols: 3,
+        panels: vec![
+            Panel {
+                title: "path in the x–z plane".into(),
+                x_label: "x [m]".into(),
+                y_label: "z [m]".into(),
+                series: path,
+                equal_aspect: true,
+            },
+            panel("forward speed v", "v [m/s]", v),
+            panel("turn rate ω", "ω [deg/s]", w),
+        ],
+        size: (1500, 520),
+    }
+}

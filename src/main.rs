@@ -140,6 +140,17 @@ enum Command {
         #[arg(long)]
         occluder: bool,
     },
+    /// Run a scenario with the seed's and with the smooth trajectory (with the robot's limits)
+    /// and draw their paths, v and ω overlaid (compare.png/svg, summaries in compare.json).
+    Compare {
+        #[command(flatten)]
+        input: ScenarioArgs,
+        #[command(flatten)]
+        output: OutputArgs,
+        /// Simulated time of the smooth, re-timed run in s.
+        #[arg(long, default_value_t = 400.0)]
+        smooth_duration: f64,
+    },
     /// Render the camera image of a world (default: the embedded world) from a pose.
     Render {
         /// Pose x,z,phi_deg in the world frame (m, m, degrees).
@@ -517,6 +528,71 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             } else {
                 ExitCode::from(EXIT_STOPPED)
             })
+        }
+        Command::Compare {
+            input,
+            output,
+            smooth_duration,
+        } => {
+            let OutputArgs { out, json } = output;
+            let base = load_scenario(input)?;
+            let mut seed = base.clone();
+            seed.trajectory = homing::control::TrajectoryKind::Seed;
+            seed.limits = None;
+            let mut smooth = base.clone();
+            if !matches!(
+                smooth.trajectory,
+                homing::control::TrajectoryKind::Smooth { .. }
+            ) {
+                smooth.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
+            }
+            smooth
+                .limits
+                .get_or_insert_with(homing::control::Limits::default);
+            smooth.sim.duration = smooth_duration;
+            for s in [&seed, &smooth] {
+                s.validate().map_err(|e| Failure::BadInput(e.to_string()))?;
+            }
+            let dir = output_dir(out, &format!("{}-compare", base.name))?;
+            let (rs, rm) = (seed.run(true), smooth.run(true));
+            let summaries = serde_json::json!({
+                "seed": homing::report::Summary::new(&seed, &rs),
+                "smooth": homing::report::Summary::new(&smooth, &rm),
+            });
+            let text =
+                serde_json::to_string_pretty(&summaries).map_err(|e| Failure::Other(e.into()))?;
+            homing::report::write_file(&dir, "compare.json", &format!("{text}\n"))
+                .map_err(Failure::Other)?;
+            homing::plot::save(
+                &homing::figures::comparison_figure(
+                    &base,
+                    &[("seed", &rs.samples), ("smooth, limited", &rm.samples)],
+                ),
+                &dir,
+                "compare",
+            )
+            .map_err(Failure::Other)?;
+            if json {
+                println!("{text}");
+            } else {
+                for (name, s, r) in [("seed", &seed, &rs), ("smooth", &smooth, &rm)] {
+                    let sm = homing::report::Summary::new(s, r);
+                    let e = &sm.final_error;
+                    println!(
+                        "{name:<7} {}: final x = {:+.4} m, z = {:+.4} m, φ = {:+.3}°; |v| ≤ {:.2} m/s, |ω| ≤ {:.2}°/s; path {:.2} m; arrived {}",
+                        sm.status,
+                        e.x_m,
+                        e.z_m,
+                        e.phi_deg,
+                        sm.max_abs_v_mps,
+                        sm.max_abs_omega_dps,
+                        sm.path_length_m,
+                        sm.arrival_time_s.map(|t| format!("at {t:.1} s")).unwrap_or_else(|| "never".into())
+                    );
+                }
+                println!("outputs in {}", dir.display());
+            }
+            Ok(ExitCode::SUCCESS)
         }
         Command::Render {
             pose,

@@ -327,3 +327,23 @@ fn match_reports_json_and_draws_matches() {
     assert!(out.join("keypoints.png").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn compare_runs_both_trajectories() {
+    let dir = temp_dir("compare");
+    let o = homing(&[
+        "compare",
+        "--preset",
+        "thesis-vi",
+        "--out",
+        dir.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["seed"]["case"], "two-step");
+    assert_eq!(v["smooth"]["case"], "smooth");
+    assert!(v["smooth"]["max_abs_v_mps"].as_f64().unwrap() <= 0.5 + 1e-9);
+    assert!(dir.join("compare.png").exists() && dir.join("compare.json").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
