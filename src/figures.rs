@@ -365,12 +365,14 @@ pub fn measured_vs_true_figure(
     }
 }
 
+const PALETTE: [plotters::style::RGBColor; 4] =
+    [colors::BLUE, colors::ORANGE, colors::GREEN, colors::PURPLE];
+
 /// Several runs' paths in the x–z plane, overlaid, with the start and the target marked.
-pub fn paths_figure(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Figure {
-    let palette = [colors::BLUE, colors::ORANGE, colors::GREEN, colors::PURPLE];
+fn path_panel(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Panel {
     let mut series: Vec<Series> = runs
         .iter()
-        .zip(palette.iter().cycle())
+        .zip(PALETTE.iter().cycle())
         .map(|((name, s), c)| {
             let t = thinned(s);
             Series::line(name, t.iter().map(|x| (x.pose.x, x.pose.z)).collect(), *c)
@@ -386,17 +388,22 @@ pub fn paths_figure(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Figure {
         (scenario.target.x, scenario.target.z),
         colors::RED,
     ));
+    Panel {
+        title: "path in the x–z plane".into(),
+        x_label: "x [m]".into(),
+        y_label: "z [m]".into(),
+        series,
+        equal_aspect: true,
+    }
+}
+
+/// Several runs' paths in the x–z plane, overlaid (the image-based against the analytic run).
+pub fn paths_figure(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Figure {
     Figure {
         title: format!("{}: paths", scenario.name),
         rows: 1,
         cols: 1,
-        panels: vec![Panel {
-            title: "path in the x–z plane".into(),
-            x_label: "x [m]".into(),
-            y_label: "z [m]".into(),
-            series,
-            equal_aspect: true,
-        }],
+        panels: vec![path_panel(scenario, runs)],
         size: (900, 900),
     }
 }
@@ -404,48 +411,24 @@ pub fn paths_figure(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Figure {
 /// Two or more runs of one scenario compared: their paths in the x–z plane, v and ω against
 /// time, overlaid (the seed's against the smooth trajectory, say).
 pub fn comparison_figure(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Figure {
-    let palette = [colors::BLUE, colors::ORANGE, colors::GREEN, colors::PURPLE];
-    let mut path = Vec::new();
-    let mut v = Vec::new();
-    let mut w = Vec::new();
-    for ((name, s), c) in runs.iter().zip(palette.iter().cycle()) {
-        let t = thinned(s);
-        path.push(Series::line(
-            name,
-            t.iter().map(|x| (x.pose.x, x.pose.z)).collect(),
-            *c,
-        ));
-        v.push(Series::line(name, over_time(&t, |x| x.cmd.v), *c));
-        w.push(Series::line(
-            name,
-            over_time(&t, |x| x.cmd.omega.to_degrees()),
-            *c,
-        ));
-    }
-    path.push(Series::marker(
-        "start",
-        (scenario.start.x, scenario.start.z),
-        colors::GREY,
-    ));
-    path.push(Series::marker(
-        "target",
-        (scenario.target.x, scenario.target.z),
-        colors::RED,
-    ));
+    let over = |f: fn(&Sample) -> f64| -> Vec<Series> {
+        runs.iter()
+            .zip(PALETTE.iter().cycle())
+            .map(|((name, s), c)| Series::line(name, over_time(&thinned(s), f), *c))
+            .collect()
+    };
     Figure {
         title: format!("{}: trajectories compared", scenario.name),
         rows: 1,
         cols: 3,
         panels: vec![
-            Panel {
-                title: "path in the x–z plane".into(),
-                x_label: "x [m]".into(),
-                y_label: "z [m]".into(),
-                series: path,
-                equal_aspect: true,
-            },
-            panel("forward speed v", "v [m/s]", v),
-            panel("turn rate ω", "ω [deg/s]", w),
+            path_panel(scenario, runs),
+            panel("forward speed v", "v [m/s]", over(|x| x.cmd.v)),
+            panel(
+                "turn rate ω",
+                "ω [deg/s]",
+                over(|x| x.cmd.omega.to_degrees()),
+            ),
         ],
         size: (1500, 520),
     }
