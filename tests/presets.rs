@@ -149,28 +149,41 @@ fn noisy_runs_are_repeatable() {
     assert_ne!(a.final_error, c.final_error);
 }
 
+/// A preset run with the smooth trajectory, checked to end at the goal pose (< 1 mm, < 0.01°).
+fn smooth_run(
+    name: &str,
+    limits: Option<homing::control::Limits>,
+    duration: Option<f64>,
+) -> (Scenario, Run) {
+    let mut s = Scenario::preset(name).unwrap();
+    s.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
+    s.limits = limits;
+    if let Some(d) = duration {
+        s.sim.duration = d;
+    }
+    let r = s.run(true);
+    assert!(
+        r.summary.status.is_ok(),
+        "{name}: {}",
+        r.summary.status.describe()
+    );
+    let e = r.summary.final_error;
+    assert!(e.x.hypot(e.z) < 1e-3, "{name}: {} m", e.x.hypot(e.z));
+    assert!(
+        e.phi.to_degrees().abs() < 0.01,
+        "{name}: {}°",
+        e.phi.to_degrees()
+    );
+    (s, r)
+}
+
 /// The smooth trajectory (issue 6) without limits: from every seed configuration it reaches
 /// the goal pose itself, without the seed's jump at T2 (or any other), and h13ᵈ starts at the
 /// measured h13.
 #[test]
 fn smooth_trajectory_arrives_without_jumps() {
     for (name, _) in PRESETS {
-        let mut s = Scenario::preset(name).unwrap();
-        s.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
-        s.limits = None;
-        let r = s.run(true);
-        assert!(
-            r.summary.status.is_ok(),
-            "{name}: {}",
-            r.summary.status.describe()
-        );
-        let e = r.summary.final_error;
-        assert!(e.x.hypot(e.z) < 1e-3, "{name}: {} m", e.x.hypot(e.z));
-        assert!(
-            e.phi.to_degrees().abs() < 0.01,
-            "{name}: {}°",
-            e.phi.to_degrees()
-        );
+        let (_, r) = smooth_run(name, None, None);
         // No jump anywhere: the largest change of ω between two 10 ms commands stays tiny.
         assert!(
             r.summary.max_omega_step.to_degrees() < 0.2,
@@ -245,23 +258,7 @@ fn path_length_and_arrival_time() {
 fn smooth_trajectory_respects_the_limits() {
     let l = homing::control::Limits::default();
     for (name, _) in PRESETS {
-        let mut s = Scenario::preset(name).unwrap();
-        s.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
-        s.limits = Some(l);
-        s.sim.duration = 400.0;
-        let r = s.run(true);
-        assert!(
-            r.summary.status.is_ok(),
-            "{name}: {}",
-            r.summary.status.describe()
-        );
-        let e = r.summary.final_error;
-        assert!(e.x.hypot(e.z) < 1e-3, "{name}: {} m", e.x.hypot(e.z));
-        assert!(
-            e.phi.to_degrees().abs() < 0.01,
-            "{name}: {}°",
-            e.phi.to_degrees()
-        );
+        let (s, r) = smooth_run(name, Some(l), Some(400.0));
         let dt = s.sim.dt;
         for w in r.samples.windows(2) {
             let (a, b) = (w[0].cmd, w[1].cmd);
