@@ -108,6 +108,18 @@ pub trait Sensor {
     /// The measurement at time `t` with the robot at `pose`.
     fn measure(&mut self, t: f64, pose: &Pose) -> Result<Measurement, MeasureError>;
 
+    /// [`Sensor::measure`] with sin φ and cos φ of `pose` already known (the simulator has them
+    /// from its integrator); a sensor that can use them overrides this.
+    fn measure_with_heading(
+        &mut self,
+        t: f64,
+        pose: &Pose,
+        _sin_phi: f64,
+        _cos_phi: f64,
+    ) -> Result<Measurement, MeasureError> {
+        self.measure(t, pose)
+    }
+
     /// Figures of the last frame (image-based sensors), taken once per measurement.
     fn take_frame_stats(&mut self) -> Option<FrameStats> {
         None
@@ -193,11 +205,21 @@ impl AnalyticSensor {
 
     /// The measurement without noise (used also for the "true" columns of image-based runs).
     pub fn exact(&self, pose: &Pose) -> Result<Measurement, MeasureError> {
+        let (s, co) = pose.phi.sin_cos();
+        self.exact_with_heading(pose, s, co)
+    }
+
+    /// [`AnalyticSensor::exact`] with `s` = sin φ and `co` = cos φ given.
+    pub fn exact_with_heading(
+        &self,
+        pose: &Pose,
+        s: f64,
+        co: f64,
+    ) -> Result<Measurement, MeasureError> {
         let distance = self.plane.d + self.plane.normal.dot(&pose.centre());
         if distance <= 0.0 {
             return Err(MeasureError::PlaneBehind { distance });
         }
-        let (s, co) = pose.phi.sin_cos();
         let m = euclidean_homography_sc(pose, &self.plane, s, co);
         let h_c = conjugate_by_calibration(&m, &self.a);
         let h = normalise_h22(&h_c).ok_or(MeasureError::Unnormalisable { h22: h_c[(1, 1)] })?;
@@ -243,8 +265,19 @@ fn conjugate_by_calibration(m: &Matrix3<f64>, a: &Matrix3<f64>) -> Matrix3<f64> 
 }
 
 impl Sensor for AnalyticSensor {
-    fn measure(&mut self, _t: f64, pose: &Pose) -> Result<Measurement, MeasureError> {
-        let mut m = self.exact(pose)?;
+    fn measure(&mut self, t: f64, pose: &Pose) -> Result<Measurement, MeasureError> {
+        let (s, c) = pose.phi.sin_cos();
+        self.measure_with_heading(t, pose, s, c)
+    }
+
+    fn measure_with_heading(
+        &mut self,
+        _t: f64,
+        pose: &Pose,
+        sin_phi: f64,
+        cos_phi: f64,
+    ) -> Result<Measurement, MeasureError> {
+        let mut m = self.exact_with_heading(pose, sin_phi, cos_phi)?;
         if let Some(noise) = self.noise.as_mut() {
             m.h[(0, 2)] += noise.sigma * noise.rng.gaussian();
             m.h[(2, 2)] += noise.sigma * noise.rng.gaussian();

@@ -39,13 +39,35 @@ pub fn velocity(q: &Pose, u: &Command) -> [f64; 3] {
 /// Advances the pose by `dt` seconds under a constant command: the exact arc
 /// Δx = −v dt sinc(ω dt/2) sin(φ + ω dt/2), Δz = v dt sinc(ω dt/2) cos(φ + ω dt/2), Δφ = ω dt.
 pub fn step(q: &Pose, u: &Command, dt: f64) -> Pose {
+    step_with_heading(q, u, dt).0
+}
+
+/// [`step`], also returning (sin φ, cos φ) of the new heading: the arc's mid-heading rotated by
+/// the other half turn, so that a caller needing them (the simulator's sensor and view check)
+/// does not evaluate them again.
+pub fn step_with_heading(q: &Pose, u: &Command, dt: f64) -> (Pose, f64, f64) {
     let half = 0.5 * u.omega * dt;
     let chord = u.v * dt * sinc(half);
     let (s, c) = (q.phi + half).sin_cos();
-    Pose {
+    let (sh, ch) = small_sin_cos(half);
+    let next = Pose {
         x: q.x - chord * s,
         z: q.z + chord * c,
         phi: wrap_angle(q.phi + u.omega * dt),
+    };
+    (next, s * ch + c * sh, c * ch - s * sh)
+}
+
+/// (sin a, cos a), by their Taylor series where |a| < 0.05 (truncation below 1e-19).
+fn small_sin_cos(a: f64) -> (f64, f64) {
+    if a.abs() < 0.05 {
+        let a2 = a * a;
+        (
+            a * sinc(a),
+            1.0 - a2 * (0.5 - a2 * (1.0 / 24.0 - a2 * (1.0 / 720.0 - a2 * (1.0 / 40_320.0)))),
+        )
+    } else {
+        a.sin_cos()
     }
 }
 
@@ -54,7 +76,8 @@ pub fn step(q: &Pose, u: &Command, dt: f64) -> Pose {
 fn sinc(a: f64) -> f64 {
     if a.abs() < 0.05 {
         let a2 = a * a;
-        1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0 * (1.0 - a2 / 72.0)))
+        // Horner form with the coefficients 1/3!, 1/5!, 1/7!, 1/9! (multiplications only).
+        1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0 - a2 * (1.0 / 5040.0 - a2 * (1.0 / 362_880.0))))
     } else {
         a.sin() / a
     }
@@ -124,6 +147,11 @@ mod tests {
         let q = Pose::from_degrees(1.0, -2.0, -30.0);
         let u = Command { v: 0.8, omega: 0.3 };
         let one = step(&q, &u, 2.0);
+        // The returned heading's sine and cosine are those of the new φ.
+        for (om, dt) in [(0.3, 0.01), (-2.0, 0.04), (5.0, 0.5)] {
+            let (p, s, c) = step_with_heading(&q, &Command { v: 1.0, omega: om }, dt);
+            assert!((s - p.phi.sin()).abs() < 1e-15 && (c - p.phi.cos()).abs() < 1e-15);
+        }
         let mut many = q;
         for _ in 0..200 {
             many = step(&many, &u, 0.01);

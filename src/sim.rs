@@ -9,7 +9,7 @@ use crate::control::{Case, Controller, ControllerConfig, Desired};
 use crate::geometry::PlanePatch;
 use crate::measurement::{FrameStats, Measurement, Sensor};
 use crate::pose::{Pose, TargetFrame};
-use crate::robot::{step, Command};
+use crate::robot::{step_with_heading, Command};
 
 /// Distance to the target within which a run counts as arrived, m (with the heading bound).
 pub const ARRIVAL_POSITION_M: f64 = 0.01;
@@ -182,6 +182,9 @@ pub fn run_closed_loop<S: Sensor>(
     record: bool,
 ) -> Run {
     let mut q = start;
+    // sin φ, cos φ of the robot and of the target, for the relative heading's (angle difference).
+    let (mut sin_q, mut cos_q) = start.phi.sin_cos();
+    let (sin_t, cos_t) = target.phi.sin_cos();
     let frame = TargetFrame::new(target);
     let steps = params.steps();
     let period = params.period_steps();
@@ -246,9 +249,12 @@ pub fn run_closed_loop<S: Sensor>(
     for k in 0..=steps {
         let t = k as f64 * params.dt;
         let rel = frame.relative(&q);
+        let (sin_rel, cos_rel) = (sin_q * cos_t - cos_q * sin_t, cos_q * cos_t + sin_q * sin_t);
         summary.simulated = t;
         summary.final_error = rel;
-        if rel.x.hypot(rel.z) <= ARRIVAL_POSITION_M && rel.phi.abs() <= ARRIVAL_HEADING_RAD {
+        if rel.x * rel.x + rel.z * rel.z <= ARRIVAL_POSITION_M * ARRIVAL_POSITION_M
+            && rel.phi.abs() <= ARRIVAL_HEADING_RAD
+        {
             summary.arrival_time.get_or_insert(t);
         } else {
             summary.arrival_time = None;
@@ -256,7 +262,9 @@ pub fn run_closed_loop<S: Sensor>(
         if until_update == 0 {
             until_update = period;
             if let Some(v) = view {
-                let margin = v.patch.view_margin(&rel, &v.camera);
+                let margin = v
+                    .patch
+                    .view_margin_with_heading(&rel, sin_rel, cos_rel, &v.camera);
                 summary.min_view_margin =
                     Some(summary.min_view_margin.map_or(margin, |m| m.min(margin)));
                 if margin < 0.0 && summary.left_view_at.is_none() {
@@ -265,7 +273,7 @@ pub fn run_closed_loop<S: Sensor>(
             }
             fresh = k == 0;
             if k > 0 {
-                match sensor.measure(t, &rel) {
+                match sensor.measure_with_heading(t, &rel, sin_rel, cos_rel) {
                     Ok(mm) => {
                         m = mm;
                         fresh = true;
@@ -339,13 +347,14 @@ pub fn run_closed_loop<S: Sensor>(
             break;
         }
         until_update -= 1;
-        let next = step(&q, &cmd, params.dt);
+        let (next, sin_n, cos_n) = step_with_heading(&q, &cmd, params.dt);
         if !next.is_finite() {
             summary.status = stop(t, "the robot state became non-finite".to_string());
             break;
         }
-        summary.path_length += (next.x - q.x).hypot(next.z - q.z);
-        q = next;
+        // The step is an arc travelled at the constant speed v: its length is |v| dt exactly.
+        summary.path_length += cmd.v.abs() * params.dt;
+        (q, sin_q, cos_q) = (next, sin_n, cos_n);
     }
     summary.clipped_commands = ctl.clipped();
     summary.min_rate = ctl.min_rate();

@@ -88,16 +88,18 @@ pub enum TrajectoryKind {
 impl ControllerConfig {
     /// The measurement with ψ filled in from the homography where it has none and the
     /// configuration allows it.
-    fn complete(&self, m: &Measurement) -> Measurement {
-        let mut m = m.clone();
+    fn complete<'a>(&self, m: &'a Measurement) -> std::borrow::Cow<'a, Measurement> {
         if m.psi.is_none() && self.psi_from_homography {
+            let mut m = m.clone();
             m.psi = crate::geometry::psi_from_homography(
                 &m.h,
                 self.model.alpha_x,
                 self.model.nz_over_d,
             );
+            std::borrow::Cow::Owned(m)
+        } else {
+            std::borrow::Cow::Borrowed(m)
         }
-        m
     }
 }
 

@@ -118,9 +118,12 @@ pub fn control_law(
     }
     let u1 = desired.h13_dot + gains.k13 * (desired.h13 - h13);
     let u2 = desired.h33_dot + gains.k33 * (desired.h33 - h33);
+    // One division for both rows of L⁻¹: ω = u1/(αx h33), v = (h13/αx) ω d/nz + u2 d/nz.
+    let omega = u1 / (ax * h33);
+    let d_over_nz = 1.0 / nd;
     let cmd = Command {
-        v: h13 * u1 / (ax * ax * h33 * nd) + u2 / nd,
-        omega: u1 / (ax * h33),
+        v: (h13 / ax * omega + u2) * d_over_nz,
+        omega,
     };
     if cmd.is_finite() {
         Ok(cmd)

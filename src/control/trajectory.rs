@@ -292,7 +292,8 @@ impl DesiredTrajectory for SeedTrajectory {
                     a
                 }
             };
-            (h13_a * psi / psi_a, h13_a * psi_dot / psi_a)
+            let gain = h13_a / psi_a;
+            (gain * psi, gain * psi_dot)
         };
         Ok(Desired {
             h13,

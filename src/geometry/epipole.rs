@@ -68,7 +68,7 @@ fn psi_from_ratio(num: f64, den: f64) -> f64 {
             -num.signum() * std::f64::consts::FRAC_PI_2
         };
     }
-    -(num / den).atan()
+    -super::arctan::atan(num / den)
 }
 
 #[cfg(test)]

@@ -48,7 +48,7 @@ pub fn euclidean_homography(pose: &Pose, plane: &Plane) -> Matrix3<f64> {
 pub fn euclidean_homography_sc(pose: &Pose, plane: &Plane, s: f64, c: f64) -> Matrix3<f64> {
     let a = pose.x * c + pose.z * s;
     let b = -pose.x * s + pose.z * c;
-    let n = plane.normal / plane.d;
+    let n = plane.normal * (1.0 / plane.d);
     Matrix3::new(
         c + a * n.x,
         a * n.y,
@@ -73,7 +73,7 @@ pub fn homography_entries(pose: &Pose, plane: &Plane, alpha_x: f64, alpha_y: f64
     let (s, c) = pose.phi.sin_cos();
     let a = pose.x * c + pose.z * s;
     let b = -pose.x * s + pose.z * c;
-    let n = plane.normal / plane.d;
+    let n = plane.normal * (1.0 / plane.d);
     Matrix3::new(
         c + a * n.x,
         alpha_x / alpha_y * a * n.y,

@@ -46,8 +46,13 @@ impl PlanePatch {
     /// The smallest distance in pixels from a projected corner to the image border, positive
     /// when the whole patch is inside the image; −∞ when a corner is behind the camera.
     pub fn view_margin(&self, pose: &Pose, camera: &Camera) -> f64 {
-        // X = R(φ) (X* − c) written out for the planar rotation of SPEC §2 (y is unchanged).
         let (s, c) = pose.phi.sin_cos();
+        self.view_margin_with_heading(pose, s, c, camera)
+    }
+
+    /// [`PlanePatch::view_margin`] with `s` = sin φ and `c` = cos φ of the pose given.
+    pub fn view_margin_with_heading(&self, pose: &Pose, s: f64, c: f64, camera: &Camera) -> f64 {
+        // X = R(φ) (X* − c) written out for the planar rotation of SPEC §2 (y is unchanged).
         let (w, h) = (f64::from(camera.width), f64::from(camera.height));
         let mut margin = f64::INFINITY;
         for x in &self.corners {
