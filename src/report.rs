@@ -67,13 +67,22 @@ pub struct Summary {
     pub control_period_s: f64,
     /// Time actually simulated, s.
     pub simulated_s: f64,
-    /// Whether part of the plane patch (`plane.extent`) left the camera's field of view at any
-    /// measurement (the seed's analytic simulation ignores this; it is reported only).
+    /// Whether the whole plane patch (`plane.extent`) was in the field of view at the start.
+    pub plane_in_view_at_start: Option<bool>,
+    /// Whether part of the plane patch left the camera's field of view after the whole patch
+    /// had been in view (the seed's trajectories ignore the view; the smooth ones keep it).
     pub plane_left_view: bool,
     /// First time it did, s.
     pub plane_left_view_t_s: Option<f64>,
-    /// Smallest margin of the patch to the image border, px (negative: partly out of view).
+    /// Smallest margin of the patch to the image border, px (negative: partly out of view),
+    /// from the first frame with the whole patch in view (over all frames if there was none).
     pub min_view_margin_px: Option<f64>,
+    /// Time during which part of the patch was out of view, s.
+    pub plane_out_of_view_s: f64,
+    /// γ of the smooth trajectory (chosen to keep the patch in view).
+    pub gamma: Option<f64>,
+    /// The smallest patch margin the smooth trajectory predicted for its path, px.
+    pub predicted_view_margin_px: Option<f64>,
     /// Control updates with an unusable measurement, through which the last command was held.
     pub rejected_frames: usize,
     /// The last of them and why.
@@ -114,9 +123,13 @@ impl Summary {
             dt_s: scenario.sim.dt,
             control_period_s: scenario.sim.control_period,
             simulated_s: s.simulated,
+            plane_in_view_at_start: s.in_view_at_start,
             plane_left_view: s.left_view_at.is_some(),
             plane_left_view_t_s: s.left_view_at,
             min_view_margin_px: s.min_view_margin.map(|m| m.max(-1e9)),
+            plane_out_of_view_s: s.out_of_view_time,
+            gamma: s.gamma,
+            predicted_view_margin_px: s.predicted_margin.map(|m| m.max(-1e9)),
             rejected_frames: s.rejected_frames,
             last_rejection: s.last_rejection.clone(),
             path_length_m: s.path_length,
@@ -167,14 +180,35 @@ impl Summary {
         let _ = writeln!(
             o,
             "view          {}",
-            match self.plane_left_view_t_s {
-                Some(t) => format!("plane patch left the field of view at t = {t:.2} s"),
-                None => match self.min_view_margin_px {
-                    Some(m) => format!("plane patch stayed in view (smallest margin {m:.1} px)"),
-                    None => "not checked (no measurement)".to_string(),
-                },
+            match (self.plane_left_view_t_s, self.min_view_margin_px) {
+                (Some(t), _) => format!(
+                    "plane patch left the field of view at t = {t:.2} s (out of view {:.1} s in all)",
+                    self.plane_out_of_view_s
+                ),
+                (None, Some(m)) if m < 0.0 => format!(
+                    "plane patch never wholly in view (smallest margin {m:.1} px)"
+                ),
+                (None, Some(m)) if self.plane_in_view_at_start == Some(false) => format!(
+                    "plane patch out of view at the start, in view after {:.1} s and from then on \
+                     (smallest margin {m:.1} px)",
+                    self.plane_out_of_view_s
+                ),
+                (None, Some(m)) => {
+                    format!("plane patch stayed in view (smallest margin {m:.1} px)")
+                }
+                (None, None) => "not checked (no measurement)".to_string(),
             }
         );
+        if let Some(g) = self.gamma {
+            let _ = writeln!(
+                o,
+                "gamma         {g:.3}{}",
+                match self.predicted_view_margin_px {
+                    Some(m) => format!(" (predicted smallest view margin {m:.1} px)"),
+                    None => String::new(),
+                }
+            );
+        }
         if self.rejected_frames > 0 {
             let _ = writeln!(
                 o,

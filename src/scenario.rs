@@ -10,7 +10,7 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 
 use crate::camera::Camera;
-use crate::control::{ControllerConfig, Gains, LawModel};
+use crate::control::{ControllerConfig, Gains, LawModel, ViewKeep};
 use crate::geometry::{homography_centred, Plane, PlanePatch};
 use crate::measurement::{AnalyticSensor, OutputNoise};
 use crate::pose::Pose;
@@ -88,6 +88,8 @@ pub struct Scenario {
     /// Width and height in m of the patch of the plane that must stay in view, centred where
     /// the target camera's optical axis meets the plane.
     pub plane_extent: [f64; 2],
+    /// Margin in px that the smooth trajectory keeps between the patch and the image border.
+    pub view_margin_px: f64,
     /// The camera the controller assumes (αx and principal point are its estimates).
     pub controller_camera: Camera,
     /// The controller's estimate of nz.
@@ -102,6 +104,9 @@ pub struct Scenario {
     pub t2: f64,
     /// Which desired trajectory (`trajectory.kind`: "seed" or "smooth", with `trajectory.gamma`).
     pub trajectory: crate::control::TrajectoryKind,
+    /// Whether the smooth trajectory chooses γ to keep the plane patch in view
+    /// (`trajectory.keep_view`, default true).
+    pub keep_view: bool,
     /// Robot limits (`[limits]`), enforced when `Some`: by default with the smooth trajectory
     /// only, so that the seed's study stays the seed's.
     pub limits: Option<crate::control::Limits>,
@@ -258,6 +263,7 @@ struct PlaneFile {
     normal: Option<[f64; 3]>,
     d: Option<f64>,
     extent: Option<[f64; 2]>,
+    view_margin_px: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -286,6 +292,7 @@ struct GainsFile {
 struct TrajectoryFile {
     kind: Option<String>,
     gamma: Option<f64>,
+    keep_view: Option<bool>,
     t1: Option<f64>,
     t2: Option<f64>,
 }
@@ -311,6 +318,8 @@ pub const DEFAULT_PIXEL_PITCH_UM: f64 = 7.5;
 /// Default extent of the plane patch that must stay in view, m: 4 m × 3 m, which spans half of the
 /// target image of the seed camera at 10 m (a 160 px × 120 px margin).
 pub const DEFAULT_PLANE_EXTENT: [f64; 2] = [4.0, 3.0];
+/// Default margin, px, that the smooth trajectory keeps between the patch and the image border.
+pub const DEFAULT_VIEW_MARGIN_PX: f64 = 20.0;
 /// Default focal length, mm (SPEC §3).
 pub const DEFAULT_FOCAL_MM: f64 = 6.0;
 
@@ -356,7 +365,7 @@ impl Scenario {
     /// Checks every value against its domain; the error names the key and the cause. Call it
     /// again after changing fields in code (sweeps do).
     pub fn validate(&self) -> Result<(), ScenarioError> {
-        let finite: [(&str, f64); 29] = [
+        let finite: [(&str, f64); 30] = [
             ("start.x", self.start.x),
             ("start.z", self.start.z),
             ("start.phi_deg", self.start.phi),
@@ -374,6 +383,7 @@ impl Scenario {
             ("plane.d", self.plane.d),
             ("plane.extent", self.plane_extent[0]),
             ("plane.extent", self.plane_extent[1]),
+            ("plane.view_margin_px", self.view_margin_px),
             ("controller.alpha_x", self.controller_camera.alpha_x),
             ("controller.x0", self.controller_camera.x0),
             ("controller.y0", self.controller_camera.y0),
@@ -443,6 +453,12 @@ impl Scenario {
             "plane.extent",
             self.plane_extent[0].min(self.plane_extent[1]),
         )?;
+        if self.view_margin_px < 0.0 {
+            return Err(self.invalid(
+                "plane.view_margin_px",
+                format!("must be ≥ 0, got {}", self.view_margin_px),
+            ));
+        }
         positive(self, "controller.alpha_x", self.controller_camera.alpha_x)?;
         positive(self, "controller.d", self.d_estimate)?;
         if self.nz_estimate == 0.0 {
@@ -611,7 +627,30 @@ impl Scenario {
             psi_hold_time: self.psi_hold_time,
             trajectory: self.trajectory,
             limits: self.limits,
+            view: if self.keep_view {
+                self.view_keep()
+            } else {
+                None
+            },
         }
+    }
+
+    /// What the controller is told to keep in view: the patch's horizontal extent in the target
+    /// image (projected by the true camera, as the target image shows it), centred with the
+    /// controller's principal point, and `plane.view_margin_px`.
+    pub fn view_keep(&self) -> Option<ViewKeep> {
+        let patch = self.view_check().patch;
+        let mut u = [f64::INFINITY, f64::NEG_INFINITY];
+        for x in patch.corners() {
+            let p = self.camera.project(x)?;
+            u = [u[0].min(p.x), u[1].max(p.x)];
+        }
+        let x0 = self.controller_camera.x0;
+        Some(ViewKeep {
+            patch_u: [u[0] - x0, u[1] - x0],
+            image_u: [-x0, f64::from(self.camera.width) - x0],
+            margin: self.view_margin_px,
+        })
     }
 
     /// The analytic sensor of this scenario (true camera and plane, controller's camera model,
@@ -722,6 +761,7 @@ fn resolve(f: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioError
         pixel_pitch_um: pitch,
         plane,
         plane_extent: f.plane.extent.unwrap_or(DEFAULT_PLANE_EXTENT),
+        view_margin_px: f.plane.view_margin_px.unwrap_or(DEFAULT_VIEW_MARGIN_PX),
         controller_camera,
         nz_estimate: k.nz.unwrap_or(plane.normal.z),
         d_estimate: k.d.unwrap_or(plane.d),
@@ -747,6 +787,7 @@ fn resolve(f: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioError
                 ))
             }
         },
+        keep_view: f.trajectory.keep_view.unwrap_or(true),
         limits: {
             let l = &f.limits;
             let smooth = f.trajectory.kind.as_deref() == Some("smooth");

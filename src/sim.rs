@@ -138,11 +138,21 @@ pub struct RunSummary {
     pub max_omega_step_t: f64,
     /// Time simulated before the end or the stop, s.
     pub simulated: f64,
-    /// Smallest margin in pixels of the plane patch to the image border over all measurements
-    /// (negative: part of it was out of view), if a [`ViewCheck`] was given.
+    /// Smallest margin in pixels of the plane patch to the image border (negative: part of it
+    /// was out of view), if a [`ViewCheck`] was given: over the measurements from the first one
+    /// at which the whole patch was in view, or over all of them if it never was.
     pub min_view_margin: Option<f64>,
-    /// First time at which part of the plane patch was out of view, if ever.
+    /// Whether the whole patch was in view at the start, if a [`ViewCheck`] was given.
+    pub in_view_at_start: Option<bool>,
+    /// First time at which part of the plane patch was out of view after the whole patch had
+    /// been in view, if ever.
     pub left_view_at: Option<f64>,
+    /// Time during which part of the patch was out of view (measurements × control period), s.
+    pub out_of_view_time: f64,
+    /// γ of the smooth trajectory (chosen for the view when it keeps one).
+    pub gamma: Option<f64>,
+    /// The patch margin the smooth trajectory predicted for its path, px.
+    pub predicted_margin: Option<f64>,
     /// Length of the path driven, m.
     pub path_length: f64,
     /// Commands the limit guard changed (0 without limits).
@@ -206,7 +216,11 @@ pub fn run_closed_loop<S: Sensor>(
         max_omega_step_t: 0.0,
         simulated: 0.0,
         min_view_margin: None,
+        in_view_at_start: None,
         left_view_at: None,
+        out_of_view_time: 0.0,
+        gamma: None,
+        predicted_margin: None,
         path_length: 0.0,
         clipped_commands: 0,
         min_rate: 1.0,
@@ -235,6 +249,11 @@ pub fn run_closed_loop<S: Sensor>(
         }
     };
     summary.case = Some(ctl.case());
+    if let Some((g, m)) = ctl.gamma() {
+        summary.gamma = Some(g);
+        summary.predicted_margin = m;
+    }
+    let mut seen = false;
     let t2 = controller.t2;
 
     let mut m: Measurement = m0;
@@ -265,9 +284,18 @@ pub fn run_closed_loop<S: Sensor>(
                 let margin = v
                     .patch
                     .view_margin_with_heading(&rel, sin_rel, cos_rel, &v.camera);
+                summary.in_view_at_start.get_or_insert(margin >= 0.0);
+                if margin < 0.0 {
+                    summary.out_of_view_time += params.control_period;
+                }
+                if margin >= 0.0 && !seen {
+                    // From the first frame with the whole patch in view on, the margin counts.
+                    seen = true;
+                    summary.min_view_margin = None;
+                }
                 summary.min_view_margin =
                     Some(summary.min_view_margin.map_or(margin, |m| m.min(margin)));
-                if margin < 0.0 && summary.left_view_at.is_none() {
+                if seen && margin < 0.0 && summary.left_view_at.is_none() {
                     summary.left_view_at = Some(t);
                 }
             }

@@ -157,6 +157,9 @@ fn smooth_run(
 ) -> (Scenario, Run) {
     let mut s = Scenario::preset(name).unwrap();
     s.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
+    // Without limits the trajectory runs on its nominal clock; a view-keeping γ < 1 then needs
+    // fast turns in the last centimetres (φ ∝ ρ^γ), which only the re-timing absorbs.
+    s.keep_view = limits.is_some();
     s.limits = limits;
     if let Some(d) = duration {
         s.sim.duration = d;
@@ -285,5 +288,21 @@ fn smooth_trajectory_respects_the_limits() {
         );
         let arrival = r.summary.arrival_time.expect("arrives");
         assert!(arrival > 0.0);
+        // Once the whole plane patch is in view it stays in view (issue 6); where the
+        // trajectory found a γ predicted to keep the margin and the patch was in view from the
+        // start, the margin held to within a few pixels of the prediction.
+        assert!(
+            r.summary.left_view_at.is_none(),
+            "{name}: the patch left the view at {:?}",
+            r.summary.left_view_at
+        );
+        let predicted = r.summary.predicted_margin.expect("view kept");
+        if predicted >= s.view_margin_px && r.summary.in_view_at_start == Some(true) {
+            let m = r.summary.min_view_margin.unwrap();
+            assert!(
+                m > 0.0 && m > predicted - 10.0,
+                "{name}: {m} vs {predicted}"
+            );
+        }
     }
 }

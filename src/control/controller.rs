@@ -4,7 +4,7 @@
 use serde::Serialize;
 
 use super::law::{control_law, Gains, LawError, LawModel};
-use super::smooth::{SmoothParams, SmoothTrajectory};
+use super::smooth::{SmoothParams, SmoothTrajectory, ViewKeep};
 use super::trajectory::{
     Case, Desired, DesiredTrajectory, PsiTracker, SeedTrajectory, TrajectoryError,
 };
@@ -35,6 +35,8 @@ pub struct ControllerConfig {
     pub trajectory: TrajectoryKind,
     /// The robot's limits, if they are enforced.
     pub limits: Option<Limits>,
+    /// The plane patch to keep in view (used by the smooth trajectory), if any.
+    pub view: Option<ViewKeep>,
 }
 
 /// Speed and acceleration limits of the robot (defaults: a Pioneer-class robot).
@@ -144,6 +146,7 @@ impl Controller {
                     t_end: config.t2,
                     gamma,
                     alpha_x: config.model.alpha_x,
+                    view: config.view,
                 },
                 &m0,
                 tracker,
@@ -249,6 +252,11 @@ impl Controller {
     /// The case of SPEC §9 the start fell into.
     pub fn case(&self) -> Case {
         self.trajectory.case()
+    }
+
+    /// γ of the smooth trajectory and the patch margin predicted for its path, px.
+    pub fn gamma(&self) -> Option<(f64, Option<f64>)> {
+        self.trajectory.gamma()
     }
 
     /// The configuration.

@@ -11,7 +11,7 @@ pub mod trajectory;
 
 pub use controller::{ControlError, Controller, ControllerConfig, Limits, TrajectoryKind};
 pub use law::{control_law, decoupling_matrix, Gains, LawError, LawModel};
-pub use smooth::{SmoothParams, SmoothTrajectory};
+pub use smooth::{SmoothParams, SmoothTrajectory, ViewKeep};
 pub use trajectory::{
     Case, Desired, DesiredTrajectory, PsiTracker, SeedTrajectory, TrajectoryError,
 };

@@ -31,6 +31,85 @@
 use super::trajectory::{Case, Desired, DesiredTrajectory, PsiTracker, TrajectoryError};
 use crate::measurement::Measurement;
 
+/// What the smooth trajectory needs to keep the plane patch in view (issue 6), all in pixels
+/// centred on the controller's principal point, horizontal only (the vertical margin is
+/// smallest at the goal itself, where the target image shows it).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ViewKeep {
+    /// Left and right edges of the patch in the target image.
+    pub patch_u: [f64; 2],
+    /// Left and right borders of the image (−x0 and width − x0).
+    pub image_u: [f64; 2],
+    /// Margin to keep between the patch and the border.
+    pub margin: f64,
+}
+
+/// Smallest γ the view keeping may choose: below 1/3, ω near the goal grows without bound (on
+/// the manifold φ ∝ ρ^γ, and the quintic gives ρ ∝ (T − t)³, so φ̇ ∝ (T − t)^(3γ − 1)).
+pub const GAMMA_MIN: f64 = 0.4;
+
+/// The normalised distance ρ/D to the target (D = d/|nz|, the plane's distance along the target
+/// axis) from the measured radius r = |(h13/αx, h33)| and ψ: the point is R(φ) (−ρ̃ sin ψ,
+/// 1 + ρ̃ cos ψ) (SPEC §4 with nz/d = −1/D), so r² = ρ̃² + 2ρ̃ cos ψ + 1.
+pub fn normalised_distance(radius: f64, psi: f64) -> Option<f64> {
+    let (s, c) = psi.sin_cos();
+    let disc = radius * radius - s * s;
+    (disc >= 0.0)
+        .then(|| -c + disc.sqrt())
+        .filter(|r| *r >= 0.0)
+}
+
+/// The patch's smallest margin to the image border, px, along the manifold path from the
+/// normalised distance `rho0` and `psi0` to the goal with this γ (ψ = ψ0 (ρ/ρ0)^γ, φ = ψ +
+/// arctan(γψ); positions in units of D, the patch at depth 1). Starts with the end of the turn.
+pub fn predicted_margin(view: &ViewKeep, alpha_x: f64, rho0: f64, psi0: f64, gamma: f64) -> f64 {
+    const N: usize = 400;
+    let edges = view.patch_u.map(|u| u / alpha_x);
+    let mut worst = f64::INFINITY;
+    for j in 0..=N {
+        // Denser near the goal, where the patch is largest in the image.
+        let f = ((N - j) as f64 / N as f64).powi(3);
+        let rho = rho0 * f;
+        let psi = psi0 * f.powf(gamma);
+        let phi = psi + (gamma * psi).atan();
+        let (x, z) = (rho * psi.sin(), -rho * psi.cos());
+        let (s, c) = phi.sin_cos();
+        for e in edges {
+            let (dx, dz) = (e - x, 1.0 - z);
+            let zc = -s * dx + c * dz;
+            if zc <= 0.0 {
+                return f64::NEG_INFINITY;
+            }
+            let u = alpha_x * (c * dx + s * dz) / zc;
+            worst = worst.min((u - view.image_u[0]).min(view.image_u[1] - u));
+        }
+    }
+    worst
+}
+
+/// The largest γ in [[`GAMMA_MIN`], `gamma_max`] (tried in steps of 10 %) whose predicted path
+/// keeps the margin; if none does, `gamma_max` itself (a smaller γ would slow the final
+/// convergence without keeping the view). Returns (γ, its predicted margin).
+pub fn choose_gamma(
+    view: &ViewKeep,
+    alpha_x: f64,
+    rho0: f64,
+    psi0: f64,
+    gamma_max: f64,
+) -> (f64, f64) {
+    let first = predicted_margin(view, alpha_x, rho0, psi0, gamma_max);
+    let mut gamma = gamma_max;
+    let mut m = first;
+    while m < view.margin {
+        if gamma <= GAMMA_MIN {
+            return (gamma_max, first);
+        }
+        gamma = (gamma * 0.9).max(GAMMA_MIN);
+        m = predicted_margin(view, alpha_x, rho0, psi0, gamma);
+    }
+    (gamma, m)
+}
+
 /// Parameters of the smooth trajectory.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SmoothParams {
@@ -39,16 +118,23 @@ pub struct SmoothParams {
     pub t_blend: f64,
     /// Time T at which h33ᵈ reaches 1, s.
     pub t_end: f64,
-    /// γ > 0: ψ decays as (ρ/ρ0)^γ.
+    /// γ > 0: ψ decays as (ρ/ρ0)^γ. With `view`, the largest γ up to this one that keeps the
+    /// patch in view ([`choose_gamma`]).
     pub gamma: f64,
     /// The controller's αx, px.
     pub alpha_x: f64,
+    /// Keep the plane patch in view, if given.
+    pub view: Option<ViewKeep>,
 }
 
 /// The smooth desired trajectory (see the module documentation).
 #[derive(Debug, Clone)]
 pub struct SmoothTrajectory {
     p: SmoothParams,
+    /// The γ in use (chosen for the view when [`SmoothParams::view`] is given).
+    gamma: f64,
+    /// The patch margin predicted for the path when the view is kept, px.
+    predicted_margin: Option<f64>,
     /// Radius √C of the circle (h13/αx, h33) keeps under a turn in place.
     radius: f64,
     /// Angle θ = atan2(h13/αx, h33) at the start and at the manifold.
@@ -154,10 +240,20 @@ impl SmoothTrajectory {
         let u = m0.h13() / p.alpha_x;
         let radius = u.hypot(m0.h33());
         let theta_0 = u.atan2(m0.h33());
+        let rho0 = normalised_distance(radius, psi0).filter(|r| *r > 0.0);
+        let (gamma, predicted_margin) = match (p.view, rho0) {
+            (Some(v), Some(rho0)) => {
+                let (g, m) = choose_gamma(&v, p.alpha_x, rho0, psi0, p.gamma);
+                (g, Some(m))
+            }
+            _ => (p.gamma, None),
+        };
         let theta_star =
-            manifold_angle(radius, theta_0, psi0, p.gamma).ok_or(TrajectoryError::NoManifold)?;
+            manifold_angle(radius, theta_0, psi0, gamma).ok_or(TrajectoryError::NoManifold)?;
         Ok(SmoothTrajectory {
             p,
+            gamma,
+            predicted_margin,
             radius,
             theta_0,
             theta_star,
@@ -196,6 +292,10 @@ impl DesiredTrajectory for SmoothTrajectory {
 
     fn case(&self) -> Case {
         Case::Smooth
+    }
+
+    fn gamma(&self) -> Option<(f64, Option<f64>)> {
+        Some((self.gamma, self.predicted_margin))
     }
 }
 
@@ -243,7 +343,7 @@ impl SmoothTrajectory {
         let (s, ds) = smoothstep5((t - self.p.t_blend) / span);
         let h33 = self.h33_star + (1.0 - self.h33_star) * s;
         let h33_dot = (1.0 - self.h33_star) * ds / span;
-        let (f, _df_dpsi, df_dh33) = manifold_output(psi, m.h33(), self.p.gamma);
+        let (f, _df_dpsi, df_dh33) = manifold_output(psi, m.h33(), self.gamma);
         let on = self.p.alpha_x * f;
         let turn_end = self.p.alpha_x * self.radius * self.theta_star.sin();
         let offset = *self.approach_offset.get_or_insert(turn_end - on);
@@ -269,6 +369,52 @@ mod tests {
     use super::*;
     use crate::geometry::{homography_entries, psi_from_pose, Plane};
     use crate::pose::Pose;
+
+    #[test]
+    fn predicted_margin_is_the_patch_margin_along_the_manifold() {
+        // An independent computation: real poses on the manifold, the patch margin by
+        // PlanePatch (a patch short enough that its vertical margin never binds).
+        use crate::camera::Camera;
+        use crate::geometry::PlanePatch;
+        let cam = Camera::seed();
+        let plane = Plane::seed();
+        let patch = PlanePatch::centred_on_axis(&plane, 4.0, 0.5);
+        let view = ViewKeep {
+            patch_u: [-160.0, 160.0],
+            image_u: [-320.0, 320.0],
+            margin: 20.0,
+        };
+        for &(rho, psi_deg, gamma) in &[(15.8, -18.4, 0.5), (30.0, 12.0, 1.0), (8.0, 5.0, 0.4)] {
+            let psi0 = f64::to_radians(psi_deg);
+            let d = 10.0;
+            let predicted = predicted_margin(&view, 800.0, rho / d, psi0, gamma);
+            let mut direct = f64::INFINITY;
+            for j in 0..=400 {
+                let f = ((400 - j) as f64 / 400.0).powi(3);
+                let (r, psi) = (rho * f, psi0 * f.powf(gamma));
+                let q = Pose {
+                    x: r * psi.sin(),
+                    z: -r * psi.cos(),
+                    phi: psi + (gamma * psi).atan(),
+                };
+                direct = direct.min(patch.view_margin(&q, &cam));
+            }
+            assert!((predicted - direct).abs() < 1e-6, "{predicted} vs {direct}");
+        }
+        // The distance from the measured radius and ψ.
+        let q = Pose::from_degrees(-5.0, -15.0, 5.0);
+        let h = homography_entries(&q, &plane, 800.0, 800.0);
+        let r = (h[(0, 2)] / 800.0).hypot(h[(2, 2)]);
+        let rho = normalised_distance(r, psi_from_pose(&q)).unwrap();
+        assert!((rho * 10.0 - q.x.hypot(q.z)).abs() < 1e-9);
+        // γ is the largest tried that keeps the margin; without such a γ, the default.
+        let psi = f64::to_radians(-18.4);
+        let (g, m) = choose_gamma(&view, 800.0, 1.58, psi, 1.0);
+        assert!((GAMMA_MIN..1.0).contains(&g) && m >= 20.0);
+        assert!(predicted_margin(&view, 800.0, 1.58, psi, g / 0.9) < 20.0);
+        let (g, m) = choose_gamma(&view, 800.0, 0.12, f64::to_radians(-11.8), 1.0);
+        assert!(g == 1.0 && m < 20.0);
+    }
 
     #[test]
     fn smoothstep_is_c1_at_its_ends() {

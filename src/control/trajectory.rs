@@ -121,6 +121,12 @@ pub trait DesiredTrajectory: Send {
     /// Slows the trajectory's clock to `rate` ∈ (0, 1] of real time from the next evaluation on
     /// (re-timing under robot limits). Trajectories without a clock ignore it.
     fn set_rate(&mut self, _rate: f64) {}
+
+    /// The γ of a manifold trajectory and the patch margin predicted for its path when it keeps
+    /// the view, px; `None` for trajectories without one.
+    fn gamma(&self) -> Option<(f64, Option<f64>)> {
+        None
+    }
 }
 
 /// The seed's desired trajectories (SPEC §9):
