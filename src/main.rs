@@ -33,6 +33,51 @@ struct Cli {
     command: Command,
 }
 
+/// Overrides of a scenario's trajectory and duration.
+#[derive(clap::Args)]
+struct RunArgs {
+    /// Desired trajectories: seed (SPEC §9) or smooth (issue 6, with the robot's limits).
+    #[arg(long)]
+    trajectory: Option<String>,
+    /// Simulated time in s (overrides simulation.duration; re-timed runs need longer).
+    #[arg(long)]
+    duration: Option<f64>,
+}
+
+impl RunArgs {
+    /// Applies the overrides to `scenario` and validates it again.
+    fn apply(&self, scenario: &mut Scenario) -> Result<(), Failure> {
+        if let Some(d) = self.duration {
+            scenario.sim.duration = d;
+        }
+        match self.trajectory.as_deref() {
+            None => {}
+            Some("seed") => scenario.trajectory = homing::control::TrajectoryKind::Seed,
+            Some("smooth")
+                if !matches!(
+                    scenario.trajectory,
+                    homing::control::TrajectoryKind::Smooth { .. }
+                ) =>
+            {
+                scenario.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
+                // As for `kind = "smooth"` in a file: the robot's limits apply.
+                scenario
+                    .limits
+                    .get_or_insert_with(homing::control::Limits::default);
+            }
+            Some("smooth") => {}
+            Some(other) => {
+                return Err(Failure::BadInput(format!(
+                    "--trajectory '{other}': unknown (seed or smooth)"
+                )))
+            }
+        }
+        scenario
+            .validate()
+            .map_err(|e| Failure::BadInput(e.to_string()))
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run the closed loop with the analytic measurement (SPEC §4–§9) and write summary.json,
@@ -42,12 +87,8 @@ enum Command {
         input: ScenarioArgs,
         #[command(flatten)]
         output: OutputArgs,
-        /// Desired trajectories: seed (SPEC §9) or smooth (issue 6, with the robot's limits).
-        #[arg(long)]
-        trajectory: Option<String>,
-        /// Simulated time in s (overrides simulation.duration; re-timed runs need longer).
-        #[arg(long)]
-        duration: Option<f64>,
+        #[command(flatten)]
+        run: RunArgs,
     },
     /// Robustness study (SPEC §10): vary one parameter, run the closed loop at each value, and
     /// report the final pose error (sweep.csv, summary.json, sweep.png/svg).
@@ -89,6 +130,8 @@ enum Command {
         input: ScenarioArgs,
         #[command(flatten)]
         output: OutputArgs,
+        #[command(flatten)]
+        run: RunArgs,
     },
     /// Estimate the homography (A → B, pixels, H[2][2] = 1) and the fundamental matrix
     /// (x_Bᵀ F x_A = 0) between two images with this project's SIFT front end.
@@ -392,6 +435,7 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             region,
             input,
             output,
+            run,
         } => {
             let OutputArgs { out, json } = output;
             if runs == 0 {
@@ -404,7 +448,8 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
                 Some(text) => Region::parse(&text).map_err(|e| Failure::BadInput(e.to_string()))?,
                 None => Region::default(),
             };
-            let scenario = load_scenario(input)?;
+            let mut scenario = load_scenario(input)?;
+            run.apply(&mut scenario)?;
             let dir = output_dir(out, &format!("{}-montecarlo", scenario.name))?;
             let bar = progress_bar(runs, "montecarlo");
             let results = montecarlo(&scenario, runs, seed, &region, &|| bar.inc(1));
@@ -635,42 +680,10 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Simulate {
-            input,
-            output,
-            trajectory,
-            duration,
-        } => {
+        Command::Simulate { input, output, run } => {
             let OutputArgs { out, json } = output;
             let mut scenario = load_scenario(input)?;
-            if let Some(d) = duration {
-                scenario.sim.duration = d;
-            }
-            match trajectory.as_deref() {
-                None => {}
-                Some("seed") => scenario.trajectory = homing::control::TrajectoryKind::Seed,
-                Some("smooth")
-                    if !matches!(
-                        scenario.trajectory,
-                        homing::control::TrajectoryKind::Smooth { .. }
-                    ) =>
-                {
-                    scenario.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
-                    // As for `kind = "smooth"` in a file: the robot's limits apply.
-                    scenario
-                        .limits
-                        .get_or_insert_with(homing::control::Limits::default);
-                }
-                Some("smooth") => {}
-                Some(other) => {
-                    return Err(Failure::BadInput(format!(
-                        "--trajectory '{other}': unknown (seed or smooth)"
-                    )))
-                }
-            }
-            scenario
-                .validate()
-                .map_err(|e| Failure::BadInput(e.to_string()))?;
+            run.apply(&mut scenario)?;
             let dir = output_dir(out, &scenario.name)?;
             let run = scenario.run(true);
             let summary = write_run_outputs(&dir, &scenario, &run).map_err(Failure::Other)?;

@@ -347,3 +347,35 @@ fn compare_runs_both_trajectories() {
     assert!(dir.join("compare.png").exists() && dir.join("compare.json").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn montecarlo_takes_the_trajectory_override() {
+    let dir = temp_dir("mc-smooth");
+    let o = homing(&[
+        "montecarlo",
+        "--runs",
+        "12",
+        "--preset",
+        "thesis-i",
+        "--trajectory",
+        "smooth",
+        "--duration",
+        "300",
+        "--out",
+        dir.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    // The robot's limits come with the smooth trajectory.
+    assert!(v["max_abs_v_mps"].as_f64().unwrap() <= 0.5 + 1e-9);
+    let csv = std::fs::read_to_string(dir.join("runs.csv")).unwrap();
+    assert!(csv
+        .lines()
+        .skip(1)
+        .all(|l| !l.contains("two-step") && !l.contains("three-step")));
+    let bad = homing(&["montecarlo", "--runs", "2", "--trajectory", "spline"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--trajectory 'spline'"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
