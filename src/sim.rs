@@ -181,7 +181,7 @@ pub struct Run {
 
 /// Runs the closed loop from `start` to `target` (world poses): every control period the sensor
 /// measures the true relative pose, the controller computes (v, ω) from that measurement alone,
-/// and the unicycle moves under the held command by the exact arc of [`step`].
+/// and the unicycle moves under the held command by the exact arc of [`step`](crate::robot::step).
 pub fn run_closed_loop<S: Sensor>(
     start: Pose,
     target: Pose,
