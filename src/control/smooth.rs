@@ -59,55 +59,109 @@ pub fn normalised_distance(radius: f64, psi: f64) -> Option<f64> {
         .filter(|r| *r >= 0.0)
 }
 
-/// The patch's smallest margin to the image border, px, along the manifold path from the
-/// normalised distance `rho0` and `psi0` to the goal with this γ (ψ = ψ0 (ρ/ρ0)^γ, φ = ψ +
-/// arctan(γψ); positions in units of D, the patch at depth 1). Starts with the end of the turn.
-pub fn predicted_margin(view: &ViewKeep, alpha_x: f64, rho0: f64, psi0: f64, gamma: f64) -> f64 {
+/// What the manifold path from a start predicts (see [`predict_path`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathPrediction {
+    /// The patch's smallest margin to the image border along the path, px (with a view).
+    pub margin: Option<f64>,
+    /// Whether h33 falls monotonically to 1 along the path, so that the quintic h33ᵈ from h33*
+    /// to 1 asks for forward motion only. Far to the side with a large γ the manifold heading
+    /// passes 70°, cos φ is small and h33* < 1: h33ᵈ rising to 1 would drive the robot backwards,
+    /// away from the goal.
+    pub h33_monotone: bool,
+}
+
+/// The manifold path from the normalised distance `rho0` (ρ/D, D = d/|nz|) and `psi0` to the
+/// goal with this γ (ψ = ψ0 (ρ/ρ0)^γ, φ = ψ + arctan(γψ); positions in units of D, the patch at
+/// depth 1; h33 = cos φ + ρ cos δ, SPEC §4), sampled from the end of the turn to the goal.
+pub fn predict_path(
+    view: Option<&ViewKeep>,
+    alpha_x: f64,
+    rho0: f64,
+    psi0: f64,
+    gamma: f64,
+) -> PathPrediction {
     const N: usize = 400;
-    let edges = view.patch_u.map(|u| u / alpha_x);
     let mut worst = f64::INFINITY;
+    let mut monotone = true;
+    let mut last_h33 = f64::INFINITY;
     for j in 0..=N {
         // Denser near the goal, where the patch is largest in the image.
         let f = ((N - j) as f64 / N as f64).powi(3);
         let rho = rho0 * f;
         let psi = psi0 * f.powf(gamma);
-        let phi = psi + (gamma * psi).atan();
-        let (x, z) = (rho * psi.sin(), -rho * psi.cos());
+        let delta = (gamma * psi).atan();
+        let phi = psi + delta;
         let (s, c) = phi.sin_cos();
-        for e in edges {
-            let (dx, dz) = (e - x, 1.0 - z);
+        let h33 = c + rho * delta.cos();
+        monotone &= h33 <= last_h33 + 1e-12;
+        last_h33 = h33;
+        let Some(view) = view else { continue };
+        let (x, z) = (rho * psi.sin(), -rho * psi.cos());
+        for u_edge in view.patch_u {
+            let (dx, dz) = (u_edge / alpha_x - x, 1.0 - z);
             let zc = -s * dx + c * dz;
-            if zc <= 0.0 {
-                return f64::NEG_INFINITY;
-            }
-            let u = alpha_x * (c * dx + s * dz) / zc;
-            worst = worst.min((u - view.image_u[0]).min(view.image_u[1] - u));
+            let margin = if zc <= 0.0 {
+                f64::NEG_INFINITY
+            } else {
+                let u = alpha_x * (c * dx + s * dz) / zc;
+                (u - view.image_u[0]).min(view.image_u[1] - u)
+            };
+            worst = worst.min(margin);
         }
     }
-    worst
+    PathPrediction {
+        margin: view.map(|_| worst),
+        h33_monotone: monotone,
+    }
 }
 
-/// The largest γ in [[`GAMMA_MIN`], `gamma_max`] (tried in steps of 10 %) whose predicted path
-/// keeps the margin; if none does, `gamma_max` itself (a smaller γ would slow the final
-/// convergence without keeping the view). Returns (γ, its predicted margin).
+/// The patch's smallest margin to the image border along the manifold path, px
+/// ([`predict_path`] with a view).
+pub fn predicted_margin(view: &ViewKeep, alpha_x: f64, rho0: f64, psi0: f64, gamma: f64) -> f64 {
+    predict_path(Some(view), alpha_x, rho0, psi0, gamma)
+        .margin
+        .unwrap_or(f64::NEG_INFINITY)
+}
+
+/// γ for a start: the largest of `gamma_max`, 0.9 `gamma_max`, … down to [`GAMMA_MIN`] whose
+/// path asks for forward motion only ([`PathPrediction::h33_monotone`]), for which `feasible`
+/// holds (the turn can reach the manifold) and, with a view, that keeps its margin. If no γ keeps
+/// the margin, the largest forward one (a smaller γ would only slow the end); if none is
+/// forward, `gamma_max`. Returns γ and the margin predicted for it (with a view).
 pub fn choose_gamma(
-    view: &ViewKeep,
+    view: Option<&ViewKeep>,
     alpha_x: f64,
     rho0: f64,
     psi0: f64,
     gamma_max: f64,
-) -> (f64, f64) {
-    let first = predicted_margin(view, alpha_x, rho0, psi0, gamma_max);
+    feasible: impl Fn(f64) -> bool,
+) -> (f64, Option<f64>) {
+    let mut fallback: Option<(f64, Option<f64>)> = None;
     let mut gamma = gamma_max;
-    let mut m = first;
-    while m < view.margin {
+    loop {
+        let pred = predict_path(view, alpha_x, rho0, psi0, gamma);
+        if pred.h33_monotone && feasible(gamma) {
+            let keeps = match (view, pred.margin) {
+                (Some(v), Some(m)) => m >= v.margin,
+                _ => true,
+            };
+            if keeps {
+                return (gamma, pred.margin);
+            }
+            fallback.get_or_insert((gamma, pred.margin));
+        }
         if gamma <= GAMMA_MIN {
-            return (gamma_max, first);
+            break;
         }
         gamma = (gamma * 0.9).max(GAMMA_MIN);
-        m = predicted_margin(view, alpha_x, rho0, psi0, gamma);
     }
-    (gamma, m)
+    fallback.unwrap_or_else(|| {
+        (
+            gamma_max,
+            predict_path(view, alpha_x, rho0, psi0, gamma_max).margin,
+        )
+    })
 }
 
 /// Parameters of the smooth trajectory.
@@ -241,12 +295,11 @@ impl SmoothTrajectory {
         let radius = u.hypot(m0.h33());
         let theta_0 = u.atan2(m0.h33());
         let rho0 = normalised_distance(radius, psi0).filter(|r| *r > 0.0);
-        let (gamma, predicted_margin) = match (p.view, rho0) {
-            (Some(v), Some(rho0)) => {
-                let (g, m) = choose_gamma(&v, p.alpha_x, rho0, psi0, p.gamma);
-                (g, Some(m))
-            }
-            _ => (p.gamma, None),
+        let (gamma, predicted_margin) = match rho0 {
+            Some(rho0) => choose_gamma(p.view.as_ref(), p.alpha_x, rho0, psi0, p.gamma, |g| {
+                manifold_angle(radius, theta_0, psi0, g).is_some()
+            }),
+            None => (p.gamma, None),
         };
         let theta_star =
             manifold_angle(radius, theta_0, psi0, gamma).ok_or(TrajectoryError::NoManifold)?;
@@ -409,11 +462,32 @@ mod tests {
         assert!((rho * 10.0 - q.x.hypot(q.z)).abs() < 1e-9);
         // γ is the largest tried that keeps the margin; without such a γ, the default.
         let psi = f64::to_radians(-18.4);
-        let (g, m) = choose_gamma(&view, 800.0, 1.58, psi, 1.0);
-        assert!((GAMMA_MIN..1.0).contains(&g) && m >= 20.0);
+        let any = |_: f64| true;
+        let (g, m) = choose_gamma(Some(&view), 800.0, 1.58, psi, 1.0, any);
+        assert!((GAMMA_MIN..1.0).contains(&g) && m.unwrap() >= 20.0);
         assert!(predicted_margin(&view, 800.0, 1.58, psi, g / 0.9) < 20.0);
-        let (g, m) = choose_gamma(&view, 800.0, 0.12, f64::to_radians(-11.8), 1.0);
-        assert!(g == 1.0 && m < 20.0);
+        // Close behind the goal no γ keeps the margin: the largest forward one is taken.
+        let near = f64::to_radians(-11.8);
+        let (g, m) = choose_gamma(Some(&view), 800.0, 0.12, near, 1.0, any);
+        assert!(m.unwrap() < 20.0 && predict_path(None, 800.0, 0.12, near, g).h33_monotone);
+        assert!(g == 1.0 || !predict_path(None, 800.0, 0.12, near, g / 0.9).h33_monotone);
+        // Without a view: γ itself where the path is forward; close and far to the side
+        // (ψ0 = −40°, ρ = 0.84 D) γ = 1 would put h33* below 1, and a smaller γ is taken.
+        assert_eq!(choose_gamma(None, 800.0, 1.58, psi, 1.0, any), (1.0, None));
+        let side = f64::to_radians(-40.0);
+        assert!(!predict_path(None, 800.0, 0.84, side, 1.0).h33_monotone);
+        let (g, _) = choose_gamma(None, 800.0, 0.84, side, 1.0, any);
+        assert!(g < 1.0 && predict_path(None, 800.0, 0.84, side, g).h33_monotone);
+        // h33 on the predicted path is SPEC §4's at the corresponding pose.
+        let (rho, psi_s) = (8.4, side);
+        let q = Pose {
+            x: rho * psi_s.sin(),
+            z: -rho * psi_s.cos(),
+            phi: psi_s + (g * psi_s).atan(),
+        };
+        let h = homography_entries(&q, &plane, 800.0, 800.0);
+        let delta = (g * psi_s).atan();
+        assert!((h[(2, 2)] - (q.phi.cos() + 0.84 * delta.cos())).abs() < 1e-12);
     }
 
     #[test]
