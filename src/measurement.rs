@@ -12,7 +12,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::camera::Camera;
 use crate::geometry::homography::euclidean_homography_sc;
-use crate::geometry::{normalise_h22, psi_from_epipole, Plane};
+use crate::geometry::{normalise_h22, psi_from_epipole, Plane, PlanePatch};
 use crate::pose::Pose;
 use crate::rng::Rng;
 
@@ -28,6 +28,10 @@ pub struct Measurement {
     pub e_current: Option<Vector3<f64>>,
     /// ψ = −arctan(e_tx/αx) in radians (SPEC §6, 6.1), `None` where the epipole is undetermined.
     pub psi: Option<f64>,
+    /// Margin in px of the scene plane's patch to the image border in the current image
+    /// (negative: part of it out of view), where the sensor knows it; the switching controller
+    /// uses it to decide whether the homography can serve.
+    pub plane_margin: Option<f64>,
 }
 
 /// Why a sensor produced no measurement.
@@ -93,6 +97,7 @@ impl Measurement {
             e_target,
             e_current,
             psi,
+            plane_margin: None,
         })
     }
 }
@@ -184,6 +189,8 @@ pub struct AnalyticSensor {
     controller_camera: Camera,
     a: Matrix3<f64>,
     noise: Option<OutputNoise>,
+    /// The plane patch and the true camera, to report the patch's margin in the image.
+    view: Option<(PlanePatch, Camera)>,
 }
 
 impl AnalyticSensor {
@@ -200,7 +207,15 @@ impl AnalyticSensor {
             controller_camera,
             a,
             noise: noise.filter(|n| n.sigma > 0.0),
+            view: None,
         }
+    }
+
+    /// The same sensor, also reporting the margin of `patch` in the images of `true_camera`
+    /// ([`Measurement::plane_margin`]).
+    pub fn with_view(mut self, patch: PlanePatch, true_camera: Camera) -> Self {
+        self.view = Some((patch, true_camera));
+        self
     }
 
     /// The measurement without noise (used also for the "true" columns of image-based runs).
@@ -235,6 +250,10 @@ impl AnalyticSensor {
             psi: e_target.and_then(|e| psi_from_epipole(&e, self.controller_camera.alpha_x)),
             e_target,
             e_current: nonzero(e_c),
+            plane_margin: self
+                .view
+                .as_ref()
+                .map(|(patch, cam)| patch.view_margin_with_heading(pose, s, co, cam)),
         })
     }
 }

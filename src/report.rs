@@ -79,6 +79,10 @@ pub struct Summary {
     pub min_view_margin_px: Option<f64>,
     /// Time during which part of the patch was out of view, s.
     pub plane_out_of_view_s: f64,
+    /// Changes between the homography and the epipole law (`[switching]`).
+    pub law_switches: usize,
+    /// Seconds on the epipole law.
+    pub epipole_law_s: f64,
     /// γ of the smooth trajectory (chosen to keep the patch in view).
     pub gamma: Option<f64>,
     /// The smallest patch margin the smooth trajectory predicted for its path, px.
@@ -128,6 +132,8 @@ impl Summary {
             plane_left_view_t_s: s.left_view_at,
             min_view_margin_px: s.min_view_margin.map(|m| m.max(-1e9)),
             plane_out_of_view_s: s.out_of_view_time,
+            law_switches: s.switches,
+            epipole_law_s: s.epipole_time,
             gamma: s.gamma,
             predicted_view_margin_px: s.predicted_margin.map(|m| m.max(-1e9)),
             rejected_frames: s.rejected_frames,
@@ -199,6 +205,13 @@ impl Summary {
                 (None, None) => "not checked (no measurement)".to_string(),
             }
         );
+        if self.law_switches > 0 || self.epipole_law_s > 0.0 {
+            let _ = writeln!(
+                o,
+                "switching     {} changes of law, {:.1} s on the epipole law",
+                self.law_switches, self.epipole_law_s
+            );
+        }
         if let Some(g) = self.gamma {
             let _ = writeln!(
                 o,
@@ -232,10 +245,11 @@ fn fmt_deg(v: Option<f64>) -> String {
 }
 
 /// The header of `trajectory.csv`.
-pub const CSV_HEADER: &str = "t_s,x_m,z_m,phi_deg,v_mps,omega_dps,h11,h12,h13,h21,h22,h23,h31,h32,h33,h13d,h33d,psi_deg,err_x_m,err_z_m,err_phi_deg";
+pub const CSV_HEADER: &str = "t_s,x_m,z_m,phi_deg,v_mps,omega_dps,h11,h12,h13,h21,h22,h23,h31,h32,h33,h13d,h33d,psi_deg,err_x_m,err_z_m,err_phi_deg,law";
 
 /// `trajectory.csv`: one row per sample (world pose, command, the nine measured entries, the
-/// desired h13 and h33, ψ, and the pose error relative to the target).
+/// desired h13 and h33, ψ, the pose error relative to the target, and the law in force:
+/// "homography" or "epipole").
 pub fn trajectory_csv(samples: &[Sample]) -> String {
     let mut o = String::with_capacity(samples.len() * 220 + 200);
     o.push_str(CSV_HEADER);
@@ -262,13 +276,14 @@ pub fn trajectory_csv(samples: &[Sample]) -> String {
             .unwrap_or_default();
         let _ = writeln!(
             o,
-            ",{:.9e},{:.9e},{},{:.6},{:.6},{:.6}",
+            ",{:.9e},{:.9e},{},{:.6},{:.6},{:.6},{}",
             s.desired.h13,
             s.desired.h33,
             psi,
             s.error.x,
             s.error.z,
-            s.error.phi.to_degrees()
+            s.error.phi.to_degrees(),
+            s.law.name()
         );
     }
     o

@@ -110,6 +110,9 @@ pub struct Scenario {
     /// Robot limits (`[limits]`), enforced when `Some`: by default with the smooth trajectory
     /// only, so that the seed's study stays the seed's.
     pub limits: Option<crate::control::Limits>,
+    /// Switching to the epipole law when the homography cannot serve (`[switching]`, off by
+    /// default; smooth trajectory only).
+    pub switching: Option<crate::control::SwitchConfig>,
     /// ψ from the homography where the epipoles are undetermined (`controller.psi_from_homography`).
     pub psi_from_homography: bool,
     /// Window of the ψ̇ estimate, s (`controller.psi_rate_window`; 0: the seed's difference).
@@ -153,6 +156,20 @@ struct ScenarioFile {
     servo: ServoFile,
     #[serde(default)]
     limits: LimitsFile,
+    #[serde(default)]
+    switching: SwitchingFile,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SwitchingFile {
+    enabled: Option<bool>,
+    margin_off_px: Option<f64>,
+    margin_on_px: Option<f64>,
+    dwell_s: Option<f64>,
+    nz_over_d_min: Option<f64>,
+    v_cruise: Option<f64>,
+    k_epipole: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -482,6 +499,38 @@ impl Scenario {
                 }
             }
         }
+        if let Some(w) = &self.switching {
+            if !matches!(
+                self.trajectory,
+                crate::control::TrajectoryKind::Smooth { .. }
+            ) {
+                return Err(self.invalid(
+                    "switching.enabled",
+                    "needs trajectory.kind = \"smooth\" (the seed's trajectories are tied to t = 0 and cannot be laid anew on a return)",
+                ));
+            }
+            for (key, v) in [
+                ("switching.margin_off_px", w.margin_off),
+                ("switching.margin_on_px", w.margin_on),
+                ("switching.dwell_s", w.dwell),
+                ("switching.nz_over_d_min", w.nz_over_d_min),
+                ("switching.v_cruise", w.v_cruise),
+            ] {
+                if !(v >= 0.0 && v.is_finite()) {
+                    return Err(self.invalid(key, format!("must be a finite number ≥ 0, got {v}")));
+                }
+            }
+            positive(self, "switching.k_epipole", w.k_epipole)?;
+            if w.margin_on < w.margin_off {
+                return Err(self.invalid(
+                    "switching.margin_on_px",
+                    format!(
+                        "must be at least switching.margin_off_px (the hysteresis band), got {} < {}",
+                        w.margin_on, w.margin_off
+                    ),
+                ));
+            }
+        }
         if let crate::control::TrajectoryKind::Smooth { gamma } = self.trajectory {
             if !(gamma > 0.0 && gamma.is_finite()) {
                 return Err(self.invalid(
@@ -632,6 +681,7 @@ impl Scenario {
             } else {
                 None
             },
+            switching: self.switching,
         }
     }
 
@@ -658,7 +708,13 @@ impl Scenario {
     pub fn analytic_sensor(&self) -> AnalyticSensor {
         let noise =
             (self.noise_sigma > 0.0).then(|| OutputNoise::new(self.noise_sigma, self.noise_seed));
-        AnalyticSensor::new(self.camera, self.plane, self.controller_camera, noise)
+        let sensor = AnalyticSensor::new(self.camera, self.plane, self.controller_camera, noise);
+        if self.switching.is_some() {
+            // The switching rule needs to know whether the plane is in view.
+            sensor.with_view(self.view_check().patch, self.camera)
+        } else {
+            sensor
+        }
     }
 
     /// Runs the scenario with the analytic measurement; `record` keeps every sample.
@@ -788,6 +844,36 @@ fn resolve(f: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioError
             }
         },
         keep_view: f.trajectory.keep_view.unwrap_or(true),
+        switching: {
+            let w = &f.switching;
+            let d = crate::control::SwitchConfig::default();
+            let any_key = [
+                w.margin_off_px,
+                w.margin_on_px,
+                w.dwell_s,
+                w.nz_over_d_min,
+                w.v_cruise,
+                w.k_epipole,
+            ]
+            .iter()
+            .any(Option::is_some);
+            if any_key && w.enabled != Some(true) {
+                return Err(err(
+                    "switching.enabled",
+                    "the [switching] keys apply only with enabled = true",
+                ));
+            }
+            w.enabled
+                .unwrap_or(false)
+                .then(|| crate::control::SwitchConfig {
+                    margin_off: w.margin_off_px.unwrap_or(d.margin_off),
+                    margin_on: w.margin_on_px.unwrap_or(d.margin_on),
+                    dwell: w.dwell_s.unwrap_or(d.dwell),
+                    nz_over_d_min: w.nz_over_d_min.unwrap_or(d.nz_over_d_min),
+                    v_cruise: w.v_cruise.unwrap_or(d.v_cruise),
+                    k_epipole: w.k_epipole.unwrap_or(d.k_epipole),
+                })
+        },
         limits: {
             let l = &f.limits;
             let smooth = f.trajectory.kind.as_deref() == Some("smooth");

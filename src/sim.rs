@@ -5,7 +5,7 @@ use nalgebra::Matrix3;
 use serde::Serialize;
 
 use crate::camera::Camera;
-use crate::control::{Case, Controller, ControllerConfig, Desired};
+use crate::control::{Case, Controller, ControllerConfig, Desired, Law};
 use crate::geometry::PlanePatch;
 use crate::measurement::{FrameStats, Measurement, Sensor};
 use crate::pose::{Pose, TargetFrame};
@@ -82,6 +82,8 @@ pub struct Sample {
     pub psi: Option<f64>,
     /// Figures of the image taken at this sample, for image-based sensors (control updates only).
     pub frame: Option<FrameStats>,
+    /// The law that produced the command.
+    pub law: Law,
 }
 
 /// How a run ended.
@@ -149,6 +151,10 @@ pub struct RunSummary {
     pub left_view_at: Option<f64>,
     /// Time during which part of the patch was out of view (measurements × control period), s.
     pub out_of_view_time: f64,
+    /// Changes of law (with switching).
+    pub switches: usize,
+    /// Seconds on the epipole law (with switching).
+    pub epipole_time: f64,
     /// γ of the smooth trajectory (chosen for the view when it keeps one).
     pub gamma: Option<f64>,
     /// The patch margin the smooth trajectory predicted for its path, px.
@@ -219,6 +225,8 @@ pub fn run_closed_loop<S: Sensor>(
         in_view_at_start: None,
         left_view_at: None,
         out_of_view_time: 0.0,
+        switches: 0,
+        epipole_time: 0.0,
         gamma: None,
         predicted_margin: None,
         path_length: 0.0,
@@ -369,6 +377,7 @@ pub fn run_closed_loop<S: Sensor>(
                 desired,
                 psi: m.psi,
                 frame: pending_frame.take(),
+                law: ctl.law(),
             });
         }
         if k == steps {
@@ -385,6 +394,8 @@ pub fn run_closed_loop<S: Sensor>(
         (q, sin_q, cos_q) = (next, sin_n, cos_n);
     }
     summary.clipped_commands = ctl.clipped();
+    summary.switches = ctl.switches();
+    summary.epipole_time = ctl.epipole_time();
     summary.min_rate = ctl.min_rate();
     Run { samples, summary }
 }

@@ -63,7 +63,8 @@ fn simulate_writes_outputs_and_json_summary() {
     let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(header.len(), 21);
+    assert_eq!(header.len(), 22);
+    assert_eq!(header[21], "law");
     assert_eq!(lines.count(), 10_001);
     for f in ["state", "homography", "error"] {
         for ext in ["png", "svg"] {

@@ -5,6 +5,7 @@ use serde::Serialize;
 
 use super::law::{control_law, Gains, LawError, LawModel};
 use super::smooth::{SmoothParams, SmoothTrajectory, ViewKeep};
+use super::switching::{epipole_law, Law, SwitchConfig, SwitchRule};
 use super::trajectory::{
     Case, Desired, DesiredTrajectory, PsiTracker, SeedTrajectory, TrajectoryError,
 };
@@ -37,6 +38,8 @@ pub struct ControllerConfig {
     pub limits: Option<Limits>,
     /// The plane patch to keep in view (used by the smooth trajectory), if any.
     pub view: Option<ViewKeep>,
+    /// Switch to the epipole law when the homography cannot serve (smooth trajectory only).
+    pub switching: Option<SwitchConfig>,
 }
 
 /// Speed and acceleration limits of the robot (defaults: a Pioneer-class robot).
@@ -114,13 +117,24 @@ pub enum ControlError {
     /// The control law could not be evaluated.
     #[error(transparent)]
     Law(#[from] LawError),
+    /// The epipole law has no current epipole to work with.
+    #[error("the epipole law needs the current epipole, and the measurement has none")]
+    NoEpipole,
 }
 
 /// The closed-loop controller of SPEC §8 with the seed's trajectories of SPEC §9 or the smooth
 /// ones of [`SmoothTrajectory`].
 pub struct Controller {
     config: ControllerConfig,
-    trajectory: Box<dyn DesiredTrajectory>,
+    /// The desired trajectory (laid anew on each return from the epipole law); `None` while
+    /// it could not be laid out.
+    trajectory: Option<Box<dyn DesiredTrajectory>>,
+    case: Case,
+    /// Time from which the trajectory's own time counts.
+    t_origin: f64,
+    rule: Option<SwitchRule>,
+    switches: usize,
+    epipole_time: f64,
     rate: f64,
     last: Option<(f64, Command)>,
     clipped: usize,
@@ -128,33 +142,62 @@ pub struct Controller {
     filtered: Command,
 }
 
+/// The desired trajectory of `config` laid out from the measurement `m`.
+fn build_trajectory(
+    config: &ControllerConfig,
+    m: &Measurement,
+) -> Result<Box<dyn DesiredTrajectory>, ControlError> {
+    let tracker = PsiTracker::new(config.psi_rate_window, config.psi_hold_time);
+    Ok(match config.trajectory {
+        TrajectoryKind::Seed => {
+            let mut t = SeedTrajectory::new(config.t1, config.t2, m)?;
+            t.set_psi_tracker(tracker);
+            Box::new(t)
+        }
+        TrajectoryKind::Smooth { gamma } => Box::new(SmoothTrajectory::new(
+            SmoothParams {
+                t_blend: config.t1,
+                t_end: config.t2,
+                gamma,
+                alpha_x: config.model.alpha_x,
+                view: config.view,
+            },
+            m,
+            tracker,
+        )?),
+    })
+}
+
 impl Controller {
     /// A controller initialised from the first measurement (the case test and h13(0), h33(0),
-    /// ψ(0) of SPEC §9 are taken from it).
+    /// ψ(0) of SPEC §9 are taken from it). With switching it starts on the epipole law if the
+    /// homography cannot serve yet, or its trajectory cannot be laid out yet.
     pub fn new(config: ControllerConfig, m0: &Measurement) -> Result<Self, ControlError> {
         let m0 = config.complete(m0);
-        let tracker = PsiTracker::new(config.psi_rate_window, config.psi_hold_time);
-        let trajectory: Box<dyn DesiredTrajectory> = match config.trajectory {
-            TrajectoryKind::Seed => {
-                let mut t = SeedTrajectory::new(config.t1, config.t2, &m0)?;
-                t.set_psi_tracker(tracker);
-                Box::new(t)
+        let built = build_trajectory(&config, &m0);
+        let (trajectory, rule) = match config.switching {
+            None => (Some(built?), None),
+            Some(sc) => {
+                let mut rule = SwitchRule::new(sc, Law::Homography);
+                rule.next(0.0, m0.plane_margin, config.model.nz_over_d);
+                match built {
+                    Ok(t) => (Some(t), Some(rule)),
+                    Err(_) => {
+                        rule.hand_over();
+                        (None, Some(rule))
+                    }
+                }
             }
-            TrajectoryKind::Smooth { gamma } => Box::new(SmoothTrajectory::new(
-                SmoothParams {
-                    t_blend: config.t1,
-                    t_end: config.t2,
-                    gamma,
-                    alpha_x: config.model.alpha_x,
-                    view: config.view,
-                },
-                &m0,
-                tracker,
-            )?),
         };
+        let case = trajectory.as_ref().map_or(Case::Smooth, |t| t.case());
         Ok(Controller {
             config,
             trajectory,
+            case,
+            t_origin: 0.0,
+            rule,
+            switches: 0,
+            epipole_time: 0.0,
             rate: 1.0,
             last: None,
             clipped: 0,
@@ -167,7 +210,68 @@ impl Controller {
     pub fn update(&mut self, t: f64, m: &Measurement) -> Result<(Command, Desired), ControlError> {
         let m = self.config.complete(m);
         let m: &Measurement = &m;
-        let desired = self.trajectory.evaluate(t, m)?;
+        let Some(rule) = self.rule.as_mut() else {
+            return self.homography_command(t, m);
+        };
+        let before = rule.law();
+        if let Some((tl, _)) = self.last {
+            if before == Law::Epipole {
+                self.epipole_time += (t - tl).max(0.0);
+            }
+        }
+        let mut law = rule.next(t, m.plane_margin, self.config.model.nz_over_d);
+        if law == Law::Homography && (before == Law::Epipole || self.trajectory.is_none()) {
+            // Back on the homography law: the trajectory is laid anew from here.
+            // A plan predicted to lose the view again is not taken (it would hand back at
+            // once: a limit cycle); the return condition is tried again after the dwell.
+            let margin_off = self
+                .config
+                .switching
+                .map_or(f64::NEG_INFINITY, |c| c.margin_off);
+            match build_trajectory(&self.config, m) {
+                Ok(tr) if tr.gamma().and_then(|g| g.1).is_none_or(|p| p >= margin_off) => {
+                    self.trajectory = Some(tr);
+                    self.t_origin = t;
+                    self.rate = 1.0;
+                }
+                _ => {
+                    rule.hand_over();
+                    law = Law::Epipole;
+                }
+            }
+        }
+        let out = if law == Law::Homography {
+            match self.homography_command(t, m) {
+                Ok(c) => Ok(c),
+                Err(_) => {
+                    if let Some(r) = self.rule.as_mut() {
+                        r.hand_over();
+                    }
+                    law = Law::Epipole;
+                    self.epipole_command(t, m)
+                }
+            }
+        } else {
+            self.epipole_command(t, m)
+        };
+        if law != before {
+            self.switches += 1;
+        }
+        out
+    }
+
+    /// The homography law (SPEC §8) on the desired trajectory, under the limits.
+    fn homography_command(
+        &mut self,
+        t: f64,
+        m: &Measurement,
+    ) -> Result<(Command, Desired), ControlError> {
+        let t_rel = t - self.t_origin;
+        let trajectory = self
+            .trajectory
+            .as_mut()
+            .ok_or(ControlError::Trajectory(TrajectoryError::NoManifold))?;
+        let desired = trajectory.evaluate(t_rel, m)?;
         let mut cmd = control_law(
             m.h13(),
             m.h33(),
@@ -196,6 +300,31 @@ impl Controller {
         Ok((cmd, desired))
     }
 
+    /// The epipole law ([`epipole_law`]) under the limits; the desired values logged are the
+    /// measured ones (nothing is tracked).
+    fn epipole_command(
+        &mut self,
+        t: f64,
+        m: &Measurement,
+    ) -> Result<(Command, Desired), ControlError> {
+        let sc = self.config.switching.unwrap_or_default();
+        let mut cmd = epipole_law(m.e_current.as_ref(), self.config.model.alpha_x, &sc)
+            .ok_or(ControlError::NoEpipole)?;
+        if let Some(l) = self.config.limits {
+            cmd = self.limit(t, cmd, cmd, &l);
+        }
+        self.last = Some((t, cmd));
+        Ok((
+            cmd,
+            Desired {
+                h13: m.h13(),
+                h13_dot: 0.0,
+                h33: m.h33(),
+                h33_dot: 0.0,
+            },
+        ))
+    }
+
     /// Re-times the trajectory so that the commands stay inside the limits (its clock slows as
     /// a command nears a speed limit and recovers when it is well inside), then clips as the
     /// last guard: speeds saturated, changes bounded by the accelerations.
@@ -219,7 +348,9 @@ impl Controller {
             self.rate = (self.rate + RATE_RECOVERY_PER_S * dt).min(1.0);
         }
         self.min_rate = self.min_rate.min(self.rate);
-        self.trajectory.set_rate(self.rate);
+        if let Some(tr) = self.trajectory.as_mut() {
+            tr.set_rate(self.rate);
+        }
         let prev = self.last.map_or(Command::STOP, |(_, c)| c);
         let step = |x: f64, p: f64, max: f64, acc: f64| {
             let x = x.clamp(-max, max);
@@ -251,12 +382,27 @@ impl Controller {
 
     /// The case of SPEC §9 the start fell into.
     pub fn case(&self) -> Case {
-        self.trajectory.case()
+        self.case
     }
 
     /// γ of the smooth trajectory and the patch margin predicted for its path, px.
     pub fn gamma(&self) -> Option<(f64, Option<f64>)> {
-        self.trajectory.gamma()
+        self.trajectory.as_ref().and_then(|t| t.gamma())
+    }
+
+    /// The law in force (the homography law without switching).
+    pub fn law(&self) -> Law {
+        self.rule.as_ref().map_or(Law::Homography, |r| r.law())
+    }
+
+    /// Changes of law so far.
+    pub fn switches(&self) -> usize {
+        self.switches
+    }
+
+    /// Seconds spent on the epipole law so far.
+    pub fn epipole_time(&self) -> f64 {
+        self.epipole_time
     }
 
     /// The configuration.

@@ -1,0 +1,102 @@
+//! Switching between the homography law and the epipole law (issue 6): the demo scenario, a
+//! plane with nz → 0, and the scenario keys.
+
+use homing::control::Law;
+use homing::Scenario;
+
+fn demo() -> Scenario {
+    let text = include_str!("../scenarios/switching-demo.toml");
+    Scenario::from_toml_str(text, "switching-demo.toml").unwrap()
+}
+
+/// From preset iii's start the plane is out of view: the epipole law turns the robot to the
+/// goal, the homography law takes over once the patch has been in view for the dwell, and the
+/// robot reaches the goal pose inside the limits, with a single change of law.
+#[test]
+fn the_epipole_law_bridges_the_start_out_of_view() {
+    let s = demo();
+    let r = s.run(true);
+    assert!(r.summary.status.is_ok(), "{}", r.summary.status.describe());
+    let e = r.summary.final_error;
+    assert!(
+        e.x.hypot(e.z) < 1e-3 && e.phi.to_degrees().abs() < 0.01,
+        "{e:?}"
+    );
+    assert_eq!(r.summary.in_view_at_start, Some(false));
+    assert_eq!(r.summary.switches, 1);
+    assert!(r.summary.left_view_at.is_none());
+    let first_h = r
+        .samples
+        .iter()
+        .position(|x| x.law == Law::Homography)
+        .expect("the homography law takes over");
+    assert!(first_h > 0 && r.samples[..first_h].iter().all(|x| x.law == Law::Epipole));
+    assert!(r.samples[first_h..]
+        .iter()
+        .all(|x| x.law == Law::Homography));
+    // On the epipole law the robot turned in place towards the goal (ψ unchanged, |φ| down from
+    // 25° to the goal's bearing) without driving off.
+    let at = &r.samples[first_h];
+    assert!((at.pose.x - 10.0).abs() < 0.05 && (at.pose.z + 35.0).abs() < 0.05);
+    let l = s.limits.unwrap();
+    for w in r.samples.windows(2) {
+        let (a, b) = (w[0].cmd, w[1].cmd);
+        assert!(b.v.abs() <= l.v_max + 1e-12 && b.omega.abs() <= l.omega_max + 1e-12);
+        assert!((b.omega - a.omega).abs() <= l.alpha_max * s.sim.dt + 1e-12);
+    }
+}
+
+/// With the controller's nz/d near 0 the decoupling matrix is singular (SPEC §7): the plane is
+/// never used, the epipole law alone turns to the goal and drives towards it.
+#[test]
+fn a_plane_with_nz_near_zero_leaves_the_epipole_law_in_charge() {
+    let mut s = demo();
+    s.nz_estimate = -1e-3; // nz/d = 1e-4 /m, below nz_over_d_min
+    s.sim.duration = 60.0;
+    let r = s.run(true);
+    assert!(r.samples.iter().all(|x| x.law == Law::Epipole));
+    assert_eq!(r.summary.switches, 0);
+    let (a, b) = (r.samples.first().unwrap(), r.samples.last().unwrap());
+    let d = |p: &homing::Pose| p.x.hypot(p.z);
+    assert!(d(&b.error) < d(&a.error) - 10.0, "{:?}", b.error);
+    // Facing the goal at the end: its bearing in the camera, atan2(X, Z) of −R c (SPEC §2).
+    let q = b.error;
+    let bearing =
+        (-(q.x * q.phi.cos() + q.z * q.phi.sin())).atan2(q.x * q.phi.sin() - q.z * q.phi.cos());
+    assert!(bearing.abs() < 1e-3, "{bearing}");
+}
+
+#[test]
+fn switching_keys_are_checked() {
+    let base = include_str!("../scenarios/switching-demo.toml");
+    let bad = |from: &str, to: &str| {
+        let text = base.replace(from, to);
+        Scenario::from_toml_str(&text, "s.toml")
+            .unwrap_err()
+            .to_string()
+    };
+    let e = bad("kind = \"smooth\"\ngamma = 1.0", "kind = \"seed\"");
+    assert!(
+        e.contains("switching.enabled") && e.contains("smooth"),
+        "{e}"
+    );
+    let e = bad("enabled = true", "enabled = false");
+    assert!(e.contains("switching.enabled"), "{e}");
+    let e = bad("margin_on_px = 20.0", "margin_on_px = -5.0");
+    assert!(e.contains("switching.margin_on_px"), "{e}");
+    let e = bad("margin_off_px = 0.0", "margin_off_px = 30.0");
+    assert!(
+        e.contains("switching.margin_on_px") && e.contains("hysteresis"),
+        "{e}"
+    );
+    let e = bad("k_epipole = 0.5", "k_epipole = 0.0");
+    assert!(e.contains("switching.k_epipole"), "{e}");
+    let e = bad("dwell_s = 1.0", "dwell_s = nan");
+    assert!(e.contains("switching.dwell_s"), "{e}");
+    // Without the section, no switching.
+    let plain = base.split("[switching]").next().unwrap();
+    assert!(Scenario::from_toml_str(plain, "p.toml")
+        .unwrap()
+        .switching
+        .is_none());
+}
