@@ -14,6 +14,25 @@ fn bench(c: &mut Criterion) {
         b.iter(|| black_box(s.run(true)).samples.len())
     });
     c.bench_function(
+        "simulate thesis-i 100 s @ 10 ms, direct, with visibility",
+        |b| {
+            let view = s.view_check();
+            b.iter(|| {
+                let mut sensor = s.analytic_sensor();
+                let r = run_closed_loop(
+                    s.start,
+                    s.target,
+                    &s.sim,
+                    s.controller_config(),
+                    &mut sensor,
+                    Some(&view),
+                    false,
+                );
+                black_box(r).summary.final_error
+            })
+        },
+    );
+    c.bench_function(
         "simulate thesis-i 100 s @ 10 ms, no visibility check",
         |b| {
             b.iter(|| {

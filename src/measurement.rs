@@ -225,6 +225,7 @@ impl AnalyticSensor {
     }
 
     /// [`AnalyticSensor::exact`] with `s` = sin φ and `co` = cos φ given.
+    #[inline(always)]
     pub fn exact_with_heading(
         &self,
         pose: &Pose,
@@ -289,6 +290,7 @@ impl Sensor for AnalyticSensor {
         self.measure_with_heading(t, pose, s, c)
     }
 
+    #[inline(always)]
     fn measure_with_heading(
         &mut self,
         _t: f64,

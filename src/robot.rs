@@ -39,17 +39,28 @@ pub fn velocity(q: &Pose, u: &Command) -> [f64; 3] {
 /// Advances the pose by `dt` seconds under a constant command: the exact arc
 /// Δx = −v dt sinc(ω dt/2) sin(φ + ω dt/2), Δz = v dt sinc(ω dt/2) cos(φ + ω dt/2), Δφ = ω dt.
 pub fn step(q: &Pose, u: &Command, dt: f64) -> Pose {
-    step_with_heading(q, u, dt).0
+    let (s, c) = q.phi.sin_cos();
+    step_with_heading(q, s, c, u, dt).0
 }
 
-/// [`step`], also returning (sin φ, cos φ) of the new heading: the arc's mid-heading rotated by
-/// the other half turn, so that a caller needing them (the simulator's sensor and view check)
-/// does not evaluate them again.
-pub fn step_with_heading(q: &Pose, u: &Command, dt: f64) -> (Pose, f64, f64) {
+/// [`step`] with `sin_phi`, `cos_phi` of the pose's heading given, returning also sin and cos
+/// of the new heading: the arc's mid-heading and the new heading are the given one rotated by
+/// the half turn ω dt/2 once and twice (its sine and cosine by their series for small turns), so
+/// that a caller who carries them (the simulator, for its sensor and view check) needs no
+/// `sin_cos` per step. Rounding makes the carried values drift from sin φ, cos φ by about an ulp
+/// per step; the simulator takes them afresh from φ every [`HEADING_RESYNC_STEPS`] steps.
+#[inline]
+pub fn step_with_heading(
+    q: &Pose,
+    sin_phi: f64,
+    cos_phi: f64,
+    u: &Command,
+    dt: f64,
+) -> (Pose, f64, f64) {
     let half = 0.5 * u.omega * dt;
     let chord = u.v * dt * sinc(half);
-    let (s, c) = (q.phi + half).sin_cos();
     let (sh, ch) = small_sin_cos(half);
+    let (s, c) = (sin_phi * ch + cos_phi * sh, cos_phi * ch - sin_phi * sh);
     let next = Pose {
         x: q.x - chord * s,
         z: q.z + chord * c,
@@ -57,6 +68,9 @@ pub fn step_with_heading(q: &Pose, u: &Command, dt: f64) -> (Pose, f64, f64) {
     };
     (next, s * ch + c * sh, c * ch - s * sh)
 }
+
+/// How often a caller of [`step_with_heading`] should take sin φ, cos φ afresh from φ.
+pub const HEADING_RESYNC_STEPS: usize = 64;
 
 /// (sin a, cos a), by their Taylor series where |a| < 0.05 (truncation below 1e-19).
 fn small_sin_cos(a: f64) -> (f64, f64) {
@@ -147,10 +161,19 @@ mod tests {
         let q = Pose::from_degrees(1.0, -2.0, -30.0);
         let u = Command { v: 0.8, omega: 0.3 };
         let one = step(&q, &u, 2.0);
-        // The returned heading's sine and cosine are those of the new φ.
+        // The returned heading's sine and cosine are those of the new φ, and carrying them
+        // over many steps drifts by rounding only.
+        let (s0, c0) = q.phi.sin_cos();
         for (om, dt) in [(0.3, 0.01), (-2.0, 0.04), (5.0, 0.5)] {
-            let (p, s, c) = step_with_heading(&q, &Command { v: 1.0, omega: om }, dt);
+            let u = Command { v: 1.0, omega: om };
+            let (p, s, c) = step_with_heading(&q, s0, c0, &u, dt);
             assert!((s - p.phi.sin()).abs() < 1e-15 && (c - p.phi.cos()).abs() < 1e-15);
+            assert_eq!(p, step(&q, &u, dt));
+            let (mut p, mut s, mut c) = (q, s0, c0);
+            for _ in 0..HEADING_RESYNC_STEPS {
+                (p, s, c) = step_with_heading(&p, s, c, &u, dt);
+            }
+            assert!((s - p.phi.sin()).abs() < 1e-13 && (c - p.phi.cos()).abs() < 1e-13);
         }
         let mut many = q;
         for _ in 0..200 {

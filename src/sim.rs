@@ -9,7 +9,7 @@ use crate::control::{Case, Controller, ControllerConfig, Desired, Law};
 use crate::geometry::PlanePatch;
 use crate::measurement::{FrameStats, Measurement, Sensor};
 use crate::pose::{Pose, TargetFrame};
-use crate::robot::{step_with_heading, Command};
+use crate::robot::{step_with_heading, Command, HEADING_RESYNC_STEPS};
 
 /// Distance to the target within which a run counts as arrived, m (with the heading bound).
 pub const ARRIVAL_POSITION_M: f64 = 0.01;
@@ -185,6 +185,40 @@ pub struct Run {
     pub summary: RunSummary,
 }
 
+/// The visibility bookkeeping of one measurement: the patch's margin, whether it was in view at
+/// the start, the time out of view, the smallest margin from the first frame wholly in view on,
+/// and when it left the view. Kept out of the loop's body, whose serial chain (pose → measurement
+/// → command → pose) it would otherwise crowd.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn record_view(
+    summary: &mut RunSummary,
+    seen: &mut bool,
+    v: &ViewCheck,
+    rel: &Pose,
+    sin_rel: f64,
+    cos_rel: f64,
+    t: f64,
+    params: &SimParams,
+) {
+    let margin = v
+        .patch
+        .view_margin_with_heading(rel, sin_rel, cos_rel, &v.camera);
+    summary.in_view_at_start.get_or_insert(margin >= 0.0);
+    if margin < 0.0 {
+        summary.out_of_view_time += params.control_period;
+    }
+    if margin >= 0.0 && !*seen {
+        // From the first frame with the whole patch in view on, the margin counts.
+        *seen = true;
+        summary.min_view_margin = None;
+    }
+    summary.min_view_margin = Some(summary.min_view_margin.map_or(margin, |m| m.min(margin)));
+    if *seen && margin < 0.0 && summary.left_view_at.is_none() {
+        summary.left_view_at = Some(t);
+    }
+}
+
 /// Runs the closed loop from `start` to `target` (world poses): every control period the sensor
 /// measures the true relative pose, the controller computes (v, ω) from that measurement alone,
 /// and the unicycle moves under the held command by the exact arc of [`step`](crate::robot::step).
@@ -288,25 +322,6 @@ pub fn run_closed_loop<S: Sensor>(
         }
         if until_update == 0 {
             until_update = period;
-            if let Some(v) = view {
-                let margin = v
-                    .patch
-                    .view_margin_with_heading(&rel, sin_rel, cos_rel, &v.camera);
-                summary.in_view_at_start.get_or_insert(margin >= 0.0);
-                if margin < 0.0 {
-                    summary.out_of_view_time += params.control_period;
-                }
-                if margin >= 0.0 && !seen {
-                    // From the first frame with the whole patch in view on, the margin counts.
-                    seen = true;
-                    summary.min_view_margin = None;
-                }
-                summary.min_view_margin =
-                    Some(summary.min_view_margin.map_or(margin, |m| m.min(margin)));
-                if seen && margin < 0.0 && summary.left_view_at.is_none() {
-                    summary.left_view_at = Some(t);
-                }
-            }
             fresh = k == 0;
             if k > 0 {
                 match sensor.measure_with_heading(t, &rel, sin_rel, cos_rel) {
@@ -349,6 +364,18 @@ pub fn run_closed_loop<S: Sensor>(
                             params.hold_time
                         ),
                     );
+                    if let Some(v) = view {
+                        record_view(
+                            &mut summary,
+                            &mut seen,
+                            v,
+                            &rel,
+                            sin_rel,
+                            cos_rel,
+                            t,
+                            params,
+                        );
+                    }
                     break;
                 }
                 summary.last_rejection = Some(format!("t = {t:.2} s: {reason}"));
@@ -366,6 +393,18 @@ pub fn run_closed_loop<S: Sensor>(
                 }
             }
             prev_omega = Some(cmd.omega);
+            if let Some(v) = view {
+                record_view(
+                    &mut summary,
+                    &mut seen,
+                    v,
+                    &rel,
+                    sin_rel,
+                    cos_rel,
+                    t,
+                    params,
+                );
+            }
         }
         if record {
             samples.push(Sample {
@@ -384,7 +423,10 @@ pub fn run_closed_loop<S: Sensor>(
             break;
         }
         until_update -= 1;
-        let (next, sin_n, cos_n) = step_with_heading(&q, &cmd, params.dt);
+        let (next, mut sin_n, mut cos_n) = step_with_heading(&q, sin_q, cos_q, &cmd, params.dt);
+        if (k + 1) % HEADING_RESYNC_STEPS == 0 {
+            (sin_n, cos_n) = next.phi.sin_cos();
+        }
         if !next.is_finite() {
             summary.status = stop(t, "the robot state became non-finite".to_string());
             break;

@@ -116,13 +116,16 @@ pub fn control_law(
             alpha_x: ax,
         });
     }
+    // L⁻¹ (SPEC §8) with the reciprocals taken first: they depend on the measurement only, so
+    // they are computed while the desired values are still being worked out.
+    let inv_ax_h33 = 1.0 / (ax * h33);
+    let (inv_ax, d_over_nz) = (1.0 / ax, 1.0 / nd);
     let u1 = desired.h13_dot + gains.k13 * (desired.h13 - h13);
     let u2 = desired.h33_dot + gains.k33 * (desired.h33 - h33);
-    // One division for both rows of L⁻¹: ω = u1/(αx h33), v = (h13/αx) ω d/nz + u2 d/nz.
-    let omega = u1 / (ax * h33);
-    let d_over_nz = 1.0 / nd;
+    // ω = u1/(αx h33), v = (h13/αx) ω d/nz + u2 d/nz.
+    let omega = u1 * inv_ax_h33;
     let cmd = Command {
-        v: (h13 / ax * omega + u2) * d_over_nz,
+        v: (h13 * inv_ax * omega + u2) * d_over_nz,
         omega,
     };
     if cmd.is_finite() {

@@ -197,7 +197,9 @@ impl PsiTracker {
         let (t_last, p_last) = self.history[n - 1];
         if self.rate_window == 0.0 {
             let (t_prev, p_prev) = self.history[n - 2];
-            return (p_last - p_prev) / (t_last - t_prev);
+            // The reciprocal of the time step does not wait for ψ (latency of the loop).
+            let inv_dt = 1.0 / (t_last - t_prev);
+            return (p_last - p_prev) * inv_dt;
         }
         let (mut m, mut st, mut sp, mut stt, mut stp) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for (i, &(t, p)) in self.history.iter().enumerate() {

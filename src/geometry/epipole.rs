@@ -31,7 +31,8 @@ pub fn psi_from_epipole(e_centred: &Vector3<f64>, alpha_x: f64) -> Option<f64> {
     if e_centred.x == 0.0 && e_centred.z == 0.0 {
         return None;
     }
-    Some(psi_from_ratio(e_centred.x / alpha_x, e_centred.z))
+    // −arctan((e_x/αx)/e_z) with one division.
+    Some(psi_from_ratio(e_centred.x, alpha_x * e_centred.z))
 }
 
 /// ψ from a centred homography (h22 = 1) when the epipoles are undetermined (near the goal, or

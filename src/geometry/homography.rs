@@ -90,6 +90,10 @@ pub fn homography_entries(pose: &Pose, plane: &Plane, alpha_x: f64, alpha_y: f64
 /// Scales a homography so that h22 = 1 (SPEC §4–§5); `None` when h22 is zero or not finite.
 pub fn normalise_h22(h: &Matrix3<f64>) -> Option<Matrix3<f64>> {
     let h22 = h[(1, 1)];
+    if h22 == 1.0 {
+        // Already scaled (planar motion with ny = 0 gives exactly 1): skip the division.
+        return h.iter().all(|v| v.is_finite()).then_some(*h);
+    }
     if h22.abs() < 1e-12 || !h22.is_finite() {
         return None;
     }

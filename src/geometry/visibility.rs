@@ -51,6 +51,7 @@ impl PlanePatch {
     }
 
     /// [`PlanePatch::view_margin`] with `s` = sin φ and `c` = cos φ of the pose given.
+    #[inline]
     pub fn view_margin_with_heading(&self, pose: &Pose, s: f64, c: f64, camera: &Camera) -> f64 {
         // X = R(φ) (X* − c) written out for the planar rotation of SPEC §2 (y is unchanged).
         let (w, h) = (f64::from(camera.width), f64::from(camera.height));
