@@ -96,6 +96,18 @@ pub fn refine_homography(
     c: &[Correspondence],
     iterations: usize,
 ) -> Matrix3<f64> {
+    refine_homography_weighted(h, c, None, iterations)
+}
+
+/// [`refine_homography`] with a weight per correspondence (the inverse variance of its
+/// keypoints' position, up to a common factor); `None`: all 1.
+pub fn refine_homography_weighted(
+    h: &Matrix3<f64>,
+    c: &[Correspondence],
+    weights: Option<&[f64]>,
+    iterations: usize,
+) -> Matrix3<f64> {
+    let weight = |i: usize| weights.map_or(1.0, |w| w[i]);
     if c.len() < 5 || h[(2, 2)].abs() < 1e-8 * h.norm() {
         return *h;
     }
@@ -114,13 +126,19 @@ pub fn refine_homography(
     };
     let mat =
         |p: &SVector<f64, 8>| Matrix3::new(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], 1.0);
-    let cost = |p: &SVector<f64, 8>| c.iter().map(|m| transfer_error(&mat(p), m)).sum::<f64>();
+    let cost = |p: &SVector<f64, 8>| {
+        c.iter()
+            .enumerate()
+            .map(|(i, m)| weight(i) * transfer_error(&mat(p), m))
+            .sum::<f64>()
+    };
     let mut lambda = 1e-3;
     let mut current = cost(&p);
     for _ in 0..iterations {
         let mut jtj = SMatrix::<f64, 8, 8>::zeros();
         let mut jtr = SVector::<f64, 8>::zeros();
-        for (a, b) in c {
+        for (i, (a, b)) in c.iter().enumerate() {
+            let wi = weight(i);
             let (x, y) = (a.x, a.y);
             let w = p[6] * x + p[7] * y + 1.0;
             if w.abs() < 1e-12 {
@@ -148,8 +166,8 @@ pub fn refine_homography(
                 -v * x / w,
                 -v * y / w,
             ]);
-            jtj += ju * ju.transpose() + jv * jv.transpose();
-            jtr += ju * (u - b.x) + jv * (v - b.y);
+            jtj += (ju * ju.transpose() + jv * jv.transpose()) * wi;
+            jtr += (ju * (u - b.x) + jv * (v - b.y)) * wi;
         }
         let mut improved = false;
         for _ in 0..10 {
@@ -180,6 +198,109 @@ pub fn refine_homography(
     let out = mat(&p);
     let n = out.norm();
     out / n
+}
+
+/// Levenberg–Marquardt on the symmetric transfer error Σ d(H a, b)² + d(H⁻¹ b, a)² (Hartley and
+/// Zisserman §4.2.2: both images' keypoints carry noise), h33 fixed to 1, with a forward-
+/// difference Jacobian; `h` is returned unchanged where it cannot be parametrised or inverted.
+pub fn refine_homography_symmetric(
+    h: &Matrix3<f64>,
+    c: &[Correspondence],
+    iterations: usize,
+) -> Matrix3<f64> {
+    if c.len() < 5 || h[(2, 2)].abs() < 1e-8 * h.norm() {
+        return *h;
+    }
+    let s = h / h[(2, 2)];
+    let mut p = SVector::<f64, 8>::from_row_slice(&[
+        s[(0, 0)],
+        s[(0, 1)],
+        s[(0, 2)],
+        s[(1, 0)],
+        s[(1, 1)],
+        s[(1, 2)],
+        s[(2, 0)],
+        s[(2, 1)],
+    ]);
+    let mat =
+        |p: &SVector<f64, 8>| Matrix3::new(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], 1.0);
+    let map = |m: &Matrix3<f64>, a: &Vector2<f64>| -> Option<Vector2<f64>> {
+        let w = m[(2, 0)] * a.x + m[(2, 1)] * a.y + m[(2, 2)];
+        (w.abs() > 1e-12).then(|| {
+            Vector2::new(
+                (m[(0, 0)] * a.x + m[(0, 1)] * a.y + m[(0, 2)]) / w,
+                (m[(1, 0)] * a.x + m[(1, 1)] * a.y + m[(1, 2)]) / w,
+            )
+        })
+    };
+    let residuals = |p: &SVector<f64, 8>| -> Option<Vec<f64>> {
+        let m = mat(p);
+        let inv = m.try_inverse()?;
+        let mut r = Vec::with_capacity(4 * c.len());
+        for (a, b) in c {
+            let f = map(&m, a)? - b;
+            let g = map(&inv, b)? - a;
+            r.extend_from_slice(&[f.x, f.y, g.x, g.y]);
+        }
+        Some(r)
+    };
+    let cost = |r: &[f64]| r.iter().map(|v| v * v).sum::<f64>();
+    let Some(mut r) = residuals(&p) else {
+        return *h;
+    };
+    let mut current = cost(&r);
+    let mut lambda = 1e-3;
+    for _ in 0..iterations {
+        // Forward-difference Jacobian, a step relative to each parameter's size.
+        let mut jac = vec![SVector::<f64, 8>::zeros(); r.len()];
+        for k in 0..8 {
+            let step = 1e-7 * p[k].abs().max(1e-7);
+            let mut q = p;
+            q[k] += step;
+            let Some(rq) = residuals(&q) else {
+                return mat(&p) / mat(&p).norm();
+            };
+            for (i, (a, b)) in rq.iter().zip(&r).enumerate() {
+                jac[i][k] = (a - b) / step;
+            }
+        }
+        let mut jtj = SMatrix::<f64, 8, 8>::zeros();
+        let mut jtr = SVector::<f64, 8>::zeros();
+        for (j, ri) in jac.iter().zip(&r) {
+            jtj += j * j.transpose();
+            jtr += j * *ri;
+        }
+        let mut improved = false;
+        for _ in 0..10 {
+            let mut a = jtj;
+            for i in 0..8 {
+                a[(i, i)] += lambda * jtj[(i, i)].max(1e-12);
+            }
+            let Some(step) = a.lu().solve(&(-jtr)) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let cand = p + step;
+            if let Some(rc) = residuals(&cand) {
+                let cc = cost(&rc);
+                if cc.is_finite() && cc < current {
+                    let rel = (current - cc) / current.max(1e-300);
+                    p = cand;
+                    r = rc;
+                    current = cc;
+                    lambda = (lambda * 0.3).max(1e-12);
+                    improved = rel > 1e-12;
+                    break;
+                }
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    let out = mat(&p);
+    out / out.norm()
 }
 
 #[cfg(test)]
@@ -227,6 +348,48 @@ mod tests {
             })
             .collect();
         assert!(minimal_homography(&v).is_none());
+    }
+
+    #[test]
+    fn weights_follow_the_noise() {
+        // Half the points 4× noisier (coarse-scale keypoints): weighting by the inverse variance
+        // brings the estimate closer to the truth than equal weights; unit weights change nothing.
+        let h = truth();
+        let err = |m: &Matrix3<f64>| {
+            [(0.0, 0.0), (639.0, 0.0), (639.0, 479.0), (0.0, 479.0)]
+                .iter()
+                .map(|&(x, y)| {
+                    let p = Vector2::new(x, y);
+                    (apply(m, &p) - apply(&h, &p)).norm()
+                })
+                .sum::<f64>()
+        };
+        let (mut e_plain, mut e_weighted) = (0.0, 0.0);
+        for seed in 0..30 {
+            let mut rng = crate::rng::Rng::new(seed);
+            let (mut c, mut w) = (Vec::new(), Vec::new());
+            for i in 0..20 {
+                for j in 0..15 {
+                    let a = Vector2::new(20.0 + 30.0 * i as f64, 20.0 + 30.0 * j as f64);
+                    let s = if (i + j) % 2 == 0 { 0.3 } else { 1.2 };
+                    let b = apply(&h, &a) + Vector2::new(rng.gaussian(), rng.gaussian()) * s;
+                    c.push((a, b));
+                    w.push(1.0 / (s * s));
+                }
+            }
+            let h0 = fit_homography(&c).unwrap();
+            let plain = refine_homography(&h0, &c, 30);
+            let weighted = refine_homography_weighted(&h0, &c, Some(&w), 30);
+            if seed == 0 {
+                let ones = refine_homography_weighted(&h0, &c, Some(&vec![1.0; c.len()]), 30);
+                assert_eq!(plain, ones);
+            }
+            e_plain += err(&plain);
+            e_weighted += err(&weighted);
+        }
+        // Over 30 draws the weighted fit is clearly the better one (in theory its variance is
+        // that of 150 precise points against an equal-weight mix).
+        assert!(e_weighted < 0.8 * e_plain, "{e_weighted} vs {e_plain}");
     }
 
     #[test]

@@ -6,7 +6,7 @@
 use nalgebra::Matrix3;
 
 use super::fundamental::{self, sampson_error};
-use super::homography::{self, refine_homography, transfer_error};
+use super::homography::{self, refine_homography_weighted, transfer_error};
 use super::{apply, normalising_transform, Correspondence};
 use crate::rng::Rng;
 
@@ -89,48 +89,55 @@ const FUNDAMENTAL: Kind = Kind {
 
 /// Robust homography x_b ≅ H x_a: MSAC + LO, then Levenberg–Marquardt on the inliers.
 pub fn estimate_homography(c: &[Correspondence], p: &RansacParams) -> Option<RobustFit> {
+    estimate_homography_weighted(c, None, p)
+}
+
+/// [`estimate_homography`] whose refinement on the re-selected matches weights each
+/// correspondence by `weights[i]`, the inverse variance of its keypoints' positions up to a
+/// common factor (SIFT keypoints are located to a fraction of their scale, so 1/σ²): the
+/// maximum-likelihood fit when the noise is Gaussian with those variances.
+///
+/// Levenberg–Marquardt on the consensus set, then twice more, weighted, on the matches
+/// re-selected at 1.5× the consensus set's RMS error (at least 0.5 px, at most the threshold),
+/// which drops near-miss matches. The refined model is kept unless it has lost more than a tenth
+/// of the consensus set at the threshold (a refinement gone astray): the truncated MSAC score
+/// that chose the consensus set is not the accuracy criterion, and comparing by it kept the
+/// unrefined model on pairs where the refinement is better (BENCHMARKS.md).
+pub fn estimate_homography_weighted(
+    c: &[Correspondence],
+    weights: Option<&[f64]>,
+    p: &RansacParams,
+) -> Option<RobustFit> {
     let fit = robust(&HOMOGRAPHY, c, p)?;
-    let inl: Vec<Correspondence> = inliers_of(c, &fit.inliers);
-    // Levenberg–Marquardt on the inliers, then twice more on the inliers re-selected at 1.5×
-    // the RMS error (at least 0.5 px, at most the threshold), which drops near-miss matches.
-    let mut refined = refine_homography(&fit.model, &inl, 30);
+    let consensus: Vec<usize> = (0..c.len()).filter(|&i| fit.inliers[i]).collect();
+    let set: Vec<Correspondence> = consensus.iter().map(|&i| c[i]).collect();
+    let mut refined = refine_homography_weighted(&fit.model, &set, None, 30);
     for _ in 0..2 {
-        let rms = (inl.iter().map(|m| transfer_error(&refined, m)).sum::<f64>()
-            / inl.len().max(1) as f64)
+        let rms = (set.iter().map(|m| transfer_error(&refined, m)).sum::<f64>()
+            / set.len().max(1) as f64)
             .sqrt();
         let tf = (1.5 * rms).clamp(0.5, p.threshold_px);
-        let fine: Vec<Correspondence> = c
-            .iter()
-            .filter(|m| transfer_error(&refined, m) < tf * tf)
-            .copied()
+        let fine: Vec<usize> = (0..c.len())
+            .filter(|&i| transfer_error(&refined, &c[i]) < tf * tf)
             .collect();
         if fine.len() < 8 {
             break;
         }
-        refined = refine_homography(&refined, &fine, 30);
+        let fine_set: Vec<Correspondence> = fine.iter().map(|&i| c[i]).collect();
+        let w: Option<Vec<f64>> = weights.map(|w| fine.iter().map(|&i| w[i]).collect());
+        refined = refine_homography_weighted(&refined, &fine_set, w.as_deref(), 30);
     }
     let t2 = p.threshold_px * p.threshold_px;
-    let (score_old, _) = score(&HOMOGRAPHY, &fit.model, c, t2);
-    let (score_new, _) = score(&HOMOGRAPHY, &refined, c, t2);
-    let model = if score_new <= score_old {
-        refined
-    } else {
-        fit.model
-    };
+    let (_, n_old) = score(&HOMOGRAPHY, &fit.model, c, t2);
+    let (_, n_new) = score(&HOMOGRAPHY, &refined, c, t2);
+    let sane = refined.iter().all(|v| v.is_finite()) && 10 * n_new >= 9 * n_old;
+    let model = if sane { refined } else { fit.model };
     Some(finish(&HOMOGRAPHY, model, c, t2, fit.iterations))
 }
 
 /// Robust fundamental matrix x_bᵀ F x_a = 0: MSAC + LO with the 8-point algorithm.
 pub fn estimate_fundamental(c: &[Correspondence], p: &RansacParams) -> Option<RobustFit> {
     robust(&FUNDAMENTAL, c, p)
-}
-
-fn inliers_of(c: &[Correspondence], mask: &[bool]) -> Vec<Correspondence> {
-    c.iter()
-        .zip(mask)
-        .filter(|(_, &m)| m)
-        .map(|(x, _)| *x)
-        .collect()
 }
 
 /// MSAC score Σ min(e², t²) and inlier count.

@@ -97,7 +97,9 @@ pub fn normalise_h22(h: &Matrix3<f64>) -> Option<Matrix3<f64>> {
     if h22.abs() < 1e-12 || !h22.is_finite() {
         return None;
     }
-    let out = h * (1.0 / h22);
+    let mut out = h * (1.0 / h22);
+    // h22 · (1/h22) may round to 1 − ulp; it is 1 by definition.
+    out[(1, 1)] = 1.0;
     out.iter().all(|v| v.is_finite()).then_some(out)
 }
 

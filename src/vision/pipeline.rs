@@ -10,9 +10,7 @@ use serde::Serialize;
 use super::matching::{match_features, Match, MatchParams};
 use super::sift::{Features, SiftParams};
 use crate::camera::Camera;
-use crate::estimate::{
-    estimate_fundamental, estimate_homography, transfer_error, Correspondence, RansacParams,
-};
+use crate::estimate::{estimate_fundamental, transfer_error, Correspondence, RansacParams};
 use crate::measurement::{MeasureError, Measurement};
 
 /// All parameters of the front end.
@@ -191,7 +189,16 @@ pub fn estimate_pair(
             )
         })
         .collect();
-    let mut est = estimate_from_correspondences(&c, p)?;
+    // A keypoint's position is known to a fraction of its scale σ: weight 1/σ² (the two
+    // keypoints' variances added).
+    let weights: Vec<f64> = matches
+        .iter()
+        .map(|m| {
+            let (sa, sb) = (a.keypoints[m.a].sigma as f64, b.keypoints[m.b].sigma as f64);
+            2.0 / (sa * sa + sb * sb)
+        })
+        .collect();
+    let mut est = estimate_from_weighted(&c, Some(&weights), p)?;
     est.matches = matches;
     est.timing.matching = t_match;
     est.timing.total = ms(start);
@@ -204,6 +211,16 @@ pub fn estimate_from_correspondences(
     c: &[Correspondence],
     p: &FrontEndParams,
 ) -> Result<PairEstimate, VisionError> {
+    estimate_from_weighted(c, None, p)
+}
+
+/// [`estimate_from_correspondences`] with a weight per correspondence for the homography's
+/// final refinement.
+pub fn estimate_from_weighted(
+    c: &[Correspondence],
+    weights: Option<&[f64]>,
+    p: &FrontEndParams,
+) -> Result<PairEstimate, VisionError> {
     if c.len() < p.min_matches {
         return Err(VisionError::TooFewMatches {
             found: c.len(),
@@ -211,7 +228,7 @@ pub fn estimate_from_correspondences(
         });
     }
     let t = Instant::now();
-    let hfit = estimate_homography(c, &p.homography);
+    let hfit = crate::estimate::ransac::estimate_homography_weighted(c, weights, &p.homography);
     let t_h = ms(t);
     let hfit = match hfit {
         Some(f) if f.n_inliers >= p.min_inliers && f.model[(2, 2)].abs() > 1e-12 => f,
