@@ -75,11 +75,12 @@ pub const HEADING_RESYNC_STEPS: usize = 64;
 /// (sin a, cos a), by their Taylor series where |a| < 0.05 (truncation below 1e-19).
 fn small_sin_cos(a: f64) -> (f64, f64) {
     if a.abs() < 0.05 {
-        let a2 = a * a;
-        (
-            a * sinc(a),
-            1.0 - a2 * (0.5 - a2 * (1.0 / 24.0 - a2 * (1.0 / 720.0 - a2 * (1.0 / 40_320.0)))),
-        )
+        let (a2, s) = (a * a, sinc(a));
+        let a4 = a2 * a2;
+        // 1 − a²/2! + a⁴/4! − a⁶/6! + a⁸/8!, in pairs (a shorter dependency chain than Horner).
+        let lo = 1.0 - a2 * 0.5;
+        let hi = (1.0 / 24.0 - a2 * (1.0 / 720.0)) + a4 * (1.0 / 40_320.0);
+        (a * s, lo + a4 * hi)
     } else {
         a.sin_cos()
     }
@@ -90,8 +91,11 @@ fn small_sin_cos(a: f64) -> (f64, f64) {
 fn sinc(a: f64) -> f64 {
     if a.abs() < 0.05 {
         let a2 = a * a;
-        // Horner form with the coefficients 1/3!, 1/5!, 1/7!, 1/9! (multiplications only).
-        1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0 - a2 * (1.0 / 5040.0 - a2 * (1.0 / 362_880.0))))
+        let a4 = a2 * a2;
+        // 1 − a²/3! + a⁴/5! − a⁶/7! + a⁸/9!, in pairs (a shorter dependency chain than Horner).
+        let lo = 1.0 - a2 * (1.0 / 6.0);
+        let hi = (1.0 / 120.0 - a2 * (1.0 / 5040.0)) + a4 * (1.0 / 362_880.0);
+        lo + a4 * hi
     } else {
         a.sin() / a
     }

@@ -38,8 +38,11 @@ pub fn atan(x: f64) -> f64 {
         (FRAC_PI_4, (a - 1.0) / (a + 1.0), 0.5 * MORE_BITS)
     };
     let z = r * r;
-    let p = (((P[0] * z + P[1]) * z + P[2]) * z + P[3]) * z + P[4];
-    let q = ((((z + Q[0]) * z + Q[1]) * z + Q[2]) * z + Q[3]) * z + Q[4];
+    let z2 = z * z;
+    // P (degree 4) and Q (monic, degree 5) in Estrin's scheme: a shorter dependency chain than
+    // Horner's, for the simulator's serial loop.
+    let p = ((P[0] * z + P[1]) * z2 + (P[2] * z + P[3])) * z + P[4];
+    let q = ((z + Q[0]) * z2 + (Q[1] * z + Q[2])) * z2 + (Q[3] * z + Q[4]);
     let y = base + (r * (z * p / q) + r + extra);
     y.copysign(x)
 }
