@@ -52,18 +52,16 @@ impl RunArgs {
         }
         match self.trajectory.as_deref() {
             None => {}
-            Some("seed") => scenario.trajectory = homing::control::TrajectoryKind::Seed,
+            Some("seed") => scenario.use_seed_trajectory(),
+            // As for `kind = "smooth"` in a file: the robot's limits and switching apply (a file
+            // that is smooth already keeps its own settings).
             Some("smooth")
                 if !matches!(
                     scenario.trajectory,
                     homing::control::TrajectoryKind::Smooth { .. }
                 ) =>
             {
-                scenario.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
-                // As for `kind = "smooth"` in a file: the robot's limits apply.
-                scenario
-                    .limits
-                    .get_or_insert_with(homing::control::Limits::default);
+                scenario.use_smooth_trajectory()
             }
             Some("smooth") => {}
             Some(other) => {
@@ -582,18 +580,10 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             let OutputArgs { out, json } = output;
             let base = load_scenario(input)?;
             let mut seed = base.clone();
-            seed.trajectory = homing::control::TrajectoryKind::Seed;
+            seed.use_seed_trajectory();
             seed.limits = None;
             let mut smooth = base.clone();
-            if !matches!(
-                smooth.trajectory,
-                homing::control::TrajectoryKind::Smooth { .. }
-            ) {
-                smooth.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
-            }
-            smooth
-                .limits
-                .get_or_insert_with(homing::control::Limits::default);
+            smooth.use_smooth_trajectory();
             smooth.sim.duration = smooth_duration;
             for s in [&seed, &smooth] {
                 s.validate().map_err(|e| Failure::BadInput(e.to_string()))?;

@@ -170,6 +170,7 @@ struct SwitchingFile {
     nz_over_d_min: Option<f64>,
     v_cruise: Option<f64>,
     k_epipole: Option<f64>,
+    gamma_epipole: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -521,6 +522,7 @@ impl Scenario {
                 }
             }
             positive(self, "switching.k_epipole", w.k_epipole)?;
+            positive(self, "switching.gamma_epipole", w.gamma_epipole)?;
             if w.margin_on < w.margin_off {
                 return Err(self.invalid(
                     "switching.margin_on_px",
@@ -683,6 +685,29 @@ impl Scenario {
             },
             switching: self.switching,
         }
+    }
+
+    /// Switches to the seed's trajectories (SPEC §9): switching, which needs a trajectory that
+    /// can be laid anew, is turned off; the limits stay as they are.
+    pub fn use_seed_trajectory(&mut self) {
+        self.trajectory = crate::control::TrajectoryKind::Seed;
+        self.switching = None;
+    }
+
+    /// Switches to the smooth trajectory (γ = 1 unless it already is smooth) with what comes
+    /// with it in a file (`kind = "smooth"`): the robot's limits and the switching to the
+    /// epipole law, each with its defaults where the scenario has none.
+    pub fn use_smooth_trajectory(&mut self) {
+        if !matches!(
+            self.trajectory,
+            crate::control::TrajectoryKind::Smooth { .. }
+        ) {
+            self.trajectory = crate::control::TrajectoryKind::Smooth { gamma: 1.0 };
+        }
+        self.limits
+            .get_or_insert_with(crate::control::Limits::default);
+        self.switching
+            .get_or_insert_with(crate::control::SwitchConfig::default);
     }
 
     /// What the controller is told to keep in view: the patch's horizontal extent in the target
@@ -854,25 +879,28 @@ fn resolve(f: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioError
                 w.nz_over_d_min,
                 w.v_cruise,
                 w.k_epipole,
+                w.gamma_epipole,
             ]
             .iter()
             .any(Option::is_some);
-            if any_key && w.enabled != Some(true) {
+            // On by default with the smooth trajectory, as the limits are.
+            let smooth = f.trajectory.kind.as_deref() == Some("smooth");
+            let enabled = w.enabled.unwrap_or(smooth);
+            if any_key && !enabled {
                 return Err(err(
                     "switching.enabled",
-                    "the [switching] keys apply only with enabled = true",
+                    "the [switching] keys apply only with switching on (enabled = true, the default with kind = \"smooth\")",
                 ));
             }
-            w.enabled
-                .unwrap_or(false)
-                .then(|| crate::control::SwitchConfig {
-                    margin_off: w.margin_off_px.unwrap_or(d.margin_off),
-                    margin_on: w.margin_on_px.unwrap_or(d.margin_on),
-                    dwell: w.dwell_s.unwrap_or(d.dwell),
-                    nz_over_d_min: w.nz_over_d_min.unwrap_or(d.nz_over_d_min),
-                    v_cruise: w.v_cruise.unwrap_or(d.v_cruise),
-                    k_epipole: w.k_epipole.unwrap_or(d.k_epipole),
-                })
+            enabled.then(|| crate::control::SwitchConfig {
+                margin_off: w.margin_off_px.unwrap_or(d.margin_off),
+                margin_on: w.margin_on_px.unwrap_or(d.margin_on),
+                dwell: w.dwell_s.unwrap_or(d.dwell),
+                nz_over_d_min: w.nz_over_d_min.unwrap_or(d.nz_over_d_min),
+                v_cruise: w.v_cruise.unwrap_or(d.v_cruise),
+                k_epipole: w.k_epipole.unwrap_or(d.k_epipole),
+                gamma_epipole: w.gamma_epipole.unwrap_or(d.gamma_epipole),
+            })
         },
         limits: {
             let l = &f.limits;

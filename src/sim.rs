@@ -155,7 +155,7 @@ pub struct RunSummary {
     pub switches: usize,
     /// Seconds on the epipole law (with switching).
     pub epipole_time: f64,
-    /// γ of the smooth trajectory (chosen for the view when it keeps one).
+    /// γ of the smooth trajectory (chosen for the view when it keeps one; the last one laid).
     pub gamma: Option<f64>,
     /// The patch margin the smooth trajectory predicted for its path, px.
     pub predicted_margin: Option<f64>,
@@ -291,10 +291,6 @@ pub fn run_closed_loop<S: Sensor>(
         }
     };
     summary.case = Some(ctl.case());
-    if let Some((g, m)) = ctl.gamma() {
-        summary.gamma = Some(g);
-        summary.predicted_margin = m;
-    }
     let mut seen = false;
     let t2 = controller.t2;
 
@@ -434,6 +430,11 @@ pub fn run_closed_loop<S: Sensor>(
         // The step is an arc travelled at the constant speed v: its length is |v| dt exactly.
         summary.path_length += cmd.v.abs() * params.dt;
         (q, sin_q, cos_q) = (next, sin_n, cos_n);
+    }
+    // γ and its predicted margin of the last trajectory laid (switching lays one on each return).
+    if let Some((g, m)) = ctl.gamma() {
+        summary.gamma = Some(g);
+        summary.predicted_margin = m;
     }
     summary.clipped_commands = ctl.clipped();
     summary.switches = ctl.switches();

@@ -47,7 +47,8 @@ fn the_epipole_law_bridges_the_start_out_of_view() {
 }
 
 /// With the controller's nz/d near 0 the decoupling matrix is singular (SPEC §7): the plane is
-/// never used, the epipole law alone turns to the goal and drives towards it.
+/// never used; the epipole law alone turns to face the goal, then heads for the target's axis
+/// (ψ, the target epipole, falls) while closing in.
 #[test]
 fn a_plane_with_nz_near_zero_leaves_the_epipole_law_in_charge() {
     let mut s = demo();
@@ -58,12 +59,54 @@ fn a_plane_with_nz_near_zero_leaves_the_epipole_law_in_charge() {
     assert_eq!(r.summary.switches, 0);
     let (a, b) = (r.samples.first().unwrap(), r.samples.last().unwrap());
     let d = |p: &homing::Pose| p.x.hypot(p.z);
-    assert!(d(&b.error) < d(&a.error) - 10.0, "{:?}", b.error);
-    // Facing the goal at the end: its bearing in the camera, atan2(X, Z) of −R c (SPEC §2).
-    let q = b.error;
-    let bearing =
-        (-(q.x * q.phi.cos() + q.z * q.phi.sin())).atan2(q.x * q.phi.sin() - q.z * q.phi.cos());
-    assert!(bearing.abs() < 1e-3, "{bearing}");
+    assert!(d(&b.error) < d(&a.error) - 5.0, "{:?}", b.error);
+    let psi = |p: &homing::Pose| homing::geometry::psi_from_pose(p).abs();
+    assert!(psi(&b.error) < 0.5 * psi(&a.error), "{:?}", b.error);
+    // The first step: a turn in place to face the goal (its bearing atan2(X, Z) of −R c, SPEC
+    // §2), before any forward motion.
+    let first_move = r.samples.iter().position(|x| x.cmd.v > 1e-9).unwrap();
+    let bearing = |q: &homing::Pose| {
+        (-(q.x * q.phi.cos() + q.z * q.phi.sin())).atan2(q.x * q.phi.sin() - q.z * q.phi.cos())
+    };
+    let faced = r.samples[..first_move]
+        .iter()
+        .map(|x| bearing(&x.error).abs())
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        faced < 0.25 * homing::control::switching::BEARING_GO,
+        "{faced}"
+    );
+    assert!((d(&r.samples[first_move].error) - d(&a.error)).abs() < 1e-9);
+}
+
+/// The seven seed presets with the smooth trajectory as shipped (limits and switching on): each
+/// reaches the goal pose, every command inside the limits, and the plane patch, once wholly in
+/// view, never leaves it.
+#[test]
+fn presets_with_switching_reach_the_goal_in_view() {
+    for (name, _) in homing::scenario::PRESETS {
+        let mut s = Scenario::preset(name).unwrap();
+        s.use_smooth_trajectory();
+        s.sim.duration = 400.0;
+        let r = s.run(true);
+        assert!(r.summary.status.is_ok(), "{name}");
+        let e = r.summary.final_error;
+        assert!(
+            e.x.hypot(e.z) < 1e-3 && e.phi.to_degrees().abs() < 0.01,
+            "{name}: {e:?}"
+        );
+        assert!(r.summary.left_view_at.is_none(), "{name}");
+        let l = s.limits.unwrap();
+        for w in r.samples.windows(2) {
+            let (a, b) = (w[0].cmd, w[1].cmd);
+            assert!(b.v.abs() <= l.v_max + 1e-12 && b.omega.abs() <= l.omega_max + 1e-12);
+            assert!((b.v - a.v).abs() <= l.a_max * s.sim.dt + 1e-12, "{name}");
+            assert!(
+                (b.omega - a.omega).abs() <= l.alpha_max * s.sim.dt + 1e-12,
+                "{name}"
+            );
+        }
+    }
 }
 
 #[test]
@@ -93,10 +136,11 @@ fn switching_keys_are_checked() {
     assert!(e.contains("switching.k_epipole"), "{e}");
     let e = bad("dwell_s = 1.0", "dwell_s = nan");
     assert!(e.contains("switching.dwell_s"), "{e}");
-    // Without the section, no switching.
+    // Without the section, switching comes with the smooth trajectory; off, or with the seed's,
+    // there is none.
     let plain = base.split("[switching]").next().unwrap();
-    assert!(Scenario::from_toml_str(plain, "p.toml")
-        .unwrap()
-        .switching
-        .is_none());
+    let parse = |t: &str| Scenario::from_toml_str(t, "p.toml").unwrap().switching;
+    assert!(parse(plain).is_some());
+    assert!(parse(&format!("{plain}\n[switching]\nenabled = false\n")).is_none());
+    assert!(parse(&plain.replace("kind = \"smooth\"\ngamma = 1.0", "kind = \"seed\"")).is_none());
 }

@@ -5,7 +5,7 @@ use serde::Serialize;
 
 use super::law::{control_law, Gains, LawError, LawModel};
 use super::smooth::{SmoothParams, SmoothTrajectory, ViewKeep};
-use super::switching::{epipole_law, Law, SwitchConfig, SwitchRule};
+use super::switching::{epipole_law, goal_bearing, Law, SwitchConfig, SwitchRule, BEARING_GO};
 use super::trajectory::{
     Case, Desired, DesiredTrajectory, PsiTracker, SeedTrajectory, TrajectoryError,
 };
@@ -133,6 +133,8 @@ pub struct Controller {
     /// Time from which the trajectory's own time counts.
     t_origin: f64,
     rule: Option<SwitchRule>,
+    /// Since when the epipole law's first step has had the robot facing the goal.
+    facing_since: Option<f64>,
     switches: usize,
     epipole_time: f64,
     rate: f64,
@@ -181,7 +183,17 @@ impl Controller {
                 let mut rule = SwitchRule::new(sc, Law::Homography);
                 rule.next(0.0, m0.plane_margin, config.model.nz_over_d);
                 match built {
-                    Ok(t) => (Some(t), Some(rule)),
+                    Ok(t) => {
+                        // A first trajectory predicted to lose the view is not started: the
+                        // epipole law heads for the target's axis first.
+                        if t.gamma()
+                            .and_then(|g| g.1)
+                            .is_some_and(|p| p < sc.margin_off)
+                        {
+                            rule.refuse_return();
+                        }
+                        (Some(t), Some(rule))
+                    }
                     Err(_) => {
                         rule.hand_over();
                         (None, Some(rule))
@@ -196,6 +208,7 @@ impl Controller {
             case,
             t_origin: 0.0,
             rule,
+            facing_since: None,
             switches: 0,
             epipole_time: 0.0,
             rate: 1.0,
@@ -234,7 +247,13 @@ impl Controller {
                     self.t_origin = t;
                     self.rate = 1.0;
                 }
-                _ => {
+                Ok(_) => {
+                    // No trajectory from here keeps the view: the epipole law heads for the
+                    // target's axis first.
+                    rule.refuse_return();
+                    law = Law::Epipole;
+                }
+                Err(_) => {
                     rule.hand_over();
                     law = Law::Epipole;
                 }
@@ -308,8 +327,28 @@ impl Controller {
         m: &Measurement,
     ) -> Result<(Command, Desired), ControlError> {
         let sc = self.config.switching.unwrap_or_default();
-        let mut cmd = epipole_law(m.e_current.as_ref(), self.config.model.alpha_x, &sc)
-            .ok_or(ControlError::NoEpipole)?;
+        // Facing the goal for twice the dwell without a return: the second step.
+        let facing = goal_bearing(m.e_current.as_ref(), self.config.model.alpha_x)
+            .is_some_and(|b| b.abs() < 0.25 * BEARING_GO);
+        self.facing_since = if facing {
+            Some(self.facing_since.unwrap_or(t))
+        } else {
+            None
+        };
+        if let (Some(r), Some(since)) = (self.rule.as_mut(), self.facing_since) {
+            if !r.towards_axis() && t - since >= 2.0 * sc.dwell {
+                r.refuse_return();
+            }
+        }
+        let towards_axis = self.rule.as_ref().is_some_and(|r| r.towards_axis());
+        let mut cmd = epipole_law(
+            m.e_current.as_ref(),
+            m.psi,
+            towards_axis,
+            self.config.model.alpha_x,
+            &sc,
+        )
+        .ok_or(ControlError::NoEpipole)?;
         if let Some(l) = self.config.limits {
             cmd = self.limit(t, cmd, cmd, &l);
         }

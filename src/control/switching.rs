@@ -14,14 +14,24 @@
 //! trajectory is laid anew from the measurement at that instant (its T1, T2 counted from then).
 //!
 //! **The epipole law** ([`epipole_law`]). The current epipole e_c is the image of the target
-//! camera's centre (SPEC §6): its angle β = atan2(e_cx/αx, e_cz) is the bearing of the goal
-//! from the optical axis, and a turn in place changes it at the rate of the turn (for x = 0,
-//! e_cx = αx tan φ). The law drives e_c to zero — the robot turns to face the goal, ω = −k β —
-//! and, once facing it, drives towards it, v = v_cruise (1 − |β|/β_go)⁺. Facing the goal brings
-//! the plane behind it back towards the image centre, so that the homography law can resume; it
-//! is the first step of López-Nicolás' scheme (e_c → 0, then e_t → 0), whose second step is
-//! here the homography law's manifold, which drives ψ (the target epipole) to zero with h13, h33.
-//! The epipoles give no distance, so the epipole law alone does not stop at the goal.
+//! camera's centre (SPEC §6): its angle β = atan2(e_cx/αx, e_cz) = φ − ψ is the bearing of the
+//! goal from the optical axis, and a turn changes it at the rate of the turn (for x = 0,
+//! e_cx = αx tan φ); the target epipole gives ψ (6.1). The law steers β to a set value β*,
+//! ω = −k (β − β*), and drives on once β is within [`BEARING_GO`] of it,
+//! v = v_cruise (1 − |β − β*|/β_go)⁺. In turn, as in López-Nicolás' scheme:
+//! 1. β* = 0, e_c to zero, turning in place: the robot faces the goal. That brings the plane
+//!    behind the goal back towards the image centre, and where a trajectory from there keeps it
+//!    in view, the homography law resumes. If the robot has faced the goal for twice the dwell
+//!    and the homography law has not resumed, the second step begins.
+//! 2. If the return is refused because no trajectory from there would keep the plane in view
+//!    (far to the side), β* = arctan(γ_e ψ): the manifold of the smooth trajectory written in
+//!    epipoles, with the larger γ_e, along which ψ — the target epipole — falls as (ρ/ρ0)^γ_e
+//!    (see [`crate::control::smooth`]). The robot crosses towards the target's optical axis,
+//!    and once |ψ| is small enough a trajectory keeping the view exists and the homography law
+//!    resumes.
+//!
+//! The epipoles give no distance, so the epipole law does not stop at the goal by itself: the
+//! homography law finishes.
 
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -46,11 +56,13 @@ pub struct SwitchConfig {
     pub v_cruise: f64,
     /// Gain of the epipole law's turn, 1/s.
     pub k_epipole: f64,
+    /// γ_e of the epipole law's second step (β* = arctan(γ_e ψ)).
+    pub gamma_epipole: f64,
 }
 
 impl Default for SwitchConfig {
     /// Off below 0 px (part of the patch out of view), on from 20 px held for 1 s,
-    /// |nz/d| ≥ 0.005 /m, 0.3 m/s, 0.5 /s.
+    /// |nz/d| ≥ 0.005 /m, 0.3 m/s, 0.5 /s, γ_e = 2.
     fn default() -> Self {
         SwitchConfig {
             margin_off: 0.0,
@@ -59,6 +71,7 @@ impl Default for SwitchConfig {
             nz_over_d_min: 0.005,
             v_cruise: 0.3,
             k_epipole: 0.5,
+            gamma_epipole: 2.0,
         }
     }
 }
@@ -89,6 +102,9 @@ pub struct SwitchRule {
     law: Law,
     /// Since when the return condition has held, while on the epipole law.
     usable_since: Option<f64>,
+    /// A return was refused for want of a trajectory keeping the view: the epipole law's
+    /// second step (towards the target's axis) is in force until the next return.
+    towards_axis: bool,
 }
 
 impl SwitchRule {
@@ -98,6 +114,7 @@ impl SwitchRule {
             config,
             law,
             usable_since: None,
+            towards_axis: false,
         }
     }
 
@@ -127,6 +144,7 @@ impl SwitchRule {
                     if t - since >= self.config.dwell - 1e-9 {
                         self.law = Law::Homography;
                         self.usable_since = None;
+                        self.towards_axis = false;
                     }
                 } else {
                     self.usable_since = None;
@@ -142,24 +160,52 @@ impl SwitchRule {
         self.law = Law::Epipole;
         self.usable_since = None;
     }
+
+    /// A return was refused because no trajectory from here keeps the plane in view: hand over,
+    /// and let the epipole law head for the target's optical axis (its second step).
+    pub fn refuse_return(&mut self) {
+        self.hand_over();
+        self.towards_axis = true;
+    }
+
+    /// Whether the epipole law is in its second step (towards the target's axis).
+    pub fn towards_axis(&self) -> bool {
+        self.towards_axis
+    }
 }
 
-/// The epipole law: ω = −k β with β = atan2(e_cx/αx, e_cz) the goal's bearing in the current
-/// image (e_c centred, homogeneous, its sign as the sensor gives it: e_cz > 0 for a goal in
-/// front), and v = v_cruise (1 − |β|/[`BEARING_GO`])⁺. `None` without a current epipole.
+/// The goal's bearing β = atan2(e_cx/αx, e_cz) in the current image (e_c centred, homogeneous,
+/// its sign as the sensor gives it: e_cz > 0 for a goal in front); `None` without an epipole.
+pub fn goal_bearing(e_current: Option<&Vector3<f64>>, alpha_x: f64) -> Option<f64> {
+    let e = e_current?;
+    let beta = (e.x / alpha_x).atan2(e.z);
+    beta.is_finite().then_some(beta)
+}
+
+/// The epipole law: ω = −k (β − β*) with β the goal's bearing ([`goal_bearing`]); the first
+/// step (β* = 0) turns in place, the second (`towards_axis`, ψ known: β* = arctan(γ_e ψ)) drives
+/// at v = v_cruise (1 − |β − β*|/[`BEARING_GO`])⁺ (the module documentation's two steps).
+/// `None` without a current epipole.
 pub fn epipole_law(
     e_current: Option<&Vector3<f64>>,
+    psi: Option<f64>,
+    towards_axis: bool,
     alpha_x: f64,
     c: &SwitchConfig,
 ) -> Option<Command> {
-    let e = e_current?;
-    let beta = (e.x / alpha_x).atan2(e.z);
-    if !beta.is_finite() {
-        return None;
-    }
+    let beta = goal_bearing(e_current, alpha_x)?;
+    let (target, drive) = match psi {
+        Some(p) if towards_axis => ((c.gamma_epipole * p).atan(), true),
+        _ => (0.0, false),
+    };
+    let err = beta - target;
     Some(Command {
-        v: c.v_cruise * (1.0 - beta.abs() / BEARING_GO).max(0.0),
-        omega: -c.k_epipole * beta,
+        v: if drive {
+            c.v_cruise * (1.0 - err.abs() / BEARING_GO).max(0.0)
+        } else {
+            0.0
+        },
+        omega: -c.k_epipole * err,
     })
 }
 
@@ -216,8 +262,8 @@ mod tests {
     }
 
     #[test]
-    fn the_epipole_law_turns_to_face_the_goal_then_drives_to_it() {
-        // From the analytic epipole: the robot ends facing the goal and closer to it.
+    fn the_epipole_law_turns_to_face_the_goal() {
+        // From the analytic epipole: the robot ends facing the goal, where it started.
         let cam = Camera::seed();
         let sensor = AnalyticSensor::new(cam, Plane::seed(), cam, None);
         let c = SwitchConfig::default();
@@ -230,15 +276,39 @@ mod tests {
             let d0 = q.x.hypot(q.z);
             for _ in 0..2000 {
                 let m = sensor.exact(&q).unwrap();
-                let u = epipole_law(m.e_current.as_ref(), cam.alpha_x, &c).unwrap();
+                let u = epipole_law(m.e_current.as_ref(), m.psi, false, cam.alpha_x, &c).unwrap();
                 q = step(&q, &u, 0.01);
             }
             // The goal's bearing in the camera frame: X = −R c (SPEC §2), atan2(X, Z).
             let bearing = (-(q.x * q.phi.cos() + q.z * q.phi.sin()))
                 .atan2(q.x * q.phi.sin() - q.z * q.phi.cos());
             assert!(bearing.abs() < 1e-3, "{start:?}: bearing {bearing}");
-            assert!(q.x.hypot(q.z) < d0 - 4.0, "{start:?} → {q:?}");
+            assert!((q.x.hypot(q.z) - d0).abs() < 1e-12, "{start:?} → {q:?}");
         }
-        assert!(epipole_law(None, 800.0, &c).is_none());
+        assert!(epipole_law(None, Some(0.1), true, 800.0, &c).is_none());
+    }
+
+    #[test]
+    fn the_second_step_brings_the_robot_to_the_target_axis() {
+        // Far to the side (ψ = 34°): on β* = arctan(γ_e ψ) ψ falls while the robot closes in.
+        let cam = Camera::seed();
+        let sensor = AnalyticSensor::new(cam, Plane::seed(), cam, None);
+        let c = SwitchConfig::default();
+        let mut q = Pose::from_degrees(-8.0, -12.0, 0.0);
+        let psi0 = crate::geometry::psi_from_pose(&q).abs();
+        let mut last = psi0;
+        for k in 0..3000 {
+            let m = sensor.exact(&q).unwrap();
+            let u = epipole_law(m.e_current.as_ref(), m.psi, true, cam.alpha_x, &c).unwrap();
+            q = step(&q, &u, 0.01);
+            let psi = crate::geometry::psi_from_pose(&q).abs();
+            // Once on the manifold (after the first turn), ψ only falls.
+            if k > 500 {
+                assert!(psi <= last + 1e-9, "ψ rose at step {k}");
+            }
+            last = psi;
+        }
+        assert!(last < 0.5 * psi0, "ψ {last} from {psi0}");
+        assert!(q.z < 0.0, "{q:?}");
     }
 }
