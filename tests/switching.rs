@@ -144,3 +144,37 @@ fn switching_keys_are_checked() {
     assert!(parse(&format!("{plain}\n[switching]\nenabled = false\n")).is_none());
     assert!(parse(&plain.replace("kind = \"smooth\"\ngamma = 1.0", "kind = \"seed\"")).is_none());
 }
+
+/// Over random starts in the Monte Carlo region (its own seeded draw), the smooth trajectory as
+/// shipped never commands beyond the robot's limits — speeds or accelerations — and reaches the
+/// goal.
+#[test]
+fn limits_hold_over_random_starts() {
+    use homing::montecarlo::Region;
+    let mut rng = homing::rng::Rng::new(11);
+    let region = Region::default();
+    let mut base = Scenario::preset("thesis-i").unwrap();
+    base.use_smooth_trajectory();
+    base.sim.duration = 400.0;
+    let l = base.limits.unwrap();
+    for k in 0..24 {
+        let mut s = base.clone();
+        s.start = region.sample(&mut rng).compose_from(&s.target);
+        let r = s.run(true);
+        let e = r.summary.final_error;
+        assert!(
+            r.summary.status.is_ok() && e.x.hypot(e.z) < 0.01,
+            "start {k} {:?}: {e:?}",
+            s.start
+        );
+        for w in r.samples.windows(2) {
+            let (a, b) = (w[0].cmd, w[1].cmd);
+            assert!(b.v.abs() <= l.v_max + 1e-12 && b.omega.abs() <= l.omega_max + 1e-12);
+            assert!((b.v - a.v).abs() <= l.a_max * s.sim.dt + 1e-12, "start {k}");
+            assert!(
+                (b.omega - a.omega).abs() <= l.alpha_max * s.sim.dt + 1e-12,
+                "start {k}"
+            );
+        }
+    }
+}
