@@ -3,7 +3,22 @@
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use homing::scenario::Scenario;
-use homing::sim::run_closed_loop;
+use homing::sim::{run_closed_loop, ViewCheck};
+
+/// One run through `run_closed_loop` itself, with or without the visibility check.
+fn direct(s: &Scenario, view: Option<&ViewCheck>) -> homing::Pose {
+    let mut sensor = s.analytic_sensor();
+    let r = run_closed_loop(
+        s.start,
+        s.target,
+        &s.sim,
+        s.controller_config(),
+        &mut sensor,
+        view,
+        false,
+    );
+    black_box(r).summary.final_error
+}
 
 fn bench(c: &mut Criterion) {
     let s = Scenario::preset("thesis-i").expect("preset");
@@ -13,42 +28,14 @@ fn bench(c: &mut Criterion) {
     c.bench_function("simulate thesis-i 100 s @ 10 ms, full log", |b| {
         b.iter(|| black_box(s.run(true)).samples.len())
     });
+    let view = s.view_check();
     c.bench_function(
         "simulate thesis-i 100 s @ 10 ms, direct, with visibility",
-        |b| {
-            let view = s.view_check();
-            b.iter(|| {
-                let mut sensor = s.analytic_sensor();
-                let r = run_closed_loop(
-                    s.start,
-                    s.target,
-                    &s.sim,
-                    s.controller_config(),
-                    &mut sensor,
-                    Some(&view),
-                    false,
-                );
-                black_box(r).summary.final_error
-            })
-        },
+        |b| b.iter(|| direct(&s, Some(&view))),
     );
     c.bench_function(
         "simulate thesis-i 100 s @ 10 ms, no visibility check",
-        |b| {
-            b.iter(|| {
-                let mut sensor = s.analytic_sensor();
-                let r = run_closed_loop(
-                    s.start,
-                    s.target,
-                    &s.sim,
-                    s.controller_config(),
-                    &mut sensor,
-                    None,
-                    false,
-                );
-                black_box(r).summary.final_error
-            })
-        },
+        |b| b.iter(|| direct(&s, None)),
     );
 }
 
