@@ -136,6 +136,15 @@ fn switching_keys_are_checked() {
     assert!(e.contains("switching.k_epipole"), "{e}");
     let e = bad("dwell_s = 1.0", "dwell_s = nan");
     assert!(e.contains("switching.dwell_s"), "{e}");
+    let e = bad("gamma_epipole = 2.0", "gamma_epipole = -1.0");
+    assert!(e.contains("switching.gamma_epipole"), "{e}");
+    // The view keeping's keys.
+    let e = bad("view_margin_px = 20.0", "view_margin_px = -3.0");
+    assert!(e.contains("plane.view_margin_px"), "{e}");
+    let e = bad("view_margin_px = 20.0", "view_margin_px = inf");
+    assert!(e.contains("plane.view_margin_px"), "{e}");
+    let e = bad("kind = \"smooth\"", "kind = \"smooth\"\nkeep_view = 1");
+    assert!(e.contains("keep_view"), "{e}");
     // Without the section, switching comes with the smooth trajectory; off, or with the seed's,
     // there is none.
     let plain = base.split("[switching]").next().unwrap();

@@ -144,6 +144,14 @@ pub struct Controller {
     filtered: Command,
 }
 
+/// Whether a trajectory is predicted to keep the plane patch at least `margin_off` px inside the
+/// image (true for trajectories that make no prediction).
+fn keeps_view(t: &dyn DesiredTrajectory, margin_off: f64) -> bool {
+    t.gamma()
+        .and_then(|(_, predicted)| predicted)
+        .is_none_or(|p| p >= margin_off)
+}
+
 /// The desired trajectory of `config` laid out from the measurement `m`.
 fn build_trajectory(
     config: &ControllerConfig,
@@ -186,10 +194,7 @@ impl Controller {
                     Ok(t) => {
                         // A first trajectory predicted to lose the view is not started: the
                         // epipole law heads for the target's axis first.
-                        if t.gamma()
-                            .and_then(|g| g.1)
-                            .is_some_and(|p| p < sc.margin_off)
-                        {
+                        if !keeps_view(t.as_ref(), sc.margin_off) {
                             rule.refuse_return();
                         }
                         (Some(t), Some(rule))
@@ -242,7 +247,7 @@ impl Controller {
                 .switching
                 .map_or(f64::NEG_INFINITY, |c| c.margin_off);
             match build_trajectory(&self.config, m) {
-                Ok(tr) if tr.gamma().and_then(|g| g.1).is_none_or(|p| p >= margin_off) => {
+                Ok(tr) if keeps_view(tr.as_ref(), margin_off) => {
                     self.trajectory = Some(tr);
                     self.t_origin = t;
                     self.rate = 1.0;
