@@ -63,6 +63,15 @@ fn main() {
     {
         params.sift.contrast_threshold = c;
     }
+    if std::env::var("HOMING_NO_GUIDED").is_ok_and(|v| v == "1") {
+        params.guided = None;
+    }
+    if let Some(s) = std::env::var("HOMING_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        params = params.with_seed(s);
+    }
     println!(
         "{:<8} {:<6} {:>7} {:>7} {:>8} {:>9} {:>9} {:>9} {:>9}  F",
         "seq", "pair", "kp A", "matches", "inliers", "ours px", "cv RANSAC", "cv MAGSAC", "feat ms"

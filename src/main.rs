@@ -250,6 +250,10 @@ struct VisionArgs {
     /// Start the scale space from the doubled image (more keypoints, about 4× slower).
     #[arg(long)]
     upsample: bool,
+    /// Estimate the homography from the ratio-test matches alone, without the rounds of
+    /// guided matching.
+    #[arg(long)]
+    no_guided: bool,
 }
 
 impl VisionArgs {
@@ -260,6 +264,7 @@ impl VisionArgs {
             seed: self.seed,
             mutual: self.mutual,
             upsample: self.upsample,
+            guided: !self.no_guided,
         }
     }
 }

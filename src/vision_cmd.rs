@@ -35,6 +35,8 @@ pub struct VisionOptions {
     pub mutual: bool,
     /// Doubled first octave.
     pub upsample: bool,
+    /// Rounds of guided matching for the homography.
+    pub guided: bool,
 }
 
 impl VisionOptions {
@@ -56,6 +58,9 @@ impl VisionOptions {
         p.matching.mutual = self.mutual;
         p.homography.threshold_px = self.threshold;
         p.sift.scale_space.upsample = self.upsample;
+        if !self.guided {
+            p.guided = None;
+        }
         Ok(p)
     }
 }
@@ -99,6 +104,7 @@ struct MatchReport {
     homography_inliers: usize,
     homography_rms_px: f64,
     matches: usize,
+    guided_matches: usize,
     keypoints: [usize; 2],
     fundamental: Option<[[f64; 3]; 3]>,
     fundamental_inliers: Option<usize>,
@@ -151,6 +157,7 @@ pub fn run_match(
         homography_inliers: est.n_homography_inliers(),
         homography_rms_px: est.homography_rms_px,
         matches: est.matches.len(),
+        guided_matches: est.guided.len(),
         keypoints: [fa.len(), fb.len()],
         fundamental: est.fundamental.as_ref().map(rows),
         fundamental_inliers: est
@@ -166,7 +173,8 @@ pub fn run_match(
     if let Some(d) = &dir {
         std::fs::write(d.join("match.json"), format!("{text}\n"))
             .map_err(|e| VisionFailure::Other(e.into()))?;
-        matches_picture(&a, &b, &fa, &fb, &est.matches, &est.homography_inliers)
+        let (support, inliers) = est.homography_support();
+        matches_picture(&a, &b, &fa, &fb, support, inliers)
             .save(&d.join("matches.png"))
             .map_err(VisionFailure::Other)?;
     }
@@ -174,11 +182,19 @@ pub fn run_match(
         println!("{text}");
     } else {
         println!("keypoints     {} in A, {} in B", fa.len(), fb.len());
+        println!("matches       {} by the ratio test", report.matches);
         println!(
-            "matches       {} ({} homography inliers, RMS {:.3} px)",
-            report.matches, report.homography_inliers, report.homography_rms_px
+            "homography    {} inliers of {} {}, RMS {:.3} px",
+            report.homography_inliers,
+            est.homography_support().0.len(),
+            if est.guided.is_empty() {
+                "ratio-test matches"
+            } else {
+                "guided matches"
+            },
+            report.homography_rms_px
         );
-        println!("homography    (maps A to B, H[2][2] = 1)");
+        println!("              (maps A to B, H[2][2] = 1)");
         for r in report.homography {
             println!(
                 "              [{:>14.6e} {:>14.6e} {:>14.6e}]",

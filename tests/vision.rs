@@ -221,7 +221,9 @@ fn textureless_images_give_a_clear_error() {
 }
 
 /// On the Oxford pairs (all planar or pure rotation), F must be reported as not determined,
-/// and the homography must be within 3 px wherever OpenCV's is. Skipped without the data.
+/// and, for three seeds of the sampler, the homography must be within 3 px and no worse than
+/// OpenCV's RANSAC wherever OpenCV's is under 3 px (the goal of issue 3), with the guided rounds
+/// keeping at least the ratio-test matches' inliers. Skipped without the data.
 #[test]
 fn real_pairs_when_present() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/pairs");
@@ -243,23 +245,31 @@ fn real_pairs_when_present() {
         let fa = detect_and_describe(&a, &p.sift);
         let fb = detect_and_describe(&b, &p.sift);
         let opencv = pair["corner_err_px"]["opencv_ransac_3px"].as_f64().unwrap();
-        match estimate_pair(&fa, &fb, &p) {
-            Ok(e) => {
-                assert!(
-                    e.fundamental.is_none(),
-                    "{seq} {}: F reported on a planar pair",
-                    pair["b"]
-                );
-                let err = corner_error(&e.homography, &gt, 640.0, 480.0);
-                if opencv < 3.0 {
-                    assert!(err < 3.0, "{seq} {}: {err} px (OpenCV {opencv})", pair["b"]);
+        for seed in 1..=3 {
+            let ps = p.with_seed(seed);
+            let name = format!("{seq} {} (seed {seed})", pair["b"]);
+            match estimate_pair(&fa, &fb, &ps) {
+                Ok(e) => {
+                    assert!(
+                        e.fundamental.is_none(),
+                        "{name}: F reported on a planar pair"
+                    );
+                    let err = corner_error(&e.homography, &gt, 640.0, 480.0);
+                    if opencv < 3.0 {
+                        assert!(err <= opencv, "{name}: {err} px (OpenCV {opencv})");
+                    }
+                    let plain = FrontEndParams { guided: None, ..ps };
+                    let first = estimate_pair(&fa, &fb, &plain).unwrap();
+                    assert!(
+                        e.n_homography_inliers() >= first.n_homography_inliers(),
+                        "{name}"
+                    );
                 }
+                Err(e) => assert!(
+                    opencv >= 3.0,
+                    "{name}: {e} where OpenCV reaches {opencv} px"
+                ),
             }
-            Err(e) => assert!(
-                opencv >= 3.0,
-                "{seq} {}: {e} where OpenCV reaches {opencv} px",
-                pair["b"]
-            ),
         }
     }
 }

@@ -109,9 +109,27 @@ pub fn estimate_homography_weighted(
     p: &RansacParams,
 ) -> Option<RobustFit> {
     let fit = robust(&HOMOGRAPHY, c, p)?;
-    let consensus: Vec<usize> = (0..c.len()).filter(|&i| fit.inliers[i]).collect();
-    let set: Vec<Correspondence> = consensus.iter().map(|&i| c[i]).collect();
-    let mut refined = refine_homography_weighted(&fit.model, &set, None, 30);
+    Some(polish_homography(&fit.model, c, weights, p, fit.iterations))
+}
+
+/// The refinement of [`estimate_homography_weighted`] from a given model `h`: its consensus set
+/// at `p.threshold_px`, Levenberg–Marquardt on it, twice more weighted on the re-selected
+/// matches; `h` is kept if the refinement lost more than a tenth of the consensus set.
+/// `iterations` is reported as the samples drawn.
+pub fn polish_homography(
+    h: &Matrix3<f64>,
+    c: &[Correspondence],
+    weights: Option<&[f64]>,
+    p: &RansacParams,
+    iterations: usize,
+) -> RobustFit {
+    let t2 = p.threshold_px * p.threshold_px;
+    let set: Vec<Correspondence> = c
+        .iter()
+        .filter(|m| transfer_error(h, m) < t2)
+        .copied()
+        .collect();
+    let mut refined = refine_homography_weighted(h, &set, None, 30);
     for _ in 0..2 {
         let rms = (set.iter().map(|m| transfer_error(&refined, m)).sum::<f64>()
             / set.len().max(1) as f64)
@@ -127,12 +145,11 @@ pub fn estimate_homography_weighted(
         let w: Option<Vec<f64>> = weights.map(|w| fine.iter().map(|&i| w[i]).collect());
         refined = refine_homography_weighted(&refined, &fine_set, w.as_deref(), 30);
     }
-    let t2 = p.threshold_px * p.threshold_px;
-    let (_, n_old) = score(&HOMOGRAPHY, &fit.model, c, t2);
+    let (_, n_old) = score(&HOMOGRAPHY, h, c, t2);
     let (_, n_new) = score(&HOMOGRAPHY, &refined, c, t2);
     let sane = refined.iter().all(|v| v.is_finite()) && 10 * n_new >= 9 * n_old;
-    let model = if sane { refined } else { fit.model };
-    Some(finish(&HOMOGRAPHY, model, c, t2, fit.iterations))
+    let model = if sane { refined } else { *h };
+    finish(&HOMOGRAPHY, model, c, t2, iterations)
 }
 
 /// Robust fundamental matrix x_bᵀ F x_a = 0: MSAC + LO with the 8-point algorithm.

@@ -7,9 +7,10 @@ use std::time::Instant;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::Serialize;
 
-use super::matching::{match_features, Match, MatchParams};
+use super::matching::{guided_matches, match_features, GuidedParams, Match, MatchParams};
 use super::sift::{Features, SiftParams};
 use crate::camera::Camera;
+use crate::estimate::ransac::{estimate_homography_weighted, RobustFit};
 use crate::estimate::{estimate_fundamental, transfer_error, Correspondence, RansacParams};
 use crate::measurement::{MeasureError, Measurement};
 
@@ -20,6 +21,10 @@ pub struct FrontEndParams {
     pub sift: SiftParams,
     /// Matching.
     pub matching: MatchParams,
+    /// Guided matching with the estimated homography and re-estimation, in rounds
+    /// ([`guided_matches`]); `None`: the homography is estimated from the ratio-test matches
+    /// alone.
+    pub guided: Option<GuidedParams>,
     /// Robust homography (threshold 3 px).
     pub homography: RansacParams,
     /// Robust fundamental matrix (threshold 1 px Sampson).
@@ -38,6 +43,7 @@ impl Default for FrontEndParams {
         FrontEndParams {
             sift: SiftParams::default(),
             matching: MatchParams::default(),
+            guided: Some(GuidedParams::default()),
             homography: RansacParams::homography(),
             fundamental: RansacParams::fundamental(),
             min_matches: 12,
@@ -132,13 +138,18 @@ pub struct Timing {
 /// The estimates between image A (the target) and image B (the current image), in pixels.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PairEstimate {
-    /// Descriptor matches (A → B).
+    /// Descriptor matches (A → B) by the ratio test; F is estimated from them.
     pub matches: Vec<Match>,
     /// H with x_B ≅ H x_A, scaled so that `H[2][2] = 1`.
     pub homography: Matrix3<f64>,
-    /// Inlier flag of the homography per match.
+    /// Inlier flag of the homography per descriptor match (`matches`).
     pub homography_inliers: Vec<bool>,
-    /// RMS transfer error of the homography's inliers, px.
+    /// The matches of the last round of guided matching, from which H was estimated (empty
+    /// when guided matching is off or did not improve on the ratio-test matches).
+    pub guided: Vec<Match>,
+    /// Inlier flag of the homography per guided match.
+    pub guided_inliers: Vec<bool>,
+    /// RMS transfer error of the inliers of the set H was estimated from, px.
     pub homography_rms_px: f64,
     /// F with x_Bᵀ F x_A = 0, unit norm, when determined.
     pub fundamental: Option<Matrix3<f64>>,
@@ -178,31 +189,90 @@ pub fn estimate_pair(
     let t = Instant::now();
     let matches = match_features(a, b, &p.matching);
     let t_match = ms(t);
-    let c: Vec<Correspondence> = matches
-        .iter()
-        .map(|m| {
-            let ka = &a.keypoints[m.a];
-            let kb = &b.keypoints[m.b];
-            (
-                Vector2::new(ka.x as f64, ka.y as f64),
-                Vector2::new(kb.x as f64, kb.y as f64),
-            )
-        })
-        .collect();
-    // A keypoint's position is known to a fraction of its scale σ: weight 1/σ² (the two
-    // keypoints' variances added).
-    let weights: Vec<f64> = matches
-        .iter()
-        .map(|m| {
-            let (sa, sb) = (a.keypoints[m.a].sigma as f64, b.keypoints[m.b].sigma as f64);
-            2.0 / (sa * sa + sb * sb)
-        })
-        .collect();
+    let (c, weights) = correspondences(a, b, &matches);
     let mut est = estimate_from_weighted(&c, Some(&weights), p)?;
+    if let Some(g) = &p.guided {
+        let t = Instant::now();
+        let first = est.n_homography_inliers();
+        if let Some((set, fit)) = guided_rounds(a, b, &est.homography, first, p, g) {
+            est.homography = fit.model / fit.model[(2, 2)];
+            est.homography_rms_px = fit.rms_px;
+            let t2 = p.homography.threshold_px.powi(2);
+            est.homography_inliers = c
+                .iter()
+                .map(|m| transfer_error(&est.homography, m) < t2)
+                .collect();
+            est.guided = set;
+            est.guided_inliers = fit.inliers;
+        }
+        est.timing.homography += ms(t);
+    }
     est.matches = matches;
     est.timing.matching = t_match;
     est.timing.total = ms(start);
     Ok(est)
+}
+
+/// The pixel correspondences of `matches` and their weights 2/(σ_A² + σ_B²): a keypoint's
+/// position is known to a fraction of its scale σ, so the inverse of the two keypoints'
+/// variances added.
+fn correspondences(
+    a: &Features,
+    b: &Features,
+    matches: &[Match],
+) -> (Vec<Correspondence>, Vec<f64>) {
+    matches
+        .iter()
+        .map(|m| {
+            let (ka, kb) = (&a.keypoints[m.a], &b.keypoints[m.b]);
+            let (sa, sb) = (ka.sigma as f64, kb.sigma as f64);
+            (
+                (
+                    Vector2::new(ka.x as f64, ka.y as f64),
+                    Vector2::new(kb.x as f64, kb.y as f64),
+                ),
+                2.0 / (sa * sa + sb * sb),
+            )
+        })
+        .unzip()
+}
+
+/// Rounds of guided matching and re-estimation (Hartley and Zisserman 2004, algorithm 4.6
+/// (v)–(vi), "iterated until the number of correspondences is stable"): match within the
+/// homography's inlier threshold of the transfer by the current H, estimate H robustly from those
+/// matches, and go on while the matches change and the inliers do not fall. From a homography
+/// fitted to a few, clustered inliers (a strong viewpoint change) the rounds spread the support
+/// over the image, which makes the result much less dependent on the sampler's seed
+/// (BENCHMARKS.md). `first` is the inlier count of `h` on the ratio-test matches; `None` when no
+/// round reached it.
+fn guided_rounds(
+    a: &Features,
+    b: &Features,
+    h: &Matrix3<f64>,
+    first: usize,
+    p: &FrontEndParams,
+    g: &GuidedParams,
+) -> Option<(Vec<Match>, RobustFit)> {
+    let mut h = *h;
+    let mut best: Option<(Vec<Match>, RobustFit)> = None;
+    let mut n_best = first;
+    for _ in 0..g.max_rounds {
+        let set = guided_matches(a, b, &h, p.homography.threshold_px, g);
+        if best.as_ref().is_some_and(|(prev, _)| *prev == set) {
+            break;
+        }
+        let (c, w) = correspondences(a, b, &set);
+        let Some(fit) = estimate_homography_weighted(&c, Some(&w), &p.homography) else {
+            break;
+        };
+        if fit.n_inliers < n_best || fit.model[(2, 2)].abs() <= 1e-12 {
+            break;
+        }
+        n_best = fit.n_inliers;
+        h = fit.model / fit.model[(2, 2)];
+        best = Some((set, fit));
+    }
+    best
 }
 
 /// The robust homography and fundamental matrix of pixel correspondences x_A ↔ x_B, with the
@@ -288,6 +358,8 @@ pub fn estimate_from_weighted(
         matches: Vec::new(),
         homography: h,
         homography_inliers: hfit.inliers,
+        guided: Vec::new(),
+        guided_inliers: Vec::new(),
         homography_rms_px: hfit.rms_px,
         fundamental,
         fundamental_inliers,
@@ -304,9 +376,19 @@ pub fn estimate_from_weighted(
 }
 
 impl PairEstimate {
-    /// Number of homography inliers.
+    /// The matches H was estimated from and their inlier flags: the guided matches when there
+    /// are any, else the ratio-test matches.
+    pub fn homography_support(&self) -> (&[Match], &[bool]) {
+        if self.guided.is_empty() {
+            (&self.matches, &self.homography_inliers)
+        } else {
+            (&self.guided, &self.guided_inliers)
+        }
+    }
+
+    /// Number of homography inliers among the matches it was estimated from.
     pub fn n_homography_inliers(&self) -> usize {
-        self.homography_inliers.iter().filter(|&&b| b).count()
+        self.homography_support().1.iter().filter(|&&b| b).count()
     }
 
     /// The controller's measurement, with A the target image and B the current image: H in
