@@ -73,8 +73,17 @@ fn main() {
         params = params.with_seed(s);
     }
     println!(
-        "{:<8} {:<6} {:>7} {:>7} {:>8} {:>9} {:>9} {:>9} {:>9}  F",
-        "seq", "pair", "kp A", "matches", "inliers", "ours px", "cv RANSAC", "cv MAGSAC", "feat ms"
+        "{:<8} {:<6} {:>7} {:>7} {:>7} {:>8} {:>9} {:>9} {:>9} {:>9}  F",
+        "seq",
+        "pair",
+        "kp A",
+        "matches",
+        "guided",
+        "inliers",
+        "ours px",
+        "cv RANSAC",
+        "cv MAGSAC",
+        "feat ms"
     );
     let (mut ours_all, mut magsac_all) = (Vec::new(), Vec::new());
     let mut violations = 0;
@@ -91,10 +100,11 @@ fn main() {
         let magsac = p["corner_err_px"]["opencv_magsac_3px"]
             .as_f64()
             .unwrap_or(f64::NAN);
-        let (err, nm, ni, fstate) = match estimate_pair(&fa, &fb, &params) {
+        let (err, nm, ng, ni, fstate) = match estimate_pair(&fa, &fb, &params) {
             Ok(e) => (
                 corner_error(&e.homography, &gt, a.width as f64, a.height as f64),
                 e.matches.len(),
+                e.guided.len(),
                 e.n_homography_inliers(),
                 match e.fundamental_state {
                     FundamentalState::Determined { .. } => "DETERMINED".to_string(),
@@ -104,7 +114,7 @@ fn main() {
                     FundamentalState::Failed { reason } => reason,
                 },
             ),
-            Err(e) => (f64::INFINITY, 0, 0, e.to_string()),
+            Err(e) => (f64::INFINITY, 0, 0, 0, e.to_string()),
         };
         let name = format!(
             "{}-{}",
@@ -126,11 +136,12 @@ fn main() {
             ""
         };
         println!(
-            "{:<8} {:<6} {:>7} {:>7} {:>8} {:>9.3} {:>9.3} {:>9.3} {:>9.1}  {}{}",
+            "{:<8} {:<6} {:>7} {:>7} {:>7} {:>8} {:>9.3} {:>9.3} {:>9.3} {:>9.1}  {}{}",
             seq,
             name,
             fa.len(),
             nm,
+            ng,
             ni,
             err,
             ransac,

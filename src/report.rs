@@ -632,14 +632,17 @@ pub fn write_servo_outputs(
                 crate::vision::FrontEndParams::default().with_seed(scenario.servo.seed);
             params.matching.ratio = scenario.servo.ratio;
             let canvas = match crate::vision::estimate_pair(fa, &fb, &params) {
-                Ok(e) => crate::vision::draw::matches_picture(
-                    sensor.target_image(),
-                    &img,
-                    fa,
-                    &fb,
-                    &e.matches,
-                    &e.homography_inliers,
-                ),
+                Ok(e) => {
+                    let (support, inliers) = e.homography_support();
+                    crate::vision::draw::matches_picture(
+                        sensor.target_image(),
+                        &img,
+                        fa,
+                        &fb,
+                        support,
+                        inliers,
+                    )
+                }
                 Err(_) => crate::vision::draw::matches_picture(
                     sensor.target_image(),
                     &img,

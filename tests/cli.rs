@@ -312,6 +312,19 @@ fn match_reports_json_and_draws_matches() {
         assert!(v["timing_ms"][k].as_f64().is_some(), "{k}");
     }
     assert!(out.join("matches.png").exists() && out.join("match.json").exists());
+    // Without the guided rounds the homography comes from the ratio-test matches alone.
+    let o = homing(&[
+        "match",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--json",
+        "--no-guided",
+    ]);
+    assert!(o.status.success());
+    let plain: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(plain["guided_matches"].as_u64(), Some(0));
+    assert!(plain["homography_inliers"].as_u64() <= plain["matches"].as_u64());
+    assert!(v["homography_inliers"].as_u64() >= plain["homography_inliers"].as_u64());
     let o = homing(&[
         "features",
         a.to_str().unwrap(),

@@ -240,7 +240,8 @@ fn correspondences(
 /// Rounds of guided matching and re-estimation (Hartley and Zisserman 2004, algorithm 4.6
 /// (v)–(vi), "iterated until the number of correspondences is stable"): match within the
 /// homography's inlier threshold of the transfer by the current H, estimate H robustly from those
-/// matches, and go on while the matches change and the inliers do not fall. From a homography
+/// matches, and go on while the matches change and the inliers grow (a round that keeps their
+/// number is taken and ends the rounds; one that loses inliers is dropped). From a homography
 /// fitted to a few, clustered inliers (a strong viewpoint change) the rounds spread the support
 /// over the image, which makes the result much less dependent on the sampler's seed
 /// (BENCHMARKS.md). `first` is the inlier count of `h` on the ratio-test matches; `None` when no
@@ -268,9 +269,13 @@ fn guided_rounds(
         if fit.n_inliers < n_best || fit.model[(2, 2)].abs() <= 1e-12 {
             break;
         }
+        let grew = fit.n_inliers > n_best;
         n_best = fit.n_inliers;
         h = fit.model / fit.model[(2, 2)];
         best = Some((set, fit));
+        if !grew {
+            break;
+        }
     }
     best
 }
