@@ -625,13 +625,10 @@ pub fn write_servo_outputs(
                 .position(|(_, x)| std::ptr::eq(*x, *s))
                 .unwrap_or(0) as u64;
             let img = sensor.current_image(&s.pose, s.t, k);
-            let det = crate::vision::Detector::new(crate::vision::SiftParams::default());
-            let fb = det.detect(&img);
+            let params = sensor.params();
+            let fb = crate::vision::Detector::new(params.sift).detect(&img);
             let fa = sensor.target_features();
-            let mut params =
-                crate::vision::FrontEndParams::default().with_seed(scenario.servo.seed);
-            params.matching.ratio = scenario.servo.ratio;
-            let canvas = match crate::vision::estimate_pair(fa, &fb, &params) {
+            let canvas = match crate::vision::estimate_pair(fa, &fb, params) {
                 Ok(e) => {
                     let (support, inliers) = e.homography_support();
                     crate::vision::draw::matches_picture(

@@ -107,6 +107,11 @@ impl ImageSensor {
         &self.target_features
     }
 
+    /// The front end's parameters (from the scenario's `[servo]` keys).
+    pub fn params(&self) -> &FrontEndParams {
+        &self.params
+    }
+
     /// The current image at world pose `world_pose` and time `t` (with the photometric changes,
     /// the noise of frame `frame` and the occluder when active).
     pub fn current_image(&self, world_pose: &Pose, t: f64, frame: u64) -> GrayImage {

@@ -190,25 +190,28 @@ pub fn estimate_pair(
     let matches = match_features(a, b, &p.matching);
     let t_match = ms(t);
     let (c, weights) = correspondences(a, b, &matches);
-    let mut est = estimate_from_weighted(&c, Some(&weights), p)?;
+    let t = Instant::now();
+    let mut hfit = robust_homography(&c, Some(&weights), p)?;
+    let mut guided = (Vec::new(), Vec::new());
     if let Some(g) = &p.guided {
-        let t = Instant::now();
-        let first = est.n_homography_inliers();
-        if let Some((set, fit)) = guided_rounds(a, b, &est.homography, first, p, g) {
-            est.homography = fit.model / fit.model[(2, 2)];
-            est.homography_rms_px = fit.rms_px;
+        let first = hfit.n_inliers;
+        if let Some((set, fit)) = guided_rounds(a, b, &hfit.model, first, p, g) {
             let t2 = p.homography.threshold_px.powi(2);
-            est.homography_inliers = c
+            hfit.model = fit.model / fit.model[(2, 2)];
+            hfit.inliers = c
                 .iter()
-                .map(|m| transfer_error(&est.homography, m) < t2)
+                .map(|m| transfer_error(&hfit.model, m) < t2)
                 .collect();
-            est.guided = set;
-            est.guided_inliers = fit.inliers;
+            hfit.rms_px = fit.rms_px;
+            guided = (set, fit.inliers);
         }
-        est.timing.homography += ms(t);
     }
+    let t_h = ms(t);
+    let mut est = with_fundamental(&c, hfit, p);
+    (est.guided, est.guided_inliers) = guided;
     est.matches = matches;
     est.timing.matching = t_match;
+    est.timing.homography = t_h;
     est.timing.total = ms(start);
     Ok(est)
 }
@@ -296,25 +299,44 @@ pub fn estimate_from_weighted(
     weights: Option<&[f64]>,
     p: &FrontEndParams,
 ) -> Result<PairEstimate, VisionError> {
+    let t = Instant::now();
+    let hfit = robust_homography(c, weights, p)?;
+    let t_h = ms(t);
+    let mut est = with_fundamental(c, hfit, p);
+    est.timing.homography = t_h;
+    est.timing.total += t_h;
+    Ok(est)
+}
+
+/// The robust homography of `c` (SPEC §5), scaled so that h33 = 1, or why there is none.
+fn robust_homography(
+    c: &[Correspondence],
+    weights: Option<&[f64]>,
+    p: &FrontEndParams,
+) -> Result<RobustFit, VisionError> {
     if c.len() < p.min_matches {
         return Err(VisionError::TooFewMatches {
             found: c.len(),
             needed: p.min_matches,
         });
     }
-    let t = Instant::now();
-    let hfit = crate::estimate::ransac::estimate_homography_weighted(c, weights, &p.homography);
-    let t_h = ms(t);
-    let hfit = match hfit {
-        Some(f) if f.n_inliers >= p.min_inliers && f.model[(2, 2)].abs() > 1e-12 => f,
-        other => {
-            return Err(VisionError::TooFewInliers {
-                found: other.map_or(0, |f| f.n_inliers),
-                needed: p.min_inliers,
-            })
+    match estimate_homography_weighted(c, weights, &p.homography) {
+        Some(mut f) if f.n_inliers >= p.min_inliers && f.model[(2, 2)].abs() > 1e-12 => {
+            f.model /= f.model[(2, 2)];
+            Ok(f)
         }
-    };
-    let h = hfit.model / hfit.model[(2, 2)];
+        other => Err(VisionError::TooFewInliers {
+            found: other.map_or(0, |f| f.n_inliers),
+            needed: p.min_inliers,
+        }),
+    }
+}
+
+/// The estimate with the homography `hfit` (h33 = 1) and the robust fundamental matrix of `c`
+/// (SPEC §6), which counts as determined only when enough of its inliers lie off the plane of
+/// that homography (transfer error above twice its threshold). Times: the fundamental matrix.
+fn with_fundamental(c: &[Correspondence], hfit: RobustFit, p: &FrontEndParams) -> PairEstimate {
+    let h = hfit.model;
     let t = Instant::now();
     let ffit = estimate_fundamental(c, &p.fundamental);
     let t_f = ms(t);
@@ -359,7 +381,7 @@ pub fn estimate_from_weighted(
             }
         }
     };
-    Ok(PairEstimate {
+    PairEstimate {
         matches: Vec::new(),
         homography: h,
         homography_inliers: hfit.inliers,
@@ -372,12 +394,11 @@ pub fn estimate_from_weighted(
         epipole_a: epipoles.map(|e| e.0),
         epipole_b: epipoles.map(|e| e.1),
         timing: Timing {
-            homography: t_h,
             fundamental: t_f,
-            total: t_h + t_f,
+            total: t_f,
             ..Timing::default()
         },
-    })
+    }
 }
 
 impl PairEstimate {
