@@ -6,6 +6,7 @@
 use std::time::Instant;
 
 use crate::camera::Camera;
+use crate::geometry::transferred_margin;
 use crate::measurement::{FrameStats, MeasureError, Measurement, Sensor};
 use crate::pose::Pose;
 use crate::render::{render, Quad, RenderOptions, World};
@@ -57,6 +58,7 @@ pub struct ImageSensor {
     target_features: Features,
     frame: u64,
     stats: Option<FrameStats>,
+    patch_px: Option<[nalgebra::Vector2<f64>; 4]>,
 }
 
 impl ImageSensor {
@@ -94,7 +96,16 @@ impl ImageSensor {
             target_features,
             frame: 0,
             stats: None,
+            patch_px: None,
         }
+    }
+
+    /// The same sensor, also reporting the margin of the plane patch in the current image
+    /// ([`Measurement::plane_margin`]), from the measured homography and the patch's corners as
+    /// the target image shows them (`patch_px`, pixels; [`transferred_margin`]).
+    pub fn with_view(mut self, patch_px: [nalgebra::Vector2<f64>; 4]) -> Self {
+        self.patch_px = Some(patch_px);
+        self
     }
 
     /// The cached target image.
@@ -157,7 +168,14 @@ impl Sensor for ImageSensor {
                 stats.matching_ms = est.timing.matching;
                 stats.homography_ms = est.timing.homography;
                 stats.fundamental_ms = est.timing.fundamental;
-                planar_motion_measurement(&est, &self.controller_camera, &self.check)
+                planar_motion_measurement(&est, &self.controller_camera, &self.check).map(
+                    |mut m| {
+                        m.plane_margin = self
+                            .patch_px
+                            .map(|c| transferred_margin(&est.homography, &c, &self.camera));
+                        m
+                    },
+                )
             }
         };
         stats.cycle_ms = t1.elapsed().as_secs_f64() * 1e3;
@@ -232,7 +250,7 @@ pub fn image_sensor(
         noise_sigma: v.noise_sigma,
         noise_seed: v.seed,
     };
-    Ok(ImageSensor::new(
+    let sensor = ImageSensor::new(
         world,
         s.camera,
         s.controller_camera,
@@ -244,7 +262,16 @@ pub fn image_sensor(
             max_h23_px: v.max_h23_px,
         },
         occluder,
-    ))
+    );
+    // The switching rule needs to know whether the plane is in view: the patch's corners as the
+    // target image shows them, carried into each current image by the measured homography.
+    let patch = s.view_check().patch;
+    let corners = patch.corners();
+    let patch_px = [0, 1, 2, 3].map(|i| s.camera.project(&corners[i]));
+    Ok(match (s.switching.is_some(), patch_px) {
+        (true, [Some(a), Some(b), Some(c), Some(d)]) => sensor.with_view([a, b, c, d]),
+        _ => sensor,
+    })
 }
 
 /// Runs the scenario on rendered images: returns the run (with its log) and the sensor.

@@ -203,3 +203,40 @@ fn short_servo_run_reaches_the_goal() {
     let frames = run.samples.iter().filter(|x| x.frame.is_some()).count();
     assert_eq!(frames, (15.0f64 / 0.2).round() as usize + 1);
 }
+
+/// With switching on, the image sensor reports the plane patch's margin in the current image,
+/// from the measured homography alone; it agrees with the geometric margin at the true pose.
+#[test]
+fn image_sensor_reports_the_patch_margin_from_its_homography() {
+    use homing::measurement::Sensor;
+    let s = Scenario::from_toml_str(homing::scenario::SERVO_DEFAULT, "servo-default").unwrap();
+    let mut plain = homing::servo::image_sensor(&s).unwrap();
+    // The shipped scenario with the smooth trajectory brings the limits and switching with it.
+    let smooth = Scenario::from_toml_str(
+        include_str!("../scenarios/servo-smooth.toml"),
+        "servo-smooth.toml",
+    )
+    .unwrap();
+    assert!(smooth.switching.is_some() && smooth.limits.is_some());
+    assert_eq!((smooth.start, smooth.plane), (s.start, s.plane));
+    let mut sensor = homing::servo::image_sensor(&smooth).unwrap();
+    let check = s.view_check();
+    for (k, q) in [
+        s.start,
+        Pose::from_degrees(s.start.x, s.start.z, s.start.phi.to_degrees() + 12.0),
+        Pose::from_degrees(s.start.x, s.start.z, s.start.phi.to_degrees() - 14.0),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let m = sensor.measure(k as f64, q).expect("a measurement");
+        let margin = m.plane_margin.expect("a margin with switching on");
+        let truth = check.patch.view_margin(q, &check.camera);
+        assert!(
+            (margin - truth).abs() < 2.0,
+            "{q:?}: {margin} px against {truth} px"
+        );
+        // Without switching, none is reported.
+        assert!(plain.measure(k as f64, q).unwrap().plane_margin.is_none());
+    }
+}

@@ -360,10 +360,10 @@ impl SmoothTrajectory {
         real_t: f64,
         m: &Measurement,
     ) -> Result<Desired, TrajectoryError> {
-        let (psi, _psi_dot) = self
-            .psi
-            .update(real_t, m.psi)
-            .ok_or(TrajectoryError::PsiUndefined { t: real_t })?;
+        // ψ is tracked on every call (its hold and rate need the whole sequence) but needed only
+        // on the approach: the turn and the time after T do without it, and at the goal, where
+        // the baseline is too short for the epipoles, it is undetermined for good.
+        let psi = self.psi.update(real_t, m.psi);
         if t <= self.p.t_blend {
             // Turn in place onto the manifold: along the circle of (h13/αx, h33) that a pure
             // rotation keeps, from θ0 to θ* (a quintic in time), so that v stays near 0.
@@ -393,6 +393,7 @@ impl SmoothTrajectory {
         }
         // Approach along the manifold: h33ᵈ a quintic from h33* to 1 at T, h13ᵈ its value on
         // the manifold from the measured ψ and h33, plus the decaying offset from the turn.
+        let (psi, _psi_dot) = psi.ok_or(TrajectoryError::PsiUndefined { t: real_t })?;
         let (s, ds) = smoothstep5((t - self.p.t_blend) / span);
         let h33 = self.h33_star + (1.0 - self.h33_star) * s;
         let h33_dot = (1.0 - self.h33_star) * ds / span;
@@ -488,6 +489,47 @@ mod tests {
         let h = homography_entries(&q, &plane, 800.0, 800.0);
         let delta = (g * psi_s).atan();
         assert!((h[(2, 2)] - (q.phi.cos() + 0.84 * delta.cos())).abs() < 1e-12);
+    }
+
+    #[test]
+    fn psi_is_needed_on_the_approach_only() {
+        // At the goal the baseline is too short for the epipoles: ψ stays undetermined past
+        // its hold time, and the trajectory after T must not fail for it (it did, and the
+        // switching rule then handed a robot at the goal to the epipole law).
+        let cam = crate::camera::Camera::seed();
+        let sensor = crate::measurement::AnalyticSensor::new(cam, Plane::seed(), cam, None);
+        let m0 = sensor.exact(&Pose::from_degrees(-2.0, -8.0, 5.0)).unwrap();
+        let p = SmoothParams {
+            t_blend: 5.0,
+            t_end: 40.0,
+            gamma: 1.0,
+            alpha_x: cam.alpha_x,
+            view: None,
+        };
+        let fresh = || SmoothTrajectory::new(p, &m0, PsiTracker::new(1.0, 2.0)).unwrap();
+        let goal = sensor.exact(&Pose::ORIGIN).unwrap();
+        let no_psi = |m: &Measurement| Measurement { psi: None, ..*m };
+        let mut tr = fresh();
+        assert!(tr.evaluate(0.0, &m0).is_ok());
+        // The turn needs no ψ.
+        assert!(tr.evaluate(4.0, &no_psi(&m0)).is_ok());
+        // The approach does, once the hold (2 s) has run out.
+        assert!(matches!(
+            tr.evaluate(20.0, &no_psi(&m0)),
+            Err(TrajectoryError::PsiUndefined { .. })
+        ));
+        // After T it does not: h13ᵈ goes to 0, h33ᵈ stays 1.
+        let mut tr = fresh();
+        for k in 0..=40 {
+            tr.evaluate(k as f64, &m0).unwrap();
+        }
+        for t in [41.0, 50.0, 200.0] {
+            let d = tr.evaluate(t, &no_psi(&goal)).expect("no ψ needed after T");
+            assert_eq!(d.h33, 1.0);
+            if t >= 50.0 {
+                assert!(d.h13.abs() < 1e-12 && d.h13_dot.abs() < 1e-12, "{d:?}");
+            }
+        }
     }
 
     #[test]

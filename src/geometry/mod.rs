@@ -12,4 +12,4 @@ pub use epipole::{
 };
 pub use homography::{homography_centred, homography_entries, homography_pixel, normalise_h22};
 pub use plane::Plane;
-pub use visibility::PlanePatch;
+pub use visibility::{transferred_margin, PlanePatch};

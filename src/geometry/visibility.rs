@@ -1,7 +1,7 @@
 //! Is the scene plane in view? A rectangular patch of the plane π (the textured part the vision
 //! front end needs) and its margin to the image border as seen by a camera at a pose (SPEC §3).
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector2, Vector3};
 
 use super::plane::Plane;
 use crate::camera::Camera;
@@ -71,6 +71,24 @@ impl PlanePatch {
     }
 }
 
+/// The margin of [`PlanePatch::view_margin`] from a measured homography alone: the patch's
+/// corners as the target image shows them, `target_px`, transferred into the current image by
+/// `h` (pixels, target → current, SPEC §4; any scale with the target's depth positive, as the
+/// front end's h33 = 1), and the smallest distance to the border of `camera`'s image. −∞ when a
+/// corner maps to or beyond the line at infinity (behind the camera). For the true homography it
+/// is the patch's geometric margin at that pose.
+pub fn transferred_margin(h: &Matrix3<f64>, target_px: &[Vector2<f64>; 4], camera: &Camera) -> f64 {
+    let mut margin = f64::INFINITY;
+    for p in target_px {
+        let q = h * Vector3::new(p.x, p.y, 1.0);
+        if q.z.is_nan() || q.z <= 0.0 || !q.iter().all(|v| v.is_finite()) {
+            return f64::NEG_INFINITY;
+        }
+        margin = margin.min(camera.fov_margin(&Vector2::new(q.x / q.z, q.y / q.z)));
+    }
+    margin
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -102,6 +120,31 @@ mod tests {
             .map(|x| cam.fov_margin(&cam.project(&q.to_camera(x)).unwrap()))
             .fold(f64::INFINITY, f64::min);
         assert!((p.view_margin(&q, &cam) - direct).abs() < 1e-9);
+        // The margin transferred by the true pixel homography is the geometric one, whatever
+        // the homography's (positive) scale.
+        let target_px: [Vector2<f64>; 4] =
+            std::array::from_fn(|i| cam.project(&p.corners()[i]).unwrap());
+        for q in [
+            Pose::from_degrees(1.5, -9.0, 12.0),
+            Pose::from_degrees(-3.0, -6.0, -25.0),
+            Pose::from_degrees(0.5, -2.0, 35.0),
+        ] {
+            let h = crate::geometry::homography_pixel(&q, &Plane::seed(), &cam);
+            let expected = p.view_margin(&q, &cam);
+            for scale in [1.0, 2.5 / h[(2, 2)]] {
+                let m = transferred_margin(&(h * scale), &target_px, &cam);
+                assert!((m - expected).abs() < 1e-6, "{q:?}: {m} against {expected}");
+            }
+        }
+        let behind = crate::geometry::homography_pixel(
+            &Pose::from_degrees(0.0, 12.0, 0.0),
+            &Plane::seed(),
+            &cam,
+        );
+        assert_eq!(
+            transferred_margin(&behind, &target_px, &cam),
+            f64::NEG_INFINITY
+        );
         // Beyond the plane, corners are behind the camera.
         assert_eq!(
             p.view_margin(&Pose::from_degrees(0.0, 12.0, 0.0), &Camera::seed()),
