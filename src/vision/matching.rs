@@ -46,6 +46,18 @@ fn distance_from_dot(d: f32) -> f32 {
     (2.0 - 2.0 * d).max(0.0).sqrt()
 }
 
+/// The distances of the nearest and second-nearest descriptors from their dot products `d1`,
+/// `d2` (a missing second, d2 = −∞, is infinitely far).
+#[inline]
+fn two_distances(d1: f32, d2: f32) -> (f32, f32) {
+    let dist2 = if d2.is_finite() {
+        distance_from_dot(d2)
+    } else {
+        f32::INFINITY
+    };
+    (distance_from_dot(d1), dist2)
+}
+
 /// Matches every descriptor of `a` against `b` (in parallel over `a`).
 pub fn match_features(a: &Features, b: &Features, p: &MatchParams) -> Vec<Match> {
     if a.is_empty() || b.is_empty() {
@@ -66,12 +78,7 @@ pub fn match_features(a: &Features, b: &Features, p: &MatchParams) -> Vec<Match>
             if j == usize::MAX {
                 return None;
             }
-            let dist1 = distance_from_dot(d1);
-            let dist2 = if d2.is_finite() {
-                distance_from_dot(d2)
-            } else {
-                f32::INFINITY
-            };
+            let (dist1, dist2) = two_distances(d1, d2);
             if dist1 >= p.ratio * dist2 {
                 return None;
             }
@@ -177,12 +184,7 @@ pub fn guided_matches(
             if best == usize::MAX {
                 return None;
             }
-            let dist1 = distance_from_dot(d1);
-            let dist2 = if d2.is_finite() {
-                distance_from_dot(d2)
-            } else {
-                f32::INFINITY
-            };
+            let (dist1, dist2) = two_distances(d1, d2);
             (dist1 < p.max_distance && dist1 < p.ratio * dist2).then_some(Match {
                 a: i,
                 b: best,
