@@ -75,7 +75,8 @@ pub struct Summary {
     /// First time it did, s.
     pub plane_left_view_t_s: Option<f64>,
     /// Smallest margin of the patch to the image border, px (negative: partly out of view),
-    /// from the first frame with the whole patch in view (over all frames if there was none).
+    /// from the first frame with the whole patch in view (over all frames if there was none);
+    /// −1e9 when part of the patch was behind the camera (JSON has no −∞).
     pub min_view_margin_px: Option<f64>,
     /// Time during which part of the patch was out of view, s.
     pub plane_out_of_view_s: f64,
@@ -191,6 +192,9 @@ impl Summary {
                     "plane patch left the field of view at t = {t:.2} s (out of view {:.1} s in all)",
                     self.plane_out_of_view_s
                 ),
+                (None, Some(m)) if m <= -1e9 => {
+                    "plane patch never wholly in view (part of it behind the camera)".to_string()
+                }
                 (None, Some(m)) if m < 0.0 => format!(
                     "plane patch never wholly in view (smallest margin {m:.1} px)"
                 ),

@@ -240,3 +240,35 @@ fn image_sensor_reports_the_patch_margin_from_its_homography() {
         assert!(plain.measure(k as f64, q).unwrap().plane_margin.is_none());
     }
 }
+
+/// On images, from a start turned away so that the plane patch is out of view, the epipole law
+/// turns the robot towards the goal (its bearing from the signed current epipole of F; with F's
+/// null vector's arbitrary sign it turned the other way, to a blank view) and hands back to the
+/// homography law once the patch has been in view for the dwell.
+#[test]
+fn on_images_the_epipole_law_turns_towards_the_goal() {
+    let text = include_str!("../scenarios/servo-switching.toml")
+        .replace("duration = 120.0", "duration = 4.0")
+        .replace("supersampling = 2", "supersampling = 1");
+    let s = Scenario::from_toml_str(&text, "servo-switching.toml").unwrap();
+    let (run, _) = homing::servo::run_servo(&s).unwrap();
+    assert!(
+        run.summary.status.is_ok(),
+        "{}",
+        run.summary.status.describe()
+    );
+    let first = &run.samples[0];
+    assert_eq!(first.law, homing::control::Law::Epipole);
+    assert_eq!(run.summary.in_view_at_start, Some(false));
+    // Towards the goal: φ rises from −30° (the goal's bearing is about −21° from there).
+    let last = run.samples.last().unwrap();
+    let phi = |p: &Pose| p.phi.to_degrees();
+    assert!(
+        phi(&last.pose) > -20.0,
+        "heading {} after 4 s",
+        phi(&last.pose)
+    );
+    assert!(run.samples.iter().all(|x| phi(&x.pose) >= -30.0 - 1e-9));
+    assert_eq!(last.law, homing::control::Law::Homography);
+    assert_eq!(run.summary.switches, 1);
+}

@@ -4,6 +4,7 @@
 use homing::camera::Camera;
 use homing::estimate::{apply, Correspondence};
 use homing::geometry::{homography_centred, psi_from_pose, Plane};
+use homing::measurement::AnalyticSensor;
 use homing::pose::Pose;
 use homing::vision::pipeline::estimate_from_correspondences;
 use homing::vision::synthetic::{texture, warp};
@@ -198,6 +199,23 @@ fn homing_measurement_from_two_views_agrees_with_spec() {
         let et = cam.k() * pose.centre();
         let ea = est.epipole_a.unwrap();
         assert!((ea.x / ea.z - et.x / et.z).abs() < 1e-3);
+        // With their signs: the measurement's epipoles are the analytic sensor's up to a
+        // positive factor (the current camera lies behind the target camera, e_t,z < 0, and
+        // the goal in front of the current camera, e_c,z > 0), so the goal's bearing is right.
+        let truth = AnalyticSensor::new(cam, plane, cam, None)
+            .exact(&pose)
+            .unwrap();
+        for (e, t) in [(m.e_target, truth.e_target), (m.e_current, truth.e_current)] {
+            let (e, t) = (e.expect("an epipole"), t.unwrap());
+            assert!(
+                e.normalize().dot(&t.normalize()) > 0.999,
+                "{e:?} against {t:?}"
+            );
+        }
+        let bearing = |m: &homing::measurement::Measurement| {
+            homing::control::switching::goal_bearing(m.e_current.as_ref(), cam.alpha_x).unwrap()
+        };
+        assert!((bearing(&m) - bearing(&truth)).abs() < 1e-3);
         // Without the off-plane points F is not determined, and ψ is not reported.
         // (Exactly planar points leave the 8-point system rank-deficient: no F at all.)
         assert!(exact.fundamental.is_none());

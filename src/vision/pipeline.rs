@@ -157,6 +157,9 @@ pub struct PairEstimate {
     pub fundamental_inliers: Vec<bool>,
     /// Whether F is determined.
     pub fundamental_state: FundamentalState,
+    /// The inliers of F as pixel correspondences (x_A, x_B), when F is determined: what the
+    /// epipoles' signs are decided from ([`PairEstimate::measurement`]).
+    pub fundamental_points: Vec<Correspondence>,
     /// Epipole in A (F e_A = 0), homogeneous, when F is determined.
     pub epipole_a: Option<Vector3<f64>>,
     /// Epipole in B (Fᵀ e_B = 0), homogeneous, when F is determined.
@@ -381,9 +384,19 @@ fn with_fundamental(c: &[Correspondence], hfit: RobustFit, p: &FrontEndParams) -
             }
         }
     };
+    let fundamental_points = if fundamental.is_some() {
+        c.iter()
+            .zip(&fundamental_inliers)
+            .filter(|(_, &inl)| inl)
+            .map(|(m, _)| *m)
+            .collect()
+    } else {
+        Vec::new()
+    };
     PairEstimate {
         matches: Vec::new(),
         homography: h,
+        fundamental_points,
         homography_inliers: hfit.inliers,
         guided: Vec::new(),
         guided_inliers: Vec::new(),
@@ -419,9 +432,27 @@ impl PairEstimate {
 
     /// The controller's measurement, with A the target image and B the current image: H in
     /// centred coordinates scaled to h22 = 1, and ψ from the target epipole e_A (SPEC §4–§6),
-    /// interpreted with the controller's camera model.
+    /// interpreted with the controller's camera model. The epipoles are F's null vectors with
+    /// their signs (in front of the camera or behind) from the cheirality of F's inliers
+    /// ([`crate::estimate::fundamental::oriented_epipoles`]) with that camera's K; where the
+    /// inliers do not agree on a motion, they are F's null vectors with an arbitrary sign, which
+    /// leaves ψ unchanged but not a bearing over the full circle.
     pub fn measurement(&self, camera: &Camera) -> Result<Measurement, MeasureError> {
-        Measurement::from_pixel(&self.homography, self.epipole_a, self.epipole_b, camera)
+        let oriented = self.fundamental.as_ref().and_then(|f| {
+            crate::estimate::fundamental::oriented_epipoles(
+                f,
+                &camera.k(),
+                &self.fundamental_points,
+            )
+        });
+        // F's null vectors, turned to the side the cheirality found.
+        let signed = |e: Option<Vector3<f64>>, o: Option<Vector3<f64>>| match (e, o) {
+            (Some(e), Some(o)) if e.dot(&o) < 0.0 => Some(-e),
+            _ => e,
+        };
+        let e_a = signed(self.epipole_a, oriented.map(|o| o.0));
+        let e_b = signed(self.epipole_b, oriented.map(|o| o.1));
+        Measurement::from_pixel(&self.homography, e_a, e_b, camera)
     }
 }
 
