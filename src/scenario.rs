@@ -224,7 +224,9 @@ pub struct ServoSettings {
     pub offset: f32,
     /// Lowe's ratio.
     pub ratio: f32,
-    /// Homography inlier threshold, px.
+    /// Homography inlier threshold, px (1.5: rendered images locate keypoints well, and a
+    /// looser threshold lets points of the boards in front of the wall into the wall's
+    /// homography — BENCHMARKS.md; `homing match` keeps OpenCV's 3 px for photographs).
     pub threshold_px: f64,
     /// Seed of the robust estimators and of the image noise.
     pub seed: u64,
@@ -245,7 +247,7 @@ impl Default for ServoSettings {
             gain: 1.0,
             offset: 0.0,
             ratio: 0.8,
-            threshold_px: 3.0,
+            threshold_px: 1.5,
             seed: 1,
             max_h21: 0.05,
             max_h23_px: 25.0,

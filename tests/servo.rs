@@ -272,3 +272,34 @@ fn on_images_the_epipole_law_turns_towards_the_goal() {
     assert_eq!(last.law, homing::control::Law::Homography);
     assert_eq!(run.summary.switches, 1);
 }
+
+/// In the embedded world the boards stand in front of the wall whose homography is measured;
+/// at 3 px the wall's consensus took in board points (h13 off by 9–10 px at these poses of the
+/// default run), at the scenario's 1.5 px it does not.
+#[test]
+fn the_boards_do_not_pull_the_walls_homography() {
+    use homing::measurement::Sensor;
+    let s = Scenario::from_toml_str(homing::scenario::SERVO_DEFAULT, "servo-default").unwrap();
+    assert_eq!(s.servo.threshold_px, 1.5);
+    let mut sensor = homing::servo::image_sensor(&s).unwrap();
+    let truth = s.analytic_sensor();
+    for q in [
+        Pose::from_degrees(-0.591223, -5.452939, -9.732061),
+        Pose::from_degrees(-0.445044, -4.582614, -9.224122),
+    ] {
+        let m = sensor.measure(0.0, &q).expect("a measurement");
+        let t = truth.exact(&q).unwrap();
+        assert!(
+            (m.h13() - t.h13()).abs() < 1.0,
+            "{q:?}: h13 {} against {}",
+            m.h13(),
+            t.h13()
+        );
+        assert!(
+            (m.h33() - t.h33()).abs() < 0.01,
+            "{q:?}: h33 {} against {}",
+            m.h33(),
+            t.h33()
+        );
+    }
+}

@@ -33,9 +33,13 @@ pub struct FrontEndParams {
     pub min_matches: usize,
     /// Fewest homography inliers for a usable homography.
     pub min_inliers: usize,
-    /// Fewest inliers of F off the homography's plane (transfer error above twice its
-    /// threshold) for F to count as determined; also at least 5 % of F's inliers.
+    /// Fewest inliers of F off the homography's plane (transfer error above `off_plane_px`) for
+    /// F to count as determined; also at least 5 % of F's inliers.
     pub min_off_plane: usize,
+    /// Transfer error by the homography above which an inlier of F counts as off the plane, px
+    /// (6: twice the homography's default threshold). Its own parameter, so that a tighter
+    /// homography threshold does not make F count as determined on less parallax.
+    pub off_plane_px: f64,
 }
 
 impl Default for FrontEndParams {
@@ -49,6 +53,7 @@ impl Default for FrontEndParams {
             min_matches: 12,
             min_inliers: 10,
             min_off_plane: 15,
+            off_plane_px: 6.0,
         }
     }
 }
@@ -337,13 +342,13 @@ fn robust_homography(
 
 /// The estimate with the homography `hfit` (h33 = 1) and the robust fundamental matrix of `c`
 /// (SPEC §6), which counts as determined only when enough of its inliers lie off the plane of
-/// that homography (transfer error above twice its threshold). Times: the fundamental matrix.
+/// that homography (transfer error above `off_plane_px`). Times: the fundamental matrix.
 fn with_fundamental(c: &[Correspondence], hfit: RobustFit, p: &FrontEndParams) -> PairEstimate {
     let h = hfit.model;
     let t = Instant::now();
     let ffit = estimate_fundamental(c, &p.fundamental);
     let t_f = ms(t);
-    let ht2 = (2.0 * p.homography.threshold_px).powi(2);
+    let ht2 = p.off_plane_px.powi(2);
     let (fundamental, fundamental_inliers, state, epipoles) = match ffit {
         None => (
             None,
