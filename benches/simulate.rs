@@ -3,20 +3,16 @@
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use homing::scenario::Scenario;
-use homing::sim::{run_closed_loop, ViewCheck};
+use homing::runtime::ControlLoop;
+use homing::sim::{simulate, SensorPilot, ViewCheck};
 
-/// One run through `run_closed_loop` itself, with or without the visibility check.
-fn direct(s: &Scenario, view: Option<&ViewCheck>) -> homing::Pose {
-    let mut sensor = s.analytic_sensor();
-    let r = run_closed_loop(
-        s.start,
-        s.target,
-        &s.sim,
-        s.controller_config(),
-        &mut sensor,
-        view,
-        false,
-    );
+/// One run through `simulate` itself, with or without the visibility check.
+fn direct(s: &Scenario, view: Option<ViewCheck>) -> homing::Pose {
+    let mut pilot = SensorPilot {
+        sensor: s.analytic_sensor(),
+        control: ControlLoop::new(s.controller_config(), s.sim.hold_time),
+    };
+    let r = simulate(&s.course(), &mut pilot, s.t2, view, false);
     black_box(r).summary.final_error
 }
 
@@ -31,7 +27,7 @@ fn bench(c: &mut Criterion) {
     let view = s.view_check();
     c.bench_function(
         "simulate thesis-i 100 s @ 10 ms, direct, with visibility",
-        |b| b.iter(|| direct(&s, Some(&view))),
+        |b| b.iter(|| direct(&s, Some(view))),
     );
     c.bench_function(
         "simulate thesis-i 100 s @ 10 ms, no visibility check",

@@ -23,6 +23,7 @@ pub mod pose;
 pub mod render;
 pub mod report;
 pub mod rng;
+pub mod runtime;
 pub mod robot;
 pub mod scenario;
 pub mod servo;

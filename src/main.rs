@@ -544,11 +544,13 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             }
             s.validate().map_err(|e| Failure::BadInput(e.to_string()))?;
             let dir = output_dir(out, &s.name)?;
-            let (run, sensor) =
+            let (run, pictures, target) =
                 homing::servo::run_servo(&s).map_err(|e| Failure::BadInput(e.to_string()))?;
             let analytic = s.run(true);
-            let summary = homing::report::write_servo_outputs(&dir, &s, &run, &analytic, &sensor)
-                .map_err(Failure::Other)?;
+            let summary = homing::report::write_servo_outputs(
+                &dir, &s, &run, &analytic, &pictures, &target,
+            )
+            .map_err(Failure::Other)?;
             if json {
                 let text =
                     serde_json::to_string_pretty(&summary).map_err(|e| Failure::Other(e.into()))?;

@@ -15,6 +15,7 @@ use crate::geometry::homography::euclidean_homography_sc;
 use crate::geometry::{normalise_h22, psi_from_epipole, Plane, PlanePatch};
 use crate::pose::Pose;
 use crate::rng::Rng;
+use crate::vision::{PairEstimate, VisionError};
 
 /// One measurement for the controller: the homography in centred coordinates scaled so that
 /// h22 = 1 (SPEC §4–§5), the epipoles in homogeneous centred coordinates (SPEC §6), and ψ.
@@ -43,16 +44,55 @@ pub enum MeasureError {
         /// Signed distance of the camera centre to the plane, m.
         distance: f64,
     },
-    /// The images gave no usable estimate (too few matches or inliers, or a homography far
-    /// from the planar-motion form).
+    /// The front end gave no estimate (too few keypoints, matches or inliers).
     #[error("no usable estimate from the images: {0}")]
-    Vision(String),
-    /// The homography has h22 = 0 or non-finite entries and cannot be scaled (SPEC §4).
+    Vision(#[from] VisionError),
+    /// The homography flips the sign between h22 and h33: not the homography of a planar
+    /// motion in front of the plane (method §4).
+    #[error("no usable estimate from the images: h22 and h33 have opposite signs (h22 = {h22:.3e}, h33 = {h33:.3e}): not a planar-motion homography")]
+    OppositeSigns {
+        /// h22 in centred coordinates before scaling.
+        h22: f64,
+        /// h33 in centred coordinates before scaling.
+        h33: f64,
+    },
+    /// The homography's second row is far from (0, 1, 0) (method §4).
+    #[error("no usable estimate from the images: homography far from the planar-motion form: h21 = {h21:.3}, h23 = {h23:.1} px (limits {max_h21}, {max_h23_px} px)")]
+    NotPlanarMotion {
+        /// Measured h21 (centred, h22 = 1).
+        h21: f64,
+        /// Measured h23, px.
+        h23: f64,
+        /// Largest accepted |h21|.
+        max_h21: f64,
+        /// Largest accepted |h23|, px.
+        max_h23_px: f64,
+    },
+    /// The homography has h22 = 0 or non-finite entries and cannot be scaled (method §4).
     #[error("homography cannot be normalised to h22 = 1 (h22 = {h22:.3e})")]
     Unnormalisable {
         /// The raw h22.
         h22: f64,
     },
+}
+
+/// Limits of the planar-motion form of a measured homography (method §4: second row
+/// (0, 1, 0)), in centred coordinates after scaling to h22 = 1.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
+pub struct PlanarMotionCheck {
+    /// Largest accepted |h21|.
+    pub max_h21: f64,
+    /// Largest accepted |h23| in pixels.
+    pub max_h23_px: f64,
+}
+
+impl Default for PlanarMotionCheck {
+    fn default() -> Self {
+        PlanarMotionCheck {
+            max_h21: 0.05,
+            max_h23_px: 25.0,
+        }
+    }
 }
 
 impl Measurement {
@@ -78,17 +118,74 @@ impl Measurement {
 
     /// Interprets pixel-space estimates with the controller's camera model: H_c = T H T⁻¹ with
     /// T the centring on the assumed principal point, scaled to h22 = 1; epipoles centred; ψ
-    /// from the centred target epipole and the assumed αx (SPEC §3–§6).
+    /// from the centred target epipole and the assumed αx (method §3–§6).
     pub fn from_pixel(
         h_pixel: &Matrix3<f64>,
         e_target_pixel: Option<Vector3<f64>>,
         e_current_pixel: Option<Vector3<f64>>,
         camera: &Camera,
     ) -> Result<Measurement, MeasureError> {
+        Measurement::from_centred(
+            &centred(h_pixel, camera),
+            e_target_pixel,
+            e_current_pixel,
+            camera,
+        )
+    }
+
+    /// The controller's measurement of a front-end estimate, with A the target image and B
+    /// the current image: H in centred coordinates scaled to h22 = 1, ψ from the target
+    /// epipole e_A (method §4–§6), interpreted with the controller's camera model; refused
+    /// when the homography is far from the planar-motion form (`check`) or flips the sign of
+    /// h22. The epipoles are F's null vectors with their signs (in front of the camera or
+    /// behind) from the cheirality of F's inliers
+    /// ([`crate::estimate::fundamental::oriented_epipoles`]) with that camera's K; where the
+    /// inliers do not agree on a motion, they are F's null vectors with an arbitrary sign,
+    /// which leaves ψ unchanged but not a bearing over the full circle.
+    pub fn from_estimate(
+        est: &PairEstimate,
+        camera: &Camera,
+        check: &PlanarMotionCheck,
+    ) -> Result<Measurement, MeasureError> {
+        let h_c = centred(&est.homography, camera);
+        if h_c[(1, 1)] * h_c[(2, 2)] <= 0.0 {
+            return Err(MeasureError::OppositeSigns {
+                h22: h_c[(1, 1)],
+                h33: h_c[(2, 2)],
+            });
+        }
+        let oriented = est.fundamental.as_ref().and_then(|f| {
+            crate::estimate::fundamental::oriented_epipoles(f, &camera.k(), &est.fundamental_points)
+        });
+        // F's null vectors, turned to the side the cheirality found.
+        let signed = |e: Option<Vector3<f64>>, o: Option<Vector3<f64>>| match (e, o) {
+            (Some(e), Some(o)) if e.dot(&o) < 0.0 => Some(-e),
+            _ => e,
+        };
+        let e_a = signed(est.epipole_a, oriented.map(|o| o.0));
+        let e_b = signed(est.epipole_b, oriented.map(|o| o.1));
+        let m = Measurement::from_centred(&h_c, e_a, e_b, camera)?;
+        let (h21, h23) = (m.h[(1, 0)], m.h[(1, 2)]);
+        if h21.abs() > check.max_h21 || h23.abs() > check.max_h23_px {
+            return Err(MeasureError::NotPlanarMotion {
+                h21,
+                h23,
+                max_h21: check.max_h21,
+                max_h23_px: check.max_h23_px,
+            });
+        }
+        Ok(m)
+    }
+
+    /// [`Measurement::from_pixel`] with H already centred.
+    fn from_centred(
+        h_c: &Matrix3<f64>,
+        e_target_pixel: Option<Vector3<f64>>,
+        e_current_pixel: Option<Vector3<f64>>,
+        camera: &Camera,
+    ) -> Result<Measurement, MeasureError> {
         let t = camera.centring();
-        let t_inv = Matrix3::new(1.0, 0.0, camera.x0, 0.0, 1.0, camera.y0, 0.0, 0.0, 1.0);
-        let h_c = t * h_pixel * t_inv;
-        let h = normalise_h22(&h_c).ok_or(MeasureError::Unnormalisable { h22: h_c[(1, 1)] })?;
+        let h = normalise_h22(h_c).ok_or(MeasureError::Unnormalisable { h22: h_c[(1, 1)] })?;
         let e_target = e_target_pixel.map(|e| t * e).filter(|e| e.norm() > 0.0);
         let e_current = e_current_pixel.map(|e| t * e).filter(|e| e.norm() > 0.0);
         let psi = e_target.and_then(|e| psi_from_epipole(&e, camera.alpha_x));
@@ -100,6 +197,14 @@ impl Measurement {
             plane_margin: None,
         })
     }
+}
+
+/// T H T⁻¹: a pixel-space homography in the coordinates centred on `camera`'s principal point
+/// (method §3), the one place where the centring is applied to an estimate.
+fn centred(h_pixel: &Matrix3<f64>, camera: &Camera) -> Matrix3<f64> {
+    let t = camera.centring();
+    let t_inv = Matrix3::new(1.0, 0.0, camera.x0, 0.0, 1.0, camera.y0, 0.0, 0.0, 1.0);
+    t * h_pixel * t_inv
 }
 
 fn inhomogeneous_x(e: Vector3<f64>) -> Option<f64> {
@@ -123,11 +228,6 @@ pub trait Sensor {
         _cos_phi: f64,
     ) -> Result<Measurement, MeasureError> {
         self.measure(t, pose)
-    }
-
-    /// Figures of the last frame (image-based sensors), taken once per measurement.
-    fn take_frame_stats(&mut self) -> Option<FrameStats> {
-        None
     }
 }
 

@@ -542,7 +542,8 @@ pub fn write_servo_outputs(
     scenario: &Scenario,
     run: &Run,
     analytic: &Run,
-    sensor: &crate::servo::ImageSensor,
+    pictures: &crate::servo::FramePictures,
+    target: &crate::runtime::Target,
 ) -> anyhow::Result<ServoSummary> {
     let truth = truths(scenario, &run.samples);
     let summary = ServoSummary {
@@ -614,45 +615,21 @@ pub fn write_servo_outputs(
         dir,
         "paths",
     )?;
-    // Camera frames at the start, the middle and the end, with their inlier matches.
-    let frames: Vec<(usize, &Sample)> = run
-        .samples
-        .iter()
-        .enumerate()
-        .filter(|(_, s)| s.frame.is_some())
-        .collect();
-    if let (Some(first), Some(last)) = (frames.first(), frames.last()) {
-        let mid = frames[frames.len() / 2];
-        for (name, (_, s)) in [("start", first), ("middle", &mid), ("end", last)] {
-            let k = frames
-                .iter()
-                .position(|(_, x)| std::ptr::eq(*x, *s))
-                .unwrap_or(0) as u64;
-            let img = sensor.current_image(&s.pose, s.t, k);
-            let params = sensor.params();
-            let fb = crate::vision::Detector::new(params.sift).detect(&img);
-            let fa = sensor.target_features();
-            let canvas = match crate::vision::estimate_pair(fa, &fb, params) {
-                Ok(e) => {
-                    let (support, inliers) = e.homography_support();
-                    crate::vision::draw::matches_picture(
-                        sensor.target_image(),
-                        &img,
-                        fa,
-                        &fb,
-                        support,
-                        inliers,
-                    )
-                }
-                Err(_) => crate::vision::draw::matches_picture(
-                    sensor.target_image(),
-                    &img,
-                    fa,
-                    &fb,
-                    &[],
-                    &[],
-                ),
-            };
+    // Camera frames at the start, the middle and the end, with the matches H used.
+    for (name, p) in [
+        ("start", &pictures.start),
+        ("middle", &pictures.middle),
+        ("end", &pictures.end),
+    ] {
+        if let Some(p) = p {
+            let canvas = crate::vision::draw::matches_picture(
+                target.image(),
+                &p.image,
+                target.features(),
+                &p.features,
+                &p.support,
+                &p.inliers,
+            );
             canvas.save(&dir.join(format!("frame-{name}.png")))?;
         }
     }

@@ -14,7 +14,8 @@ use crate::control::{ControllerConfig, Gains, LawModel, ViewKeep};
 use crate::geometry::{homography_centred, Plane, PlanePatch};
 use crate::measurement::{AnalyticSensor, OutputNoise};
 use crate::pose::Pose;
-use crate::sim::{run_closed_loop, Run, SimParams, ViewCheck};
+use crate::runtime::ControlLoop;
+use crate::sim::{simulate, Course, Run, SensorPilot, SimParams, ViewCheck};
 
 /// The presets built into the binary: (name, TOML text). The same files are in `scenarios/`.
 pub const PRESETS: &[(&str, &str)] = &[
@@ -746,16 +747,26 @@ impl Scenario {
 
     /// Runs the scenario with the analytic measurement; `record` keeps every sample.
     pub fn run(&self, record: bool) -> Run {
-        let mut sensor = self.analytic_sensor();
-        run_closed_loop(
-            self.start,
-            self.target,
-            &self.sim,
-            self.controller_config(),
-            &mut sensor,
-            Some(&self.view_check()),
+        let mut pilot = SensorPilot {
+            sensor: self.analytic_sensor(),
+            control: ControlLoop::new(self.controller_config(), self.sim.hold_time),
+        };
+        simulate(
+            &self.course(),
+            &mut pilot,
+            self.t2,
+            Some(self.view_check()),
             record,
         )
+    }
+
+    /// Start, target and timing.
+    pub fn course(&self) -> Course {
+        Course {
+            start: self.start,
+            target: self.target,
+            params: self.sim,
+        }
     }
 
     /// The visibility check of this scenario: the plane patch of `plane.extent`, true camera.

@@ -1,36 +1,15 @@
-//! The closed loop on pixels (SPEC §11, thesis chapter 7): the target image is rendered once at
-//! the goal and its features cached; every control period the current view is rendered, matched
-//! against them, and the homography (centred, h22 = 1) and ψ from the target epipole go to the
-//! controller.
+//! The closed loop on pixels (method §11): the renderer is the camera, given the robot's pose;
+//! the [`HomingRuntime`] turns each of its images into the command, as on a robot.
 
 use std::time::Instant;
 
 use crate::camera::Camera;
-use crate::geometry::transferred_margin;
-use crate::measurement::{FrameStats, MeasureError, Measurement, Sensor};
+use crate::measurement::FrameStats;
 use crate::pose::Pose;
 use crate::render::{render, Quad, RenderOptions, World};
-use crate::vision::pipeline::{estimate_pair, FrontEndParams, FundamentalState};
-use crate::vision::{Detector, Features, GrayImage};
-
-/// Limits of the planar-motion form of a measured homography (SPEC §4: second row (0, 1, 0)),
-/// in centred coordinates after scaling to h22 = 1.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PlanarMotionCheck {
-    /// Largest accepted |h21|.
-    pub max_h21: f64,
-    /// Largest accepted |h23| in pixels.
-    pub max_h23_px: f64,
-}
-
-impl Default for PlanarMotionCheck {
-    fn default() -> Self {
-        PlanarMotionCheck {
-            max_h21: 0.05,
-            max_h23_px: 25.0,
-        }
-    }
-}
+use crate::runtime::{ControlLoop, Decision, HomingRuntime, Target, VisualSensor};
+use crate::sim::{Course, Pilot, Run};
+use crate::vision::{FrontEndParams, GrayImage};
 
 /// An occluding quad shown in the current images from `from` to `to` seconds.
 #[derive(Debug, Clone, PartialEq)]
@@ -43,92 +22,53 @@ pub struct Occluder {
     pub to: f64,
 }
 
-/// The image-based sensor: renders the current view and measures it against the cached target.
-pub struct ImageSensor {
-    world: World,
-    camera: Camera,
-    controller_camera: Camera,
-    target: Pose,
-    render_options: RenderOptions,
-    params: FrontEndParams,
-    check: PlanarMotionCheck,
-    occluder: Option<Occluder>,
-    detector: Detector,
-    target_image: GrayImage,
-    target_features: Features,
-    frame: u64,
-    stats: Option<FrameStats>,
-    patch_px: Option<[nalgebra::Vector2<f64>; 4]>,
+/// A camera that is given its pose: the simulated camera of an image-based run.
+pub trait PoseCamera {
+    /// The image at time `t` with the camera at `world_pose` (world frame).
+    fn capture(&mut self, t: f64, world_pose: &Pose) -> GrayImage;
 }
 
-impl ImageSensor {
-    /// Renders the target image at `target` (world pose) without photometric changes or noise
-    /// and caches its features. `render_options` apply to the current images.
-    #[allow(clippy::too_many_arguments)]
+/// The renderer as a camera: the world seen from the pose, with the photometric changes, the
+/// noise of each frame (seeded by its number) and the occluder when active.
+pub struct RenderedCamera {
+    world: World,
+    camera: Camera,
+    options: RenderOptions,
+    occluder: Option<Occluder>,
+    frame: u64,
+}
+
+impl RenderedCamera {
+    /// A camera of `world` with the true `camera` model; `options` apply to every frame.
     pub fn new(
         world: World,
         camera: Camera,
-        controller_camera: Camera,
-        target: Pose,
-        render_options: RenderOptions,
-        params: FrontEndParams,
-        check: PlanarMotionCheck,
+        options: RenderOptions,
         occluder: Option<Occluder>,
     ) -> Self {
-        let clean = RenderOptions {
-            supersampling: render_options.supersampling,
-            ..RenderOptions::default()
-        };
-        let target_image = render(&world, &target, &camera, &clean, &[]);
-        let detector = Detector::new(params.sift);
-        let target_features = detector.detect(&target_image);
-        ImageSensor {
+        RenderedCamera {
             world,
             camera,
-            controller_camera,
-            target,
-            render_options,
-            params,
-            check,
+            options,
             occluder,
-            detector,
-            target_image,
-            target_features,
             frame: 0,
-            stats: None,
-            patch_px: None,
         }
     }
 
-    /// The same sensor, also reporting the margin of the plane patch in the current image
-    /// ([`Measurement::plane_margin`]), from the measured homography and the patch's corners as
-    /// the target image shows them (`patch_px`, pixels; [`transferred_margin`]).
-    pub fn with_view(mut self, patch_px: [nalgebra::Vector2<f64>; 4]) -> Self {
-        self.patch_px = Some(patch_px);
-        self
+    /// The image at `world_pose` without photometric changes or noise (the target image).
+    pub fn clean_image(&self, world_pose: &Pose) -> GrayImage {
+        let clean = RenderOptions {
+            supersampling: self.options.supersampling,
+            ..RenderOptions::default()
+        };
+        render(&self.world, world_pose, &self.camera, &clean, &[])
     }
 
-    /// The cached target image.
-    pub fn target_image(&self) -> &GrayImage {
-        &self.target_image
-    }
-
-    /// The cached target features.
-    pub fn target_features(&self) -> &Features {
-        &self.target_features
-    }
-
-    /// The front end's parameters (from the scenario's `[servo]` keys).
-    pub fn params(&self) -> &FrontEndParams {
-        &self.params
-    }
-
-    /// The current image at world pose `world_pose` and time `t` (with the photometric changes,
-    /// the noise of frame `frame` and the occluder when active).
-    pub fn current_image(&self, world_pose: &Pose, t: f64, frame: u64) -> GrayImage {
-        let mut opts = self.render_options;
+    /// The image of frame number `frame` at world pose `world_pose` and time `t`.
+    pub fn image(&self, world_pose: &Pose, t: f64, frame: u64) -> GrayImage {
+        let mut opts = self.options;
         opts.noise_seed = self
-            .render_options
+            .options
             .noise_seed
             .wrapping_add(frame.wrapping_mul(0x9E37_79B9));
         let extra: Vec<Quad> = self
@@ -141,86 +81,145 @@ impl ImageSensor {
     }
 }
 
-impl Sensor for ImageSensor {
-    fn measure(&mut self, t: f64, pose: &Pose) -> Result<Measurement, MeasureError> {
-        let world_pose = pose.compose_from(&self.target);
-        let t0 = Instant::now();
-        let img = self.current_image(&world_pose, t, self.frame);
+impl PoseCamera for RenderedCamera {
+    fn capture(&mut self, t: f64, world_pose: &Pose) -> GrayImage {
+        let img = self.image(world_pose, t, self.frame);
         self.frame += 1;
+        img
+    }
+}
+
+/// A frame kept for a picture: the current image, its features and the matches H was
+/// estimated from.
+#[derive(Debug, Clone)]
+pub struct FramePicture {
+    /// Time, s.
+    pub t: f64,
+    /// The current image.
+    pub image: GrayImage,
+    /// Its features.
+    pub features: crate::vision::Features,
+    /// The matches the homography was estimated from (empty without an estimate).
+    pub support: Vec<crate::vision::matching::Match>,
+    /// Their inlier flags.
+    pub inliers: Vec<bool>,
+}
+
+/// The frames at the start, the middle of the planned run and the end.
+#[derive(Debug, Clone, Default)]
+pub struct FramePictures {
+    /// The first frame.
+    pub start: Option<FramePicture>,
+    /// The frame at the middle of the planned number of frames.
+    pub middle: Option<FramePicture>,
+    /// The last frame.
+    pub end: Option<FramePicture>,
+    middle_index: u64,
+    count: u64,
+}
+
+impl FramePictures {
+    /// Keeps the frames of a run planned for `frames` frames.
+    pub fn new(frames: u64) -> Self {
+        FramePictures {
+            middle_index: frames / 2,
+            ..FramePictures::default()
+        }
+    }
+
+    fn keep(&mut self, p: FramePicture) {
+        if self.count == 0 {
+            self.start = Some(p.clone());
+        }
+        if self.count == self.middle_index {
+            self.middle = Some(p.clone());
+        }
+        self.end = Some(p);
+        self.count += 1;
+    }
+}
+
+/// The pilot of an image-based run: a camera given the pose, and the runtime.
+pub struct CameraPilot<C: PoseCamera> {
+    camera: C,
+    target_pose: Pose,
+    runtime: HomingRuntime,
+    pictures: Option<FramePictures>,
+}
+
+impl<C: PoseCamera> CameraPilot<C> {
+    /// A pilot whose camera looks from the robot's pose (relative to `target_pose`, the world
+    /// pose of the goal) and whose runtime decides.
+    pub fn new(camera: C, target_pose: Pose, runtime: HomingRuntime) -> Self {
+        CameraPilot {
+            camera,
+            target_pose,
+            runtime,
+            pictures: None,
+        }
+    }
+
+    /// The same pilot, keeping the pictures of the start, middle and end frames.
+    pub fn keeping_pictures(mut self, pictures: FramePictures) -> Self {
+        self.pictures = Some(pictures);
+        self
+    }
+
+    /// The runtime.
+    pub fn runtime(&self) -> &HomingRuntime {
+        &self.runtime
+    }
+
+    /// The pictures kept.
+    pub fn pictures(&self) -> Option<&FramePictures> {
+        self.pictures.as_ref()
+    }
+}
+
+impl<C: PoseCamera> Pilot for CameraPilot<C> {
+    fn decide(
+        &mut self,
+        t: f64,
+        rel: &Pose,
+        _heading: Option<(f64, f64)>,
+    ) -> (Decision, Option<FrameStats>) {
+        let t0 = Instant::now();
+        let img = self.camera.capture(t, &rel.compose_from(&self.target_pose));
         let render_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let t1 = Instant::now();
-        let fb = self.detector.detect(&img);
-        let features_ms = t1.elapsed().as_secs_f64() * 1e3;
-        let mut stats = FrameStats {
-            keypoints: fb.len(),
-            render_ms,
-            features_ms,
-            ..FrameStats::default()
-        };
-        let result = estimate_pair(&self.target_features, &fb, &self.params);
-        let out = match result {
-            Err(e) => Err(MeasureError::Vision(e.to_string())),
-            Ok(est) => {
-                stats.matches = est.matches.len();
-                stats.inliers = est.n_homography_inliers();
-                stats.fundamental_determined =
-                    matches!(est.fundamental_state, FundamentalState::Determined { .. });
-                stats.matching_ms = est.timing.matching;
-                stats.homography_ms = est.timing.homography;
-                stats.fundamental_ms = est.timing.fundamental;
-                planar_motion_measurement(&est, &self.controller_camera, &self.check).map(
-                    |mut m| {
-                        m.plane_margin = self
-                            .patch_px
-                            .map(|c| transferred_margin(&est.homography, &c, &self.camera));
-                        m
-                    },
-                )
-            }
-        };
-        stats.cycle_ms = t1.elapsed().as_secs_f64() * 1e3;
-        stats.rejected = out.as_ref().err().map(|e| e.to_string());
-        self.stats = Some(stats);
-        out
+        let step = self.runtime.step(t, &img);
+        let mut stats = step.frame.stats;
+        stats.render_ms = render_ms;
+        if let Some(p) = self.pictures.as_mut() {
+            let (support, inliers) = step
+                .frame
+                .estimate
+                .as_ref()
+                .map(|e| {
+                    let (s, i) = e.homography_support();
+                    (s.to_vec(), i.to_vec())
+                })
+                .unwrap_or_default();
+            p.keep(FramePicture {
+                t,
+                image: img,
+                features: step.frame.features,
+                support,
+                inliers,
+            });
+        }
+        (step.decision, Some(stats))
     }
 
-    fn take_frame_stats(&mut self) -> Option<FrameStats> {
-        self.stats.take()
+    fn control(&self) -> &ControlLoop {
+        self.runtime.control()
     }
 }
 
-/// The measurement of an estimate, refused when the homography is far from the planar-motion
-/// form (SPEC §4) or flips the sign of h22.
-fn planar_motion_measurement(
-    est: &crate::vision::PairEstimate,
-    camera: &Camera,
-    check: &PlanarMotionCheck,
-) -> Result<Measurement, MeasureError> {
-    let t = camera.centring();
-    let t_inv = t.try_inverse().unwrap_or_else(nalgebra::Matrix3::identity);
-    let raw = t * est.homography * t_inv;
-    if raw[(1, 1)] * raw[(2, 2)] <= 0.0 {
-        return Err(MeasureError::Vision(format!(
-            "h22 and h33 have opposite signs (h22 = {:.3e}, h33 = {:.3e}): not a planar-motion homography",
-            raw[(1, 1)],
-            raw[(2, 2)]
-        )));
-    }
-    let m = est.measurement(camera)?;
-    let (h21, h23) = (m.h[(1, 0)], m.h[(1, 2)]);
-    if h21.abs() > check.max_h21 || h23.abs() > check.max_h23_px {
-        return Err(MeasureError::Vision(format!(
-            "homography far from the planar-motion form: h21 = {h21:.3}, h23 = {h23:.1} px (limits {}, {} px)",
-            check.max_h21, check.max_h23_px
-        )));
-    }
-    Ok(m)
-}
-
-/// The image sensor of a scenario's `[servo]` settings (the world is read here).
+/// The rendered camera and the visual sensor of a scenario's `[servo]` settings (the world is
+/// read here; the target image is rendered at the goal).
 pub fn image_sensor(
     s: &crate::scenario::Scenario,
-) -> Result<ImageSensor, crate::render::WorldError> {
+) -> Result<(RenderedCamera, VisualSensor), crate::render::WorldError> {
     let v = &s.servo;
     let world = match &v.world {
         Some(p) => World::load(p)?,
@@ -250,43 +249,41 @@ pub fn image_sensor(
         noise_sigma: v.noise_sigma,
         noise_seed: v.seed,
     };
-    let sensor = ImageSensor::new(
-        world,
-        s.camera,
-        s.controller_camera,
-        s.target,
-        render_options,
-        params,
-        PlanarMotionCheck {
-            max_h21: v.max_h21,
-            max_h23_px: v.max_h23_px,
-        },
-        occluder,
-    );
+    let camera = RenderedCamera::new(world, s.camera, render_options, occluder);
+    let mut target = Target::from_image(camera.clean_image(&s.target), &params);
     // The switching rule needs to know whether the plane is in view: the patch's corners as the
     // target image shows them, carried into each current image by the measured homography.
     let patch = s.view_check().patch;
     let corners = patch.corners();
     let patch_px = [0, 1, 2, 3].map(|i| s.camera.project(&corners[i]));
-    Ok(match (s.switching.is_some(), patch_px) {
-        (true, [Some(a), Some(b), Some(c), Some(d)]) => sensor.with_view([a, b, c, d]),
-        _ => sensor,
-    })
+    if let (true, [Some(a), Some(b), Some(c), Some(d)]) = (s.switching.is_some(), patch_px) {
+        target = target.with_patch([a, b, c, d]);
+    }
+    let check = crate::measurement::PlanarMotionCheck {
+        max_h21: v.max_h21,
+        max_h23_px: v.max_h23_px,
+    };
+    let sensor = VisualSensor::new(target, s.controller_camera, params, check);
+    Ok((camera, sensor))
 }
 
-/// Runs the scenario on rendered images: returns the run (with its log) and the sensor.
+/// Runs the scenario on rendered images: the run (with its log) and the pictures of its start,
+/// middle and end frames.
 pub fn run_servo(
     s: &crate::scenario::Scenario,
-) -> Result<(crate::sim::Run, ImageSensor), crate::render::WorldError> {
-    let mut sensor = image_sensor(s)?;
-    let run = crate::sim::run_closed_loop(
-        s.start,
-        s.target,
-        &s.sim,
-        s.controller_config(),
-        &mut sensor,
-        Some(&s.view_check()),
-        true,
-    );
-    Ok((run, sensor))
+) -> Result<(Run, FramePictures, Target), crate::render::WorldError> {
+    let (camera, sensor) = image_sensor(s)?;
+    let target = sensor.target().clone();
+    let control = ControlLoop::new(s.controller_config(), s.sim.hold_time);
+    let course = Course {
+        start: s.start,
+        target: s.target,
+        params: s.sim,
+    };
+    let frames = (s.sim.steps() / s.sim.period_steps()) as u64 + 1;
+    let mut pilot = CameraPilot::new(camera, s.target, HomingRuntime::from_parts(sensor, control))
+        .keeping_pictures(FramePictures::new(frames));
+    let run = crate::sim::simulate(&course, &mut pilot, s.t2, Some(s.view_check()), true);
+    let pictures = pilot.pictures.take().unwrap_or_default();
+    Ok((run, pictures, target))
 }

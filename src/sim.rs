@@ -1,15 +1,18 @@
-//! The closed-loop simulator: sensor → controller → unicycle, with a control period that may be
-//! slower than the integration step (SPEC §2, §7–§9; thesis chapter 6).
+//! The closed-loop simulator: a [`Pilot`] (a sensor and the control loop) → unicycle, with a
+//! control period that may be slower than the integration step (method §2, §7–§9). What the
+//! run leaves behind is an [`Observer`]'s business: [`RunRecorder`] keeps the summary, the view
+//! figures and, if asked, the samples with the frames' figures.
 
 use nalgebra::Matrix3;
 use serde::Serialize;
 
 use crate::camera::Camera;
-use crate::control::{Case, Controller, ControllerConfig, Desired, Law};
+use crate::control::{Case, Desired, Law};
 use crate::geometry::PlanePatch;
-use crate::measurement::{FrameStats, Measurement, Sensor};
+use crate::measurement::{FrameStats, Sensor};
 use crate::pose::{Pose, TargetFrame};
 use crate::robot::{step_with_heading, Command, HEADING_RESYNC_STEPS};
+use crate::runtime::{ControlLoop, Decision, Outcome, StopReason};
 
 /// Distance to the target within which a run counts as arrived, m (with the heading bound).
 pub const ARRIVAL_POSITION_M: f64 = 0.01;
@@ -185,130 +188,260 @@ pub struct Run {
     pub summary: RunSummary,
 }
 
-/// The visibility bookkeeping of one measurement: the patch's margin, whether it was in view at
-/// the start, the time out of view, the smallest margin from the first frame wholly in view on,
-/// and when it left the view. Kept out of the loop's body, whose serial chain (pose → measurement
-/// → command → pose) it would otherwise crowd.
-#[inline(never)]
-#[allow(clippy::too_many_arguments)]
-fn record_view(
-    summary: &mut RunSummary,
-    seen: &mut bool,
-    v: &ViewCheck,
-    rel: &Pose,
-    sin_rel: f64,
-    cos_rel: f64,
-    t: f64,
-    params: &SimParams,
-) {
-    let margin = v
-        .patch
-        .view_margin_with_heading(rel, sin_rel, cos_rel, &v.camera);
-    summary.in_view_at_start.get_or_insert(margin >= 0.0);
-    if margin < 0.0 {
-        summary.out_of_view_time += params.control_period;
+/// What decides the command in a simulated run: it observes the robot's true pose (relative to
+/// the target) through its sensor and answers with the control loop's decision.
+pub trait Pilot {
+    /// The decision at control time `t` with the robot at `rel`; `heading` is (sin φ, cos φ) of
+    /// `rel` where the integrator has them. The frame's figures come with it for image sensors.
+    fn decide(
+        &mut self,
+        t: f64,
+        rel: &Pose,
+        heading: Option<(f64, f64)>,
+    ) -> (Decision, Option<FrameStats>);
+
+    /// The control loop (for the measurement it holds and the controller's figures).
+    fn control(&self) -> &ControlLoop;
+}
+
+/// A [`Sensor`] given the pose (the analytic measurement, say) with the control loop.
+pub struct SensorPilot<S: Sensor> {
+    /// The sensor.
+    pub sensor: S,
+    /// The control loop.
+    pub control: ControlLoop,
+}
+
+impl<S: Sensor> Pilot for SensorPilot<S> {
+    #[inline(always)]
+    fn decide(
+        &mut self,
+        t: f64,
+        rel: &Pose,
+        heading: Option<(f64, f64)>,
+    ) -> (Decision, Option<FrameStats>) {
+        let reading = match heading {
+            Some((s, c)) => self.sensor.measure_with_heading(t, rel, s, c),
+            None => self.sensor.measure(t, rel),
+        };
+        (self.control.update(t, reading), None)
     }
-    if margin >= 0.0 && !*seen {
-        // From the first frame with the whole patch in view on, the margin counts.
-        *seen = true;
-        summary.min_view_margin = None;
-    }
-    summary.min_view_margin = Some(summary.min_view_margin.map_or(margin, |m| m.min(margin)));
-    if *seen && margin < 0.0 && summary.left_view_at.is_none() {
-        summary.left_view_at = Some(t);
+
+    fn control(&self) -> &ControlLoop {
+        &self.control
     }
 }
 
-/// Runs the closed loop from `start` to `target` (world poses): every control period the sensor
-/// measures the true relative pose, the controller computes (v, ω) from that measurement alone,
-/// and the unicycle moves under the held command by the exact arc of [`step`](crate::robot::step).
-pub fn run_closed_loop<S: Sensor>(
-    start: Pose,
-    target: Pose,
-    params: &SimParams,
-    controller: ControllerConfig,
-    sensor: &mut S,
-    view: Option<&ViewCheck>,
-    record: bool,
-) -> Run {
-    let mut q = start;
+/// One control update as an [`Observer`] sees it.
+pub struct ControlEvent<'a> {
+    /// Time, s.
+    pub t: f64,
+    /// The robot's true pose relative to the target.
+    pub rel: &'a Pose,
+    /// sin φ and cos φ of `rel`.
+    pub sin_cos: (f64, f64),
+    /// The decision.
+    pub decision: &'a Decision,
+    /// The figures of the frame, for image sensors.
+    pub frame: Option<FrameStats>,
+    /// The control loop after the update.
+    pub control: &'a ControlLoop,
+}
+
+/// Watches a run: every control update, every integration instant and step, and the end.
+pub trait Observer {
+    /// At every integration instant, before its control update (if any): the true pose and
+    /// the pose relative to the target.
+    fn instant(&mut self, t: f64, pose: &Pose, rel: &Pose);
+    /// At a control update.
+    fn control(&mut self, e: ControlEvent<'_>);
+    /// After the instant's control update, if the run goes on from it.
+    fn sample(&mut self, t: f64, pose: &Pose, rel: &Pose);
+    /// The robot moved under `cmd` for `dt` seconds.
+    fn moved(&mut self, cmd: &Command, dt: f64);
+    /// The run ended at time `t` with `status`.
+    fn end(&mut self, t: f64, status: &Status, control: &ControlLoop);
+}
+
+/// Where a run starts and ends, and its timing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Course {
+    /// Start pose, world frame.
+    pub start: Pose,
+    /// Target pose, world frame.
+    pub target: Pose,
+    /// Timing.
+    pub params: SimParams,
+}
+
+/// Runs the closed loop on `course`: every control period the pilot observes the true relative
+/// pose and decides (v, ω) from its measurement alone, and the unicycle moves under the held
+/// command by the exact arc of [`step`](crate::robot::step). Returns how the run ended; what
+/// it did is the observer's.
+pub fn run_closed_loop<P: Pilot, O: Observer>(
+    course: &Course,
+    pilot: &mut P,
+    observer: &mut O,
+) -> Status {
+    let params = &course.params;
+    let mut q = course.start;
     // sin φ, cos φ of the robot and of the target, for the relative heading's (angle difference).
-    let (mut sin_q, mut cos_q) = start.phi.sin_cos();
-    let (sin_t, cos_t) = target.phi.sin_cos();
-    let frame = TargetFrame::new(target);
+    let (mut sin_q, mut cos_q) = q.phi.sin_cos();
+    let (sin_t, cos_t) = course.target.phi.sin_cos();
+    let frame = TargetFrame::new(course.target);
     let steps = params.steps();
     let period = params.period_steps();
-    let mut samples = if record {
-        Vec::with_capacity(steps + 1)
-    } else {
-        Vec::new()
-    };
-    let mut summary = RunSummary {
-        final_error: start.relative_to(&target),
-        case: None,
-        h13_0: f64::NAN,
-        h33_0: f64::NAN,
-        psi_0: None,
-        psi_t2: None,
-        max_abs_v: 0.0,
-        max_abs_omega: 0.0,
-        max_omega_step: 0.0,
-        max_omega_step_t: 0.0,
-        simulated: 0.0,
-        min_view_margin: None,
-        in_view_at_start: None,
-        left_view_at: None,
-        out_of_view_time: 0.0,
-        switches: 0,
-        epipole_time: 0.0,
-        gamma: None,
-        predicted_margin: None,
-        path_length: 0.0,
-        clipped_commands: 0,
-        min_rate: 1.0,
-        arrival_time: None,
-        rejected_frames: 0,
-        last_rejection: None,
-        status: Status::Ok,
-    };
-    let stop = |t: f64, reason: String| Status::Stopped { t, reason };
-
-    let m0 = match sensor.measure(0.0, &start.relative_to(&target)) {
-        Ok(m) => m,
-        Err(e) => {
-            summary.status = stop(0.0, format!("no measurement at the start: {e}"));
-            return Run { samples, summary };
-        }
-    };
-    summary.h13_0 = m0.h13();
-    summary.h33_0 = m0.h33();
-    summary.psi_0 = m0.psi;
-    let mut ctl = match Controller::new(controller, &m0) {
-        Ok(c) => c,
-        Err(e) => {
-            summary.status = stop(0.0, format!("controller cannot start: {e}"));
-            return Run { samples, summary };
-        }
-    };
-    summary.case = Some(ctl.case());
-    let mut seen = false;
-    let t2 = controller.t2;
-
-    let mut m: Measurement = m0;
-    let mut cmd = Command::STOP;
-    let mut desired = Desired::GOAL;
-    let mut prev_omega: Option<f64> = None;
     let mut until_update = 0usize;
-    let mut fresh;
-    let mut last_good = 0.0;
-    let mut rejection: Option<String> = None;
-    let mut pending_frame: Option<FrameStats> = None;
+    let mut status = Status::Ok;
+    let mut t = 0.0;
     for k in 0..=steps {
-        let t = k as f64 * params.dt;
+        t = k as f64 * params.dt;
         let rel = frame.relative(&q);
-        let (sin_rel, cos_rel) = (sin_q * cos_t - cos_q * sin_t, cos_q * cos_t + sin_q * sin_t);
+        let sin_cos = (sin_q * cos_t - cos_q * sin_t, cos_q * cos_t + sin_q * sin_t);
+        observer.instant(t, &q, &rel);
+        if until_update == 0 {
+            until_update = period;
+            // The first measurement is taken of the pose itself (sin φ, cos φ from φ).
+            let heading = (k > 0).then_some(sin_cos);
+            let (decision, frame_stats) = pilot.decide(t, &rel, heading);
+            let stop = match &decision.outcome {
+                Outcome::Stopped(r) => Some(r.clone()),
+                _ => None,
+            };
+            observer.control(ControlEvent {
+                t,
+                rel: &rel,
+                sin_cos,
+                decision: &decision,
+                frame: frame_stats,
+                control: pilot.control(),
+            });
+            if let Some(reason) = stop {
+                status = Status::Stopped {
+                    t,
+                    reason: reason.to_string(),
+                };
+                break;
+            }
+        }
+        observer.sample(t, &q, &rel);
+        if k == steps {
+            break;
+        }
+        until_update -= 1;
+        let cmd = observer_cmd(pilot);
+        let (next, mut sin_n, mut cos_n) = step_with_heading(&q, sin_q, cos_q, &cmd, params.dt);
+        if (k + 1) % HEADING_RESYNC_STEPS == 0 {
+            (sin_n, cos_n) = next.phi.sin_cos();
+        }
+        if !next.is_finite() {
+            status = Status::Stopped {
+                t,
+                reason: "the robot state became non-finite".to_string(),
+            };
+            break;
+        }
+        observer.moved(&cmd, params.dt);
+        (q, sin_q, cos_q) = (next, sin_n, cos_n);
+    }
+    observer.end(t, &status, pilot.control());
+    status
+}
+
+/// The command in force: the control loop's last.
+#[inline(always)]
+fn observer_cmd<P: Pilot>(pilot: &P) -> Command {
+    pilot.control().command()
+}
+
+/// The standard observer: the run's summary, its view figures and (if asked) one sample per
+/// integration step.
+pub struct RunRecorder {
+    summary: RunSummary,
+    view: Option<ViewCheck>,
+    view_seen: bool,
+    control_period: f64,
+    t2: f64,
+    samples: Option<Vec<Sample>>,
+    /// What the samples carry between control updates.
+    held: Held,
+    prev_omega: Option<f64>,
+}
+
+/// The state of the loop that the samples log between control updates.
+struct Held {
+    cmd: Command,
+    h: Matrix3<f64>,
+    desired: Desired,
+    psi: Option<f64>,
+    law: Law,
+    frame: Option<FrameStats>,
+}
+
+impl RunRecorder {
+    /// A recorder for a run on `course` whose controller has T2 = `t2`, checking the view
+    /// with `view` if given, keeping every sample if `record`.
+    pub fn new(course: &Course, t2: f64, view: Option<ViewCheck>, record: bool) -> Self {
+        RunRecorder {
+            summary: RunSummary::at_start(course.start.relative_to(&course.target)),
+            view,
+            view_seen: false,
+            control_period: course.params.control_period,
+            t2,
+            samples: record.then(|| Vec::with_capacity(course.params.steps() + 1)),
+            held: Held {
+                cmd: Command::STOP,
+                h: Matrix3::identity(),
+                desired: Desired::GOAL,
+                psi: None,
+                law: Law::Homography,
+                frame: None,
+            },
+            prev_omega: None,
+        }
+    }
+
+    /// The finished run.
+    pub fn into_run(self) -> Run {
+        Run {
+            samples: self.samples.unwrap_or_default(),
+            summary: self.summary,
+        }
+    }
+
+    /// The visibility bookkeeping of one measurement: the patch's margin, whether it was in
+    /// view at the start, the time out of view, the smallest margin from the first frame wholly
+    /// in view on, and when it left the view. Kept out of the loop's body, whose serial chain
+    /// (pose → measurement → command → pose) it would otherwise crowd.
+    #[inline(never)]
+    fn record_view(&mut self, rel: &Pose, (sin_rel, cos_rel): (f64, f64), t: f64) {
+        let Some(v) = &self.view else { return };
+        let summary = &mut self.summary;
+        let margin = v
+            .patch
+            .view_margin_with_heading(rel, sin_rel, cos_rel, &v.camera);
+        summary.in_view_at_start.get_or_insert(margin >= 0.0);
+        if margin < 0.0 {
+            summary.out_of_view_time += self.control_period;
+        }
+        if margin >= 0.0 && !self.view_seen {
+            // From the first frame with the whole patch in view on, the margin counts.
+            self.view_seen = true;
+            summary.min_view_margin = None;
+        }
+        summary.min_view_margin = Some(summary.min_view_margin.map_or(margin, |m| m.min(margin)));
+        if self.view_seen && margin < 0.0 && summary.left_view_at.is_none() {
+            summary.left_view_at = Some(t);
+        }
+    }
+}
+
+impl Observer for RunRecorder {
+    #[inline(always)]
+    fn instant(&mut self, t: f64, _pose: &Pose, rel: &Pose) {
+        let summary = &mut self.summary;
         summary.simulated = t;
-        summary.final_error = rel;
+        summary.final_error = *rel;
         if rel.x * rel.x + rel.z * rel.z <= ARRIVAL_POSITION_M * ARRIVAL_POSITION_M
             && rel.phi.abs() <= ARRIVAL_HEADING_RAD
         {
@@ -316,129 +449,151 @@ pub fn run_closed_loop<S: Sensor>(
         } else {
             summary.arrival_time = None;
         }
-        if until_update == 0 {
-            until_update = period;
-            fresh = k == 0;
-            if k > 0 {
-                match sensor.measure_with_heading(t, &rel, sin_rel, cos_rel) {
-                    Ok(mm) => {
-                        m = mm;
-                        fresh = true;
-                    }
-                    Err(e) => {
-                        fresh = false;
-                        rejection = Some(format!("no measurement: {e}"));
-                    }
-                }
-            }
-            // The figures of this measurement's image (image-based sensors), for the log.
-            pending_frame = sensor.take_frame_stats();
-            if fresh {
-                match ctl.update(t, &m) {
-                    Ok((c, d)) => {
-                        cmd = c;
-                        desired = d;
-                        last_good = t;
-                    }
-                    Err(e) => {
-                        fresh = false;
-                        rejection = Some(e.to_string());
-                    }
-                }
-            }
-            if !fresh {
-                // An unusable frame: the last command (from the last good measurement) is held
-                // for at most `hold_time`, then the robot is stopped.
-                summary.rejected_frames += 1;
-                let reason = rejection.take().unwrap_or_default();
-                if t - last_good > params.hold_time + 1e-9 || k == 0 {
-                    summary.status = stop(
-                        t,
-                        format!(
-                            "no usable measurement for {:.2} s (hold limit {} s), robot stopped: {reason}",
-                            t - last_good,
-                            params.hold_time
-                        ),
-                    );
-                    if let Some(v) = view {
-                        record_view(
-                            &mut summary,
-                            &mut seen,
-                            v,
-                            &rel,
-                            sin_rel,
-                            cos_rel,
-                            t,
-                            params,
-                        );
-                    }
-                    break;
-                }
-                summary.last_rejection = Some(format!("t = {t:.2} s: {reason}"));
-            }
-            if t <= t2 {
-                summary.psi_t2 = m.psi;
-            }
-            summary.max_abs_v = summary.max_abs_v.max(cmd.v.abs());
-            summary.max_abs_omega = summary.max_abs_omega.max(cmd.omega.abs());
-            if let Some(p) = prev_omega {
-                let jump = (cmd.omega - p).abs();
-                if jump > summary.max_omega_step {
-                    summary.max_omega_step = jump;
-                    summary.max_omega_step_t = t;
-                }
-            }
-            prev_omega = Some(cmd.omega);
-            if let Some(v) = view {
-                record_view(
-                    &mut summary,
-                    &mut seen,
-                    v,
-                    &rel,
-                    sin_rel,
-                    cos_rel,
-                    t,
-                    params,
-                );
+    }
+
+    #[inline(always)]
+    fn control(&mut self, e: ControlEvent<'_>) {
+        let d = e.decision;
+        if let Outcome::Stopped(StopReason::NoStartMeasurement(_) | StopReason::CannotStart(_)) =
+            d.outcome
+        {
+            // The run never started.
+            self.summary.arrival_time = None;
+            return;
+        }
+        let t = e.t;
+        if self.summary.case.is_none() {
+            if let (Some(case), Some(m0)) = (e.control.case(), e.control.measurement()) {
+                self.summary.case = Some(case);
+                self.summary.h13_0 = m0.h13();
+                self.summary.h33_0 = m0.h33();
+                self.summary.psi_0 = m0.psi;
             }
         }
-        if record {
+        if let Some(m) = e.control.measurement() {
+            self.held.h = m.h;
+            self.held.psi = m.psi;
+        }
+        self.held.cmd = d.cmd;
+        self.held.desired = d.desired;
+        self.held.law = d.law;
+        self.held.frame = e.frame;
+        match &d.outcome {
+            Outcome::Fresh => {}
+            Outcome::Held(why) => {
+                self.summary.rejected_frames += 1;
+                self.summary.last_rejection = Some(format!("t = {t:.2} s: {why}"));
+            }
+            Outcome::Stopped(_) => {
+                self.summary.rejected_frames += 1;
+                self.record_view(e.rel, e.sin_cos, t);
+                return;
+            }
+        }
+        if t <= self.t2 {
+            self.summary.psi_t2 = self.held.psi;
+        }
+        let cmd = d.cmd;
+        let summary = &mut self.summary;
+        summary.max_abs_v = summary.max_abs_v.max(cmd.v.abs());
+        summary.max_abs_omega = summary.max_abs_omega.max(cmd.omega.abs());
+        if let Some(p) = self.prev_omega {
+            let jump = (cmd.omega - p).abs();
+            if jump > summary.max_omega_step {
+                summary.max_omega_step = jump;
+                summary.max_omega_step_t = t;
+            }
+        }
+        self.prev_omega = Some(cmd.omega);
+        self.record_view(e.rel, e.sin_cos, t);
+    }
+
+    #[inline(always)]
+    fn sample(&mut self, t: f64, pose: &Pose, rel: &Pose) {
+        if let Some(samples) = self.samples.as_mut() {
             samples.push(Sample {
                 t,
-                pose: q,
-                error: rel,
-                cmd,
-                h: m.h,
-                desired,
-                psi: m.psi,
-                frame: pending_frame.take(),
-                law: ctl.law(),
+                pose: *pose,
+                error: *rel,
+                cmd: self.held.cmd,
+                h: self.held.h,
+                desired: self.held.desired,
+                psi: self.held.psi,
+                frame: self.held.frame.take(),
+                law: self.held.law,
             });
         }
-        if k == steps {
-            break;
-        }
-        until_update -= 1;
-        let (next, mut sin_n, mut cos_n) = step_with_heading(&q, sin_q, cos_q, &cmd, params.dt);
-        if (k + 1) % HEADING_RESYNC_STEPS == 0 {
-            (sin_n, cos_n) = next.phi.sin_cos();
-        }
-        if !next.is_finite() {
-            summary.status = stop(t, "the robot state became non-finite".to_string());
-            break;
-        }
+    }
+
+    #[inline(always)]
+    fn moved(&mut self, cmd: &Command, dt: f64) {
         // The step is an arc travelled at the constant speed v: its length is |v| dt exactly.
-        summary.path_length += cmd.v.abs() * params.dt;
-        (q, sin_q, cos_q) = (next, sin_n, cos_n);
+        self.summary.path_length += cmd.v.abs() * dt;
     }
-    // γ and its predicted margin of the last trajectory laid (switching lays one on each return).
-    if let Some((g, m)) = ctl.gamma() {
-        summary.gamma = Some(g);
-        summary.predicted_margin = m;
+
+    fn end(&mut self, _t: f64, status: &Status, control: &ControlLoop) {
+        let summary = &mut self.summary;
+        summary.status = status.clone();
+        let Some(ctl) = control.controller() else {
+            return;
+        };
+        // γ and its predicted margin of the last trajectory laid (switching lays one on each
+        // return).
+        if let Some((g, m)) = ctl.gamma() {
+            summary.gamma = Some(g);
+            summary.predicted_margin = m;
+        }
+        summary.clipped_commands = ctl.clipped();
+        summary.switches = ctl.switches();
+        summary.epipole_time = ctl.epipole_time();
+        summary.min_rate = ctl.min_rate();
     }
-    summary.clipped_commands = ctl.clipped();
-    summary.switches = ctl.switches();
-    summary.epipole_time = ctl.epipole_time();
-    summary.min_rate = ctl.min_rate();
-    Run { samples, summary }
+}
+
+impl RunSummary {
+    /// The summary of a run that has not started, from the pose error at the start.
+    fn at_start(error: Pose) -> RunSummary {
+        RunSummary {
+            final_error: error,
+            case: None,
+            h13_0: f64::NAN,
+            h33_0: f64::NAN,
+            psi_0: None,
+            psi_t2: None,
+            max_abs_v: 0.0,
+            max_abs_omega: 0.0,
+            max_omega_step: 0.0,
+            max_omega_step_t: 0.0,
+            simulated: 0.0,
+            min_view_margin: None,
+            in_view_at_start: None,
+            left_view_at: None,
+            out_of_view_time: 0.0,
+            switches: 0,
+            epipole_time: 0.0,
+            gamma: None,
+            predicted_margin: None,
+            path_length: 0.0,
+            clipped_commands: 0,
+            min_rate: 1.0,
+            arrival_time: None,
+            rejected_frames: 0,
+            last_rejection: None,
+            status: Status::Ok,
+        }
+    }
+}
+
+/// Runs `pilot` on `course` with a [`RunRecorder`]: the run with its summary (and samples if
+/// `record`).
+pub fn simulate<P: Pilot>(
+    course: &Course,
+    pilot: &mut P,
+    t2: f64,
+    view: Option<ViewCheck>,
+    record: bool,
+) -> Run {
+    let mut recorder = RunRecorder::new(course, t2, view, record);
+    run_closed_loop(course, pilot, &mut recorder);
+    recorder.into_run()
 }

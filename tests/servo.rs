@@ -51,7 +51,7 @@ fn rendered_views_give_the_analytic_homography() {
 #[test]
 fn rendering_the_goal_again_gives_the_target_image() {
     let s = Scenario::from_toml_str(homing::scenario::SERVO_DEFAULT, "servo-default").unwrap();
-    let sensor = homing::servo::image_sensor(&s).unwrap();
+    let (_, sensor) = homing::servo::image_sensor(&s).unwrap();
     let again = render(
         &World::default_world(),
         &s.target,
@@ -59,7 +59,7 @@ fn rendering_the_goal_again_gives_the_target_image() {
         &RenderOptions::default(),
         &[],
     );
-    assert_eq!(&again, sensor.target_image());
+    assert_eq!(&again, sensor.target().image());
     // And a view from elsewhere differs.
     let other = render(
         &World::default_world(),
@@ -68,7 +68,7 @@ fn rendering_the_goal_again_gives_the_target_image() {
         &RenderOptions::default(),
         &[],
     );
-    assert_ne!(&other, sensor.target_image());
+    assert_ne!(&other, sensor.target().image());
 }
 
 #[test]
@@ -186,7 +186,7 @@ fn short_servo_run_reaches_the_goal() {
         .replace("duration = 50.0", "duration = 15.0")
         .replace("supersampling = 2", "supersampling = 1");
     let s = Scenario::from_toml_str(&text, "short.toml").unwrap();
-    let (run, _) = homing::servo::run_servo(&s).unwrap();
+    let (run, _, _) = homing::servo::run_servo(&s).unwrap();
     assert!(
         run.summary.status.is_ok(),
         "{}",
@@ -208,9 +208,8 @@ fn short_servo_run_reaches_the_goal() {
 /// from the measured homography alone; it agrees with the geometric margin at the true pose.
 #[test]
 fn image_sensor_reports_the_patch_margin_from_its_homography() {
-    use homing::measurement::Sensor;
     let s = Scenario::from_toml_str(homing::scenario::SERVO_DEFAULT, "servo-default").unwrap();
-    let mut plain = homing::servo::image_sensor(&s).unwrap();
+    let plain = homing::servo::image_sensor(&s).unwrap();
     // The shipped scenario with the smooth trajectory brings the limits and switching with it.
     let smooth = Scenario::from_toml_str(
         include_str!("../scenarios/servo-smooth.toml"),
@@ -219,7 +218,7 @@ fn image_sensor_reports_the_patch_margin_from_its_homography() {
     .unwrap();
     assert!(smooth.switching.is_some() && smooth.limits.is_some());
     assert_eq!((smooth.start, smooth.plane), (s.start, s.plane));
-    let mut sensor = homing::servo::image_sensor(&smooth).unwrap();
+    let sensor = homing::servo::image_sensor(&smooth).unwrap();
     let check = s.view_check();
     for (k, q) in [
         s.start,
@@ -229,7 +228,7 @@ fn image_sensor_reports_the_patch_margin_from_its_homography() {
     .iter()
     .enumerate()
     {
-        let m = sensor.measure(k as f64, q).expect("a measurement");
+        let m = measure_at(&sensor, &smooth, q, k as u64).expect("a measurement");
         let margin = m.plane_margin.expect("a margin with switching on");
         let truth = check.patch.view_margin(q, &check.camera);
         assert!(
@@ -237,7 +236,10 @@ fn image_sensor_reports_the_patch_margin_from_its_homography() {
             "{q:?}: {margin} px against {truth} px"
         );
         // Without switching, none is reported.
-        assert!(plain.measure(k as f64, q).unwrap().plane_margin.is_none());
+        assert!(measure_at(&plain, &s, q, k as u64)
+            .unwrap()
+            .plane_margin
+            .is_none());
     }
 }
 
@@ -251,7 +253,7 @@ fn on_images_the_epipole_law_turns_towards_the_goal() {
         .replace("duration = 120.0", "duration = 4.0")
         .replace("supersampling = 2", "supersampling = 1");
     let s = Scenario::from_toml_str(&text, "servo-switching.toml").unwrap();
-    let (run, _) = homing::servo::run_servo(&s).unwrap();
+    let (run, _, _) = homing::servo::run_servo(&s).unwrap();
     assert!(
         run.summary.status.is_ok(),
         "{}",
@@ -278,16 +280,15 @@ fn on_images_the_epipole_law_turns_towards_the_goal() {
 /// default run), at the scenario's 1.5 px it does not.
 #[test]
 fn the_boards_do_not_pull_the_walls_homography() {
-    use homing::measurement::Sensor;
     let s = Scenario::from_toml_str(homing::scenario::SERVO_DEFAULT, "servo-default").unwrap();
     assert_eq!(s.servo.threshold_px, 1.5);
-    let mut sensor = homing::servo::image_sensor(&s).unwrap();
+    let sensor = homing::servo::image_sensor(&s).unwrap();
     let truth = s.analytic_sensor();
     for q in [
         Pose::from_degrees(-0.591223, -5.452939, -9.732061),
         Pose::from_degrees(-0.445044, -4.582614, -9.224122),
     ] {
-        let m = sensor.measure(0.0, &q).expect("a measurement");
+        let m = measure_at(&sensor, &s, &q, 0).expect("a measurement");
         let t = truth.exact(&q).unwrap();
         assert!(
             (m.h13() - t.h13()).abs() < 1.0,
@@ -302,4 +303,16 @@ fn the_boards_do_not_pull_the_walls_homography() {
             t.h33()
         );
     }
+}
+
+/// The measurement of the image the scenario's camera takes at `q` (relative to the target) as
+/// frame `frame`.
+fn measure_at(
+    (camera, sensor): &(homing::servo::RenderedCamera, homing::runtime::VisualSensor),
+    s: &Scenario,
+    q: &Pose,
+    frame: u64,
+) -> Result<homing::measurement::Measurement, homing::measurement::MeasureError> {
+    let img = camera.image(&q.compose_from(&s.target), 0.0, frame);
+    sensor.measure(&img).measurement
 }

@@ -4,7 +4,7 @@
 use homing::camera::Camera;
 use homing::estimate::{apply, Correspondence};
 use homing::geometry::{homography_centred, psi_from_pose, Plane};
-use homing::measurement::AnalyticSensor;
+use homing::measurement::{AnalyticSensor, Measurement, PlanarMotionCheck};
 use homing::pose::Pose;
 use homing::vision::pipeline::estimate_from_correspondences;
 use homing::vision::synthetic::{texture, warp};
@@ -159,7 +159,7 @@ fn homing_measurement_from_two_views_agrees_with_spec() {
         let est = estimate_from_correspondences(&c, &p).expect("estimate");
         // The homography in centred coordinates with h22 = 1 is SPEC §4's (off-plane points that
         // fall within the 3 px threshold pull it a little, as they would on real images).
-        let m = est.measurement(&cam).expect("measurement");
+        let m = Measurement::from_estimate(&est, &cam, &PlanarMotionCheck::default()).expect("measurement");
         let h = homography_centred(&pose, &plane, cam.alpha_x, cam.alpha_y);
         assert!(
             (m.h13() - h[(0, 2)]).abs() < 0.05,
@@ -180,7 +180,7 @@ fn homing_measurement_from_two_views_agrees_with_spec() {
         );
         // On the plane's points alone it is exact.
         let exact = estimate_from_correspondences(&scene(&pose, &plane, 0), &p).unwrap();
-        let me = exact.measurement(&cam).unwrap();
+        let me = Measurement::from_estimate(&exact, &cam, &PlanarMotionCheck::default()).unwrap();
         assert!((me.h - h).norm() < 1e-6 * h.norm(), "{} vs {}", me.h, h);
         assert_eq!(m.h[(1, 1)], 1.0);
         // F is determined (points off the plane) and ψ from its target epipole is the pose's.

@@ -1,6 +1,7 @@
-//! One vision cycle (SPEC §11): features of the current image, matching against the cached
-//! target features, robust homography and fundamental matrix, epipoles — and the measurement the
-//! controller needs (homography in centred coordinates with h22 = 1, ψ from the target epipole).
+//! One vision cycle (method §11): features of the current image, matching against the cached
+//! target features, robust homography and fundamental matrix, epipoles, in pixels. What the
+//! controller makes of them (centring, h22 = 1, ψ) is `Measurement::from_estimate`'s, on the
+//! control side.
 
 use std::time::Instant;
 
@@ -9,10 +10,8 @@ use serde::Serialize;
 
 use super::matching::{guided_matches, match_features, GuidedParams, Match, MatchParams};
 use super::sift::{Features, SiftParams};
-use crate::camera::Camera;
 use crate::estimate::ransac::{estimate_homography_weighted, RobustFit};
 use crate::estimate::{estimate_fundamental, transfer_error, Correspondence, RansacParams};
-use crate::measurement::{MeasureError, Measurement};
 
 /// All parameters of the front end.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -433,31 +432,6 @@ impl PairEstimate {
     /// Number of homography inliers among the matches it was estimated from.
     pub fn n_homography_inliers(&self) -> usize {
         self.homography_support().1.iter().filter(|&&b| b).count()
-    }
-
-    /// The controller's measurement, with A the target image and B the current image: H in
-    /// centred coordinates scaled to h22 = 1, and ψ from the target epipole e_A (SPEC §4–§6),
-    /// interpreted with the controller's camera model. The epipoles are F's null vectors with
-    /// their signs (in front of the camera or behind) from the cheirality of F's inliers
-    /// ([`crate::estimate::fundamental::oriented_epipoles`]) with that camera's K; where the
-    /// inliers do not agree on a motion, they are F's null vectors with an arbitrary sign, which
-    /// leaves ψ unchanged but not a bearing over the full circle.
-    pub fn measurement(&self, camera: &Camera) -> Result<Measurement, MeasureError> {
-        let oriented = self.fundamental.as_ref().and_then(|f| {
-            crate::estimate::fundamental::oriented_epipoles(
-                f,
-                &camera.k(),
-                &self.fundamental_points,
-            )
-        });
-        // F's null vectors, turned to the side the cheirality found.
-        let signed = |e: Option<Vector3<f64>>, o: Option<Vector3<f64>>| match (e, o) {
-            (Some(e), Some(o)) if e.dot(&o) < 0.0 => Some(-e),
-            _ => e,
-        };
-        let e_a = signed(self.epipole_a, oriented.map(|o| o.0));
-        let e_b = signed(self.epipole_b, oriented.map(|o| o.1));
-        Measurement::from_pixel(&self.homography, e_a, e_b, camera)
     }
 }
 

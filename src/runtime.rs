@@ -1,0 +1,527 @@
+//! The homing runtime: from a timestamped camera image to the command (v, ω), knowing nothing of
+//! poses. It is what a robot runs, and what every image-based loop of this crate drives: the
+//! rendered camera of `homing servo`, the replay of recorded frames, a robot's live camera.
+//!
+//! It is made of two parts that follow the data flow (method §5–§9):
+//! - [`VisualSensor`]: the target's cached features, the vision front end and the conversion of
+//!   its estimate into the controller's [`Measurement`] ([`Measurement::from_estimate`]: centring,
+//!   h22 = 1, the planar-motion check), with the figures of the frame;
+//! - [`ControlLoop`]: the controller, started by the first usable measurement (its trajectory's
+//!   clock starts there), and the supervision every loop needs: the last good command is held
+//!   through unusable frames for at most the hold time, after which the robot is stopped.
+//!
+//! [`HomingRuntime`] joins them. The analytic simulator uses [`ControlLoop`] with the analytic
+//! sensor, so the supervision is the same for every sensor.
+
+use std::time::Instant;
+
+use nalgebra::Vector2;
+
+use crate::camera::Camera;
+use crate::control::{Case, ControlError, Controller, ControllerConfig, Desired, Law};
+use crate::geometry::transferred_margin;
+use crate::measurement::{FrameStats, MeasureError, Measurement, PlanarMotionCheck};
+use crate::robot::Command;
+use crate::vision::pipeline::{estimate_pair, FrontEndParams, FundamentalState};
+use crate::vision::{Detector, Features, GrayImage, PairEstimate};
+
+/// The goal as the camera saw it: the target image, its features, and optionally the corners
+/// of the scene-plane patch in it (pixels), whose margin in each current image the switching
+/// rule watches.
+#[derive(Debug, Clone)]
+pub struct Target {
+    image: GrayImage,
+    features: Features,
+    patch_px: Option<[Vector2<f64>; 4]>,
+}
+
+impl Target {
+    /// The target of `image`, its features detected with `params`.
+    pub fn from_image(image: GrayImage, params: &FrontEndParams) -> Target {
+        let features = Detector::new(params.sift).detect(&image);
+        Target {
+            image,
+            features,
+            patch_px: None,
+        }
+    }
+
+    /// The same target with the patch's corners in the target image (pixels).
+    pub fn with_patch(mut self, corners_px: [Vector2<f64>; 4]) -> Target {
+        self.patch_px = Some(corners_px);
+        self
+    }
+
+    /// The target image.
+    pub fn image(&self) -> &GrayImage {
+        &self.image
+    }
+
+    /// The target's features.
+    pub fn features(&self) -> &Features {
+        &self.features
+    }
+}
+
+/// What one image gave: the measurement (or why there is none), the frame's figures, the
+/// current image's features and the front end's estimate (for pictures of the matches).
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// The controller's measurement, or why the frame is unusable.
+    pub measurement: Result<Measurement, MeasureError>,
+    /// Keypoints, matches, inliers and stage times.
+    pub stats: FrameStats,
+    /// Features of the current image.
+    pub features: Features,
+    /// The front end's estimate, where it made one.
+    pub estimate: Option<PairEstimate>,
+}
+
+/// The pose-free image sensor: measures a current image against the cached target.
+pub struct VisualSensor {
+    target: Target,
+    camera: Camera,
+    detector: Detector,
+    params: FrontEndParams,
+    check: PlanarMotionCheck,
+}
+
+impl VisualSensor {
+    /// A sensor for `target`, with the controller's camera model `camera` (it interprets the
+    /// estimates, method §3), the front end's parameters and the planar-motion check.
+    pub fn new(
+        target: Target,
+        camera: Camera,
+        params: FrontEndParams,
+        check: PlanarMotionCheck,
+    ) -> Self {
+        VisualSensor {
+            target,
+            camera,
+            detector: Detector::new(params.sift),
+            params,
+            check,
+        }
+    }
+
+    /// The target.
+    pub fn target(&self) -> &Target {
+        &self.target
+    }
+
+    /// The front end's parameters.
+    pub fn params(&self) -> &FrontEndParams {
+        &self.params
+    }
+
+    /// Measures `image`: features, matching against the target, homography (with the guided
+    /// rounds), F, and the controller's measurement with the patch's margin.
+    pub fn measure(&self, image: &GrayImage) -> Frame {
+        let t1 = Instant::now();
+        let features = self.detector.detect(image);
+        let mut stats = FrameStats {
+            keypoints: features.len(),
+            features_ms: t1.elapsed().as_secs_f64() * 1e3,
+            ..FrameStats::default()
+        };
+        let (measurement, estimate) = match estimate_pair(&self.target.features, &features, &self.params)
+        {
+            Err(e) => (Err(MeasureError::Vision(e)), None),
+            Ok(est) => {
+                stats.matches = est.matches.len();
+                stats.inliers = est.n_homography_inliers();
+                stats.fundamental_determined =
+                    matches!(est.fundamental_state, FundamentalState::Determined { .. });
+                stats.matching_ms = est.timing.matching;
+                stats.homography_ms = est.timing.homography;
+                stats.fundamental_ms = est.timing.fundamental;
+                let m = Measurement::from_estimate(&est, &self.camera, &self.check).map(|mut m| {
+                    m.plane_margin = self
+                        .target
+                        .patch_px
+                        .map(|c| transferred_margin(&est.homography, &c, &self.camera));
+                    m
+                });
+                (m, Some(est))
+            }
+        };
+        stats.cycle_ms = t1.elapsed().as_secs_f64() * 1e3;
+        stats.rejected = measurement.as_ref().err().map(|e| e.to_string());
+        Frame {
+            measurement,
+            stats,
+            features,
+            estimate,
+        }
+    }
+}
+
+/// Why a control update gave no new command.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Rejection {
+    /// The sensor gave no measurement.
+    #[error("no measurement: {0}")]
+    Measurement(#[from] MeasureError),
+    /// The controller refused the measurement.
+    #[error(transparent)]
+    Control(#[from] ControlError),
+}
+
+/// Why the loop stopped the robot for good.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StopReason {
+    /// The first measurement (which would start the controller) was unusable.
+    #[error("no measurement at the start: {0}")]
+    NoStartMeasurement(MeasureError),
+    /// The controller could not be started from the first measurement.
+    #[error("controller cannot start: {0}")]
+    CannotStart(ControlError),
+    /// No usable update for longer than the hold time.
+    #[error("no usable measurement for {since:.2} s (hold limit {hold_time} s), robot stopped: {last}")]
+    HoldExpired {
+        /// Seconds since the last good command.
+        since: f64,
+        /// The hold limit, s.
+        hold_time: f64,
+        /// The last rejection.
+        last: Rejection,
+    },
+}
+
+/// What a control update did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    /// A new command from this measurement.
+    Fresh,
+    /// The update was unusable; the last good command is held.
+    Held(Rejection),
+    /// The robot is stopped (the command is zero); before the controller has started, see
+    /// [`ControlLoop::started`].
+    Stopped(StopReason),
+}
+
+/// The result of one control update.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    /// The command to apply until the next update.
+    pub cmd: Command,
+    /// The desired values it tracks.
+    pub desired: Desired,
+    /// The law in force.
+    pub law: Law,
+    /// What happened.
+    pub outcome: Outcome,
+}
+
+/// The controller with its supervision: started by the first usable measurement, the last good
+/// command held through unusable updates for at most `hold_time` seconds, then the robot stopped.
+pub struct ControlLoop {
+    config: ControllerConfig,
+    hold_time: f64,
+    controller: Option<Controller>,
+    /// Time of the first measurement (the controller's clock starts there).
+    t0: f64,
+    last_good: f64,
+    cmd: Command,
+    desired: Desired,
+    measurement: Option<Measurement>,
+}
+
+impl ControlLoop {
+    /// A loop for `config` that holds the last good command for at most `hold_time` seconds.
+    pub fn new(config: ControllerConfig, hold_time: f64) -> Self {
+        ControlLoop {
+            config,
+            hold_time,
+            controller: None,
+            t0: 0.0,
+            last_good: 0.0,
+            cmd: Command::STOP,
+            desired: Desired::GOAL,
+            measurement: None,
+        }
+    }
+
+    /// The controller, once started.
+    pub fn controller(&self) -> Option<&Controller> {
+        self.controller.as_ref()
+    }
+
+    /// Whether the controller has started.
+    pub fn started(&self) -> bool {
+        self.controller.is_some()
+    }
+
+    /// The last measurement the sensor gave (usable by the controller or not).
+    pub fn measurement(&self) -> Option<&Measurement> {
+        self.measurement.as_ref()
+    }
+
+    /// The command in force: the last good one, or zero before the start and once stopped.
+    #[inline(always)]
+    pub fn command(&self) -> Command {
+        self.cmd
+    }
+
+    /// The case of the controller (method §9), once started.
+    pub fn case(&self) -> Option<Case> {
+        self.controller.as_ref().map(Controller::case)
+    }
+
+    /// The update at time `t` (seconds, any origin: the controller's clock starts at the first
+    /// measurement) with the sensor's reading.
+    #[inline]
+    pub fn update(&mut self, t: f64, reading: Result<Measurement, MeasureError>) -> Decision {
+        let first = self.controller.is_none();
+        if first {
+            let m0 = match reading {
+                Ok(m) => m,
+                Err(e) => {
+                    return self.stop_decision(Outcome::Stopped(StopReason::NoStartMeasurement(e)))
+                }
+            };
+            match Controller::new(self.config, &m0) {
+                Ok(c) => self.controller = Some(c),
+                Err(e) => {
+                    return self.stop_decision(Outcome::Stopped(StopReason::CannotStart(e)))
+                }
+            }
+            self.t0 = t;
+            self.last_good = t;
+            self.measurement = Some(m0);
+        } else {
+            match reading {
+                Ok(m) => self.measurement = Some(m),
+                Err(e) => return self.reject(t, Rejection::Measurement(e), first),
+            }
+        }
+        let ctl = self.controller.as_mut().expect("started above");
+        let m = self.measurement.as_ref().expect("set above");
+        match ctl.update(t - self.t0, m) {
+            Ok((c, d)) => {
+                self.cmd = c;
+                self.desired = d;
+                self.last_good = t;
+                Decision {
+                    cmd: c,
+                    desired: d,
+                    law: ctl.law(),
+                    outcome: Outcome::Fresh,
+                }
+            }
+            Err(e) => self.reject(t, Rejection::Control(e), first),
+        }
+    }
+
+    /// An unusable update: the last command held, or the robot stopped past the hold time (or
+    /// at once if the controller has never given a command).
+    fn reject(&mut self, t: f64, why: Rejection, first: bool) -> Decision {
+        let since = t - self.last_good;
+        if since > self.hold_time + 1e-9 || first {
+            // Stopped until a usable measurement comes (a runtime resumes then; the simulator
+            // ends the run).
+            self.cmd = Command::STOP;
+            return self.stop_decision(Outcome::Stopped(StopReason::HoldExpired {
+                since,
+                hold_time: self.hold_time,
+                last: why,
+            }));
+        }
+        Decision {
+            cmd: self.cmd,
+            desired: self.desired,
+            law: self.law(),
+            outcome: Outcome::Held(why),
+        }
+    }
+
+    fn law(&self) -> Law {
+        self.controller.as_ref().map_or(Law::Homography, Controller::law)
+    }
+
+    fn stop_decision(&self, outcome: Outcome) -> Decision {
+        Decision {
+            cmd: Command::STOP,
+            desired: self.desired,
+            law: self.law(),
+            outcome,
+        }
+    }
+}
+
+/// One control period of the runtime: the decision and what the image gave.
+#[derive(Debug, Clone)]
+pub struct Step {
+    /// The command and what the update did.
+    pub decision: Decision,
+    /// The frame's measurement, figures and features.
+    pub frame: Frame,
+}
+
+/// The runtime a robot runs: a timestamped image in, the command (v, ω) out.
+///
+/// ```
+/// use homing::runtime::{HomingRuntime, Target};
+/// use homing::vision::FrontEndParams;
+/// # let (target_image, camera, config) = homing::runtime::doc_example();
+/// // The image taken at the goal, the controller's camera model and configuration:
+/// let params = FrontEndParams::default();
+/// let target = Target::from_image(target_image.clone(), &params);
+/// let mut runtime = HomingRuntime::new(target, camera, config, params, Default::default(), 1.0);
+/// // Every control period: the current image and its time stamp in seconds.
+/// let step = runtime.step(0.0, &target_image);
+/// let (v, omega) = (step.decision.cmd.v, step.decision.cmd.omega);
+/// assert!(v.is_finite() && omega.is_finite());
+/// ```
+pub struct HomingRuntime {
+    sensor: VisualSensor,
+    control: ControlLoop,
+}
+
+impl HomingRuntime {
+    /// A runtime for `target`, the controller's camera model, its configuration, the front end's
+    /// parameters, the planar-motion check and the hold time in seconds.
+    pub fn new(
+        target: Target,
+        camera: Camera,
+        config: ControllerConfig,
+        params: FrontEndParams,
+        check: PlanarMotionCheck,
+        hold_time: f64,
+    ) -> Self {
+        HomingRuntime {
+            sensor: VisualSensor::new(target, camera, params, check),
+            control: ControlLoop::new(config, hold_time),
+        }
+    }
+
+    /// The runtime of a sensor and a control loop built elsewhere.
+    pub fn from_parts(sensor: VisualSensor, control: ControlLoop) -> Self {
+        HomingRuntime { sensor, control }
+    }
+
+    /// One control period: measures `image`, taken at time `t` (s), and decides the command.
+    pub fn step(&mut self, t: f64, image: &GrayImage) -> Step {
+        let frame = self.sensor.measure(image);
+        let decision = self.control.update(t, frame.measurement.clone());
+        Step { decision, frame }
+    }
+
+    /// The image sensor.
+    pub fn sensor(&self) -> &VisualSensor {
+        &self.sensor
+    }
+
+    /// The control loop.
+    pub fn control(&self) -> &ControlLoop {
+        &self.control
+    }
+}
+
+/// A small target image, camera and configuration for the documentation's example.
+#[doc(hidden)]
+pub fn doc_example() -> (GrayImage, Camera, ControllerConfig) {
+    let s = crate::scenario::Scenario::from_toml_str(crate::scenario::SERVO_DEFAULT, "doc")
+        .expect("embedded scenario");
+    let world = crate::render::World::default_world();
+    let img = crate::render::render(
+        &world,
+        &s.target,
+        &s.camera,
+        &crate::render::RenderOptions::default(),
+        &[],
+    );
+    (img, s.controller_camera, s.controller_config())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pose::Pose;
+    use crate::scenario::Scenario;
+
+    fn setup() -> (Scenario, crate::measurement::AnalyticSensor) {
+        let s = Scenario::preset("thesis-i").unwrap();
+        let sensor = s.analytic_sensor();
+        (s, sensor)
+    }
+
+    #[test]
+    fn the_clock_starts_at_the_first_measurement() {
+        let (s, sensor) = setup();
+        let q = s.start.relative_to(&s.target);
+        let m = sensor.exact(&q).unwrap();
+        let mut a = ControlLoop::new(s.controller_config(), 1.0);
+        let mut b = ControlLoop::new(s.controller_config(), 1.0);
+        // b sees two unusable frames first: it waits, then starts at t = 1000.5.
+        let none = || Err(MeasureError::PlaneBehind { distance: -1.0 });
+        assert!(matches!(
+            b.update(1000.0, none()).outcome,
+            Outcome::Stopped(StopReason::NoStartMeasurement(_))
+        ));
+        assert!(!b.started());
+        for k in 0..50 {
+            let t = 0.5 * k as f64;
+            let da = a.update(t, Ok(m.clone()));
+            let db = b.update(1000.5 + t, Ok(m.clone()));
+            assert_eq!(da.cmd, db.cmd, "at t = {t}");
+            assert_eq!(da.outcome, Outcome::Fresh);
+        }
+    }
+
+    #[test]
+    fn unusable_frames_hold_the_command_then_stop_and_a_good_one_resumes() {
+        let (s, sensor) = setup();
+        let q = s.start.relative_to(&s.target);
+        let m = sensor.exact(&q).unwrap();
+        let mut l = ControlLoop::new(s.controller_config(), 1.0);
+        let mut good = l.update(0.0, Ok(m.clone()));
+        for k in 1..=20 {
+            good = l.update(0.5 * k as f64, Ok(m.clone()));
+        }
+        assert_eq!(good.outcome, Outcome::Fresh);
+        assert!(good.cmd.v.abs() > 1e-3, "{:?}", good.cmd);
+        let bad = || Err(MeasureError::PlaneBehind { distance: -1.0 });
+        for t in [10.2, 10.6, 11.0] {
+            let d = l.update(t, bad());
+            assert!(matches!(d.outcome, Outcome::Held(Rejection::Measurement(_))));
+            assert_eq!(d.cmd, good.cmd);
+            assert_eq!(l.command(), good.cmd);
+        }
+        let d = l.update(11.2, bad());
+        assert!(
+            matches!(d.outcome, Outcome::Stopped(StopReason::HoldExpired { .. })),
+            "{:?}",
+            d.outcome
+        );
+        assert_eq!((d.cmd, l.command()), (Command::STOP, Command::STOP));
+        let d = l.update(11.4, Ok(m));
+        assert_eq!(d.outcome, Outcome::Fresh);
+        assert!(d.cmd.is_finite() && d.cmd != Command::STOP);
+    }
+
+    #[test]
+    fn the_runtime_on_the_target_image_itself_is_at_the_goal() {
+        let (img, camera, mut config) = doc_example();
+        // At the goal the seed's trajectory is refused (no epipoles without a baseline); the
+        // smooth one holds the goal.
+        config.trajectory = crate::control::TrajectoryKind::Smooth { gamma: 1.0 };
+        config.switching = None;
+        config.view = None;
+        let params = FrontEndParams::default();
+        let target = Target::from_image(img.clone(), &params);
+        let mut rt = HomingRuntime::new(
+            target,
+            camera,
+            config,
+            params,
+            PlanarMotionCheck::default(),
+            1.0,
+        );
+        let step = rt.step(0.0, &img);
+        let m = step.frame.measurement.as_ref().expect("a measurement");
+        assert!(m.h13().abs() < 0.05 && (m.h33() - 1.0).abs() < 1e-4, "{}", m.h);
+        assert!(step.frame.stats.inliers > 100, "{:?}", step.frame.stats);
+        let _ = Pose::ORIGIN;
+    }
+}
