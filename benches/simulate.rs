@@ -12,7 +12,7 @@ fn direct(s: &Scenario, view: Option<ViewCheck>) -> homing::Pose {
         sensor: s.analytic_sensor(),
         control: ControlLoop::new(s.controller_config(), s.sim.hold_time),
     };
-    let r = simulate(&s.course(), &mut pilot, s.t2, view, false);
+    let r = simulate(&s.course(), &mut pilot, s.trajectory.t2, view, false);
     black_box(r).summary.final_error
 }
 

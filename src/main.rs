@@ -57,7 +57,7 @@ impl RunArgs {
             // that is smooth already keeps its own settings).
             Some("smooth")
                 if !matches!(
-                    scenario.trajectory,
+                    scenario.trajectory.kind,
                     homing::control::TrajectoryKind::Smooth { .. }
                 ) =>
             {
@@ -204,7 +204,7 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         /// Samples per pixel along each axis.
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = homing::render::DEFAULT_SUPERSAMPLING)]
         supersampling: usize,
     },
     /// List the built-in presets, one per line.
@@ -236,7 +236,7 @@ struct OutputArgs {
 #[derive(clap::Args)]
 struct VisionArgs {
     /// Lowe's ratio for matching.
-    #[arg(long, default_value_t = 0.8)]
+    #[arg(long, default_value_t = homing::vision::matching::LOWE_RATIO)]
     ratio: f32,
     /// Inlier threshold of the homography in pixels.
     #[arg(long, default_value_t = 3.0)]
@@ -530,17 +530,8 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
                 s.servo.gain = g;
             }
             if occluder {
-                s.servo.occluder = Some((
-                    [
-                        [-7.5, -3.0, 9.9],
-                        [0.0, -3.0, 9.9],
-                        [0.0, 2.0, 9.9],
-                        [-7.5, 2.0, 9.9],
-                    ],
-                    0.25,
-                    10.0,
-                    14.0,
-                ));
+                s.servo.occluder =
+                    Some(homing::scenario::OccluderSettings::left_half_of_the_wall());
             }
             s.validate().map_err(|e| Failure::BadInput(e.to_string()))?;
             let dir = output_dir(out, &s.name)?;
@@ -643,11 +634,8 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
             supersampling,
         } => {
             let q = parse_pose(&pose).map_err(Failure::BadInput)?;
-            if supersampling == 0 || supersampling > 8 {
-                return Err(Failure::BadInput(format!(
-                    "--supersampling {supersampling}: must be 1 to 8"
-                )));
-            }
+            homing::scenario::sections::check_supersampling(supersampling)
+                .map_err(|e| Failure::BadInput(format!("--supersampling: {e}")))?;
             let world = match world {
                 Some(p) => {
                     homing::render::World::load(&p).map_err(|e| Failure::BadInput(e.to_string()))?

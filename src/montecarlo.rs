@@ -151,7 +151,7 @@ pub fn montecarlo(
             let rel = region.sample(&mut rng);
             let mut s = base.clone();
             s.start = rel.compose_from(&base.target);
-            s.noise_seed = run_seed(seed, 1, i);
+            s.noise.seed = run_seed(seed, 1, i);
             let visible_at_start = view.patch.view_margin(&rel, &view.camera) >= 0.0;
             let mut out = McRun {
                 index: i,

@@ -474,8 +474,8 @@ pub struct ServoSummary {
 fn truths(scenario: &Scenario, samples: &[Sample]) -> Vec<Option<crate::measurement::Measurement>> {
     let exact = crate::measurement::AnalyticSensor::new(
         scenario.camera,
-        scenario.plane,
-        scenario.controller_camera,
+        scenario.plane.plane(),
+        scenario.controller.camera,
         None,
     );
     samples.iter().map(|s| exact.exact(&s.error).ok()).collect()

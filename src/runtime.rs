@@ -431,7 +431,7 @@ pub fn doc_example() -> (GrayImage, Camera, ControllerConfig) {
         &crate::render::RenderOptions::default(),
         &[],
     );
-    (img, s.controller_camera, s.controller_config())
+    (img, s.controller.camera, s.controller_config())
 }
 
 #[cfg(test)]

@@ -226,16 +226,19 @@ pub fn image_sensor(
         None => World::default_world(),
     };
     let occluder = match v.occluder {
-        Some((corners, gray, from, to)) => {
-            let quad = Quad::new("occluder", corners, GrayImage::filled(16, 16, gray)).map_err(
-                |cause| crate::render::WorldError::BadQuad {
+        Some(o) => {
+            let quad = Quad::new("occluder", o.corners, GrayImage::filled(16, 16, o.gray))
+                .map_err(|cause| crate::render::WorldError::BadQuad {
                     source_name: s.source_name.clone(),
                     index: 0,
                     name: "servo.occluder".into(),
                     cause,
-                },
-            )?;
-            Some(Occluder { quad, from, to })
+                })?;
+            Some(Occluder {
+                quad,
+                from: o.from,
+                to: o.to,
+            })
         }
         None => None,
     };
@@ -263,7 +266,7 @@ pub fn image_sensor(
         max_h21: v.max_h21,
         max_h23_px: v.max_h23_px,
     };
-    let sensor = VisualSensor::new(target, s.controller_camera, params, check);
+    let sensor = VisualSensor::new(target, s.controller.camera, params, check);
     Ok((camera, sensor))
 }
 
@@ -283,7 +286,7 @@ pub fn run_servo(
     let frames = (s.sim.steps() / s.sim.period_steps()) as u64 + 1;
     let mut pilot = CameraPilot::new(camera, s.target, HomingRuntime::from_parts(sensor, control))
         .keeping_pictures(FramePictures::new(frames));
-    let run = crate::sim::simulate(&course, &mut pilot, s.t2, Some(s.view_check()), true);
+    let run = crate::sim::simulate(&course, &mut pilot, s.trajectory.t2, Some(s.view_check()), true);
     let pictures = pilot.pictures.take().unwrap_or_default();
     Ok((run, pictures, target))
 }

@@ -95,20 +95,20 @@ impl SweepParam {
     pub fn apply(&self, base: &Scenario, value: f64) -> Scenario {
         let mut s = base.clone();
         match self {
-            SweepParam::D => s.d_estimate = value,
-            SweepParam::Nz => s.nz_estimate = value,
+            SweepParam::D => s.controller.d = value,
+            SweepParam::Nz => s.controller.nz = value,
             SweepParam::Focal => {
-                s.controller_camera.alpha_x =
+                s.controller.camera.alpha_x =
                     crate::camera::Camera::alpha_from_focal(value, s.pixel_pitch_um)
             }
             SweepParam::X0 => s.camera.x0 = base.camera.x0 + value,
             SweepParam::Y0 => s.camera.y0 = base.camera.y0 + value,
-            SweepParam::Noise => s.noise_sigma = value,
+            SweepParam::Noise => s.noise.sigma = value,
             SweepParam::AlphaX => {
                 s.camera.alpha_x = value;
                 s.camera.alpha_y = value * base.camera.alpha_y / base.camera.alpha_x;
-                s.controller_camera.alpha_x = value;
-                s.controller_camera.alpha_y = s.camera.alpha_y;
+                s.controller.camera.alpha_x = value;
+                s.controller.camera.alpha_y = s.camera.alpha_y;
             }
         }
         s
@@ -270,7 +270,7 @@ pub fn sweep(base: &Scenario, spec: &SweepSpec, progress: &(dyn Fn() + Sync)) ->
         .map(|&(i, r)| {
             let mut s = spec.param.apply(base, values[i]);
             if spec.runs > 1 || spec.param == SweepParam::Noise {
-                s.noise_seed = run_seed(base.noise_seed, i, r);
+                s.noise.seed = run_seed(base.noise.seed, i, r);
             }
             let o = RunOutcome::of(&s);
             progress();
@@ -334,9 +334,9 @@ mod tests {
         let base = Scenario::preset("thesis-i").unwrap();
         let s = SweepParam::X0.apply(&base, 20.0);
         assert_eq!(s.camera.x0, base.camera.x0 + 20.0);
-        assert_eq!(s.controller_camera.x0, base.controller_camera.x0);
+        assert_eq!(s.controller.camera.x0, base.controller.camera.x0);
         let f = SweepParam::Focal.apply(&base, 3.0);
-        assert_eq!(f.controller_camera.alpha_x, 400.0);
+        assert_eq!(f.controller.camera.alpha_x, 400.0);
         assert_eq!(f.camera.alpha_x, 800.0);
         let d = SweepParam::D.apply(&base, 0.0);
         let o = RunOutcome::of(&d);

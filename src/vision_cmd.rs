@@ -41,18 +41,12 @@ pub struct VisionOptions {
 
 impl VisionOptions {
     fn params(&self) -> Result<FrontEndParams, VisionFailure> {
-        if !(self.ratio > 0.0 && self.ratio <= 1.0) {
-            return Err(VisionFailure::BadInput(format!(
-                "--ratio {}: must be in (0, 1]",
-                self.ratio
-            )));
-        }
-        if !(self.threshold > 0.0 && self.threshold.is_finite()) {
-            return Err(VisionFailure::BadInput(format!(
-                "--threshold {}: must be a positive number of pixels",
-                self.threshold
-            )));
-        }
+        use homing::scenario::sections::{check_ratio, check_threshold};
+        check_ratio(self.ratio)
+            .map_err(|e| VisionFailure::BadInput(format!("--ratio {}: {e}", self.ratio)))?;
+        check_threshold(self.threshold).map_err(|e| {
+            VisionFailure::BadInput(format!("--threshold {} px: {e}", self.threshold))
+        })?;
         let mut p = FrontEndParams::default().with_seed(self.seed);
         p.matching.ratio = self.ratio;
         p.matching.mutual = self.mutual;

@@ -59,7 +59,7 @@ fn omega_jumps_at_t2_exactly_when_psi_has_not_decayed() {
     assert!(psi_t2.abs() > 5.0, "ψ(T2) = {psi_t2}°");
     let jump_t = r.summary.max_omega_step_t;
     assert!(
-        jump_t > s.t2 && jump_t <= s.t2 + s.sim.control_period + 1e-9,
+        jump_t > s.trajectory.t2 && jump_t <= s.trajectory.t2 + s.sim.control_period + 1e-9,
         "jump at {jump_t}"
     );
     assert!(r.summary.max_omega_step.to_degrees() > 10.0);
@@ -80,7 +80,7 @@ fn outputs_track_the_desired_trajectories() {
     for name in ["thesis-ii", "thesis-iii", "thesis-v"] {
         let (s, r) = run(name);
         let h13_scale = r.summary.h13_0.abs();
-        for x in r.samples.iter().filter(|x| x.t <= s.t2) {
+        for x in r.samples.iter().filter(|x| x.t <= s.trajectory.t2) {
             assert!(
                 (x.h[(0, 2)] - x.desired.h13).abs() < 1e-3 * h13_scale,
                 "{name} t = {}",
@@ -140,11 +140,11 @@ fn psi_zero_at_start_is_reported() {
 #[test]
 fn noisy_runs_are_repeatable() {
     let mut s = Scenario::preset("thesis-i").unwrap();
-    s.noise_sigma = 0.3;
+    s.noise.sigma = 0.3;
     let a = s.run(false).summary;
     let b = s.run(false).summary;
     assert_eq!(a, b);
-    s.noise_seed = 2;
+    s.noise.seed = 2;
     let c = s.run(false).summary;
     assert_ne!(a.final_error, c.final_error);
 }
@@ -156,10 +156,10 @@ fn smooth_run(
     duration: Option<f64>,
 ) -> (Scenario, Run) {
     let mut s = Scenario::preset(name).unwrap();
-    s.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
+    s.trajectory.kind = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
     // Without limits the trajectory runs on its nominal clock; a view-keeping γ < 1 then needs
     // fast turns in the last centimetres (φ ∝ ρ^γ), which only the re-timing absorbs.
-    s.keep_view = limits.is_some();
+    s.trajectory.keep_view = limits.is_some();
     s.limits = limits;
     if let Some(d) = duration {
         s.sim.duration = d;
@@ -225,7 +225,7 @@ fn smooth_trajectory_arrives_without_jumps() {
         "behind.toml",
     )
     .unwrap();
-    s.trajectory = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
+    s.trajectory.kind = homing::control::TrajectoryKind::Smooth { gamma: 1.0 };
     let r = s.run(false);
     assert!(r.summary.status.is_ok(), "{}", r.summary.status.describe());
     assert!(r.summary.final_error.x.hypot(r.summary.final_error.z) < 1e-3);
@@ -297,7 +297,7 @@ fn smooth_trajectory_respects_the_limits() {
             r.summary.left_view_at
         );
         let predicted = r.summary.predicted_margin.expect("view kept");
-        if predicted >= s.view_margin_px && r.summary.in_view_at_start == Some(true) {
+        if predicted >= s.plane.view_margin_px && r.summary.in_view_at_start == Some(true) {
             let m = r.summary.min_view_margin.unwrap();
             assert!(
                 m > 0.0 && m > predicted - 10.0,

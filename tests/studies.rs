@@ -19,9 +19,9 @@ fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
 fn montecarlo_is_the_same_for_any_thread_count() {
     let mut base = Scenario::preset("thesis-i").unwrap();
     base.sim.duration = 30.0;
-    base.t1 = 10.0;
-    base.t2 = 25.0;
-    base.noise_sigma = 0.05;
+    base.trajectory.t1 = 10.0;
+    base.trajectory.t2 = 25.0;
+    base.noise.sigma = 0.05;
     let region = Region::default();
     let one = in_pool(1, || montecarlo(&base, 64, 7, &region, &|| ()));
     let two = in_pool(2, || montecarlo(&base, 64, 7, &region, &|| ()));

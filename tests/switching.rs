@@ -52,7 +52,7 @@ fn the_epipole_law_bridges_the_start_out_of_view() {
 #[test]
 fn a_plane_with_nz_near_zero_leaves_the_epipole_law_in_charge() {
     let mut s = demo();
-    s.nz_estimate = -1e-3; // nz/d = 1e-4 /m, below nz_over_d_min
+    s.controller.nz = -1e-3; // nz/d = 1e-4 /m, below nz_over_d_min
     s.sim.duration = 60.0;
     let r = s.run(true);
     assert!(r.samples.iter().all(|x| x.law == Law::Epipole));

@@ -134,7 +134,8 @@ pub fn polish_homography(
         let rms = (set.iter().map(|m| transfer_error(&refined, m)).sum::<f64>()
             / set.len().max(1) as f64)
             .sqrt();
-        let tf = (1.5 * rms).clamp(0.5, p.threshold_px);
+        // At least 0.5 px, at most the threshold (which may itself be below 0.5 px).
+        let tf = (1.5 * rms).max(0.5).min(p.threshold_px);
         let fine: Vec<usize> = (0..c.len())
             .filter(|&i| transfer_error(&refined, &c[i]) < tf * tf)
             .collect();

@@ -15,6 +15,11 @@ use crate::pose::Pose;
 use crate::rng::Rng;
 use crate::vision::GrayImage;
 
+/// Samples per pixel along each axis unless asked otherwise.
+pub const DEFAULT_SUPERSAMPLING: usize = 2;
+/// Most samples per pixel along each axis.
+pub const MAX_SUPERSAMPLING: usize = 8;
+
 /// How an image is rendered.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RenderOptions {
@@ -33,7 +38,7 @@ pub struct RenderOptions {
 impl Default for RenderOptions {
     fn default() -> Self {
         RenderOptions {
-            supersampling: 2,
+            supersampling: DEFAULT_SUPERSAMPLING,
             gain: 1.0,
             offset: 0.0,
             noise_sigma: 0.0,

@@ -10,7 +10,7 @@ use super::simd::best_two;
 /// Matching options.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MatchParams {
-    /// Lowe's ratio: accept when d1 < ratio · d2 (0.8 as in Lowe 2004 and OpenCV samples).
+    /// Lowe's ratio: accept when d1 < ratio · d2 ([`LOWE_RATIO`]).
     pub ratio: f32,
     /// Keep only pairs that are each other's nearest neighbour.
     pub mutual: bool,
@@ -22,7 +22,7 @@ pub struct MatchParams {
 impl Default for MatchParams {
     fn default() -> Self {
         MatchParams {
-            ratio: 0.8,
+            ratio: LOWE_RATIO,
             mutual: false,
             max_angle_deg: None,
         }
@@ -97,6 +97,10 @@ pub fn match_features(a: &Features, b: &Features, p: &MatchParams) -> Vec<Match>
         .collect()
 }
 
+/// Lowe's ratio of the nearest to the second-nearest descriptor distance, 0.8 as in Lowe 2004
+/// and OpenCV's samples: the one default of every ratio test here.
+pub const LOWE_RATIO: f32 = 0.8;
+
 /// Options of guided matching ([`guided_matches`]) and of the rounds of guided matching and
 /// re-estimation the front end makes with it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -116,7 +120,7 @@ impl Default for GuidedParams {
     fn default() -> Self {
         GuidedParams {
             max_distance: 0.7,
-            ratio: 0.8,
+            ratio: LOWE_RATIO,
             max_scale_ratio: 1.5,
             max_rounds: 10,
         }
