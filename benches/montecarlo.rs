@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use homing::montecarlo::{montecarlo, summarise, Region};
+use homing::app::montecarlo::{montecarlo, summarise, Region};
 use homing::scenario::Scenario;
 
 fn main() {

@@ -2,8 +2,8 @@
 //! Goal (issue 2): under 1 ms per run. `cargo bench --bench simulate`.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use homing::scenario::Scenario;
 use homing::runtime::ControlLoop;
+use homing::scenario::Scenario;
 use homing::sim::{simulate, SensorPilot, ViewCheck};
 
 /// One run through `simulate` itself, with or without the visibility check.

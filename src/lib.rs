@@ -12,23 +12,19 @@
 //! [`robot`] (unicycle kinematics) → [`sim`] (the closed loop). [`scenario`] reads run
 //! descriptions, [`report`] writes summaries and logs, [`plot`] draws figures.
 
+pub mod app;
 pub mod camera;
 pub mod control;
-pub mod figures;
 pub mod geometry;
 pub mod measurement;
-pub mod montecarlo;
-pub mod plot;
 pub mod pose;
 pub mod render;
-pub mod report;
 pub mod rng;
-pub mod runtime;
 pub mod robot;
+pub mod runtime;
 pub mod scenario;
 pub mod servo;
 pub mod sim;
-pub mod sweep;
 
 pub use camera::Camera;
 pub use pose::Pose;

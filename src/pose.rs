@@ -125,6 +125,27 @@ pub fn wrap_angle(a: f64) -> f64 {
     r
 }
 
+/// A planar pose error in report units.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct PoseReport {
+    /// Lateral, m.
+    pub x_m: f64,
+    /// Forward, m.
+    pub z_m: f64,
+    /// Heading, degrees.
+    pub phi_deg: f64,
+}
+
+impl From<Pose> for PoseReport {
+    fn from(p: Pose) -> Self {
+        PoseReport {
+            x_m: p.x,
+            z_m: p.z,
+            phi_deg: p.phi.to_degrees(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -51,6 +51,14 @@ impl Rng {
     }
 }
 
+/// The noise seed of run `r` at value index `i`: distinct, and fixed by the scenario's seed.
+pub fn run_seed(base: u64, value_index: usize, run: usize) -> u64 {
+    let mut z = base ^ ((value_index as u64) << 32) ^ run as u64;
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z ^ (z >> 27)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

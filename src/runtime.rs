@@ -124,27 +124,28 @@ impl VisualSensor {
             features_ms: t1.elapsed().as_secs_f64() * 1e3,
             ..FrameStats::default()
         };
-        let (measurement, estimate) = match estimate_pair(&self.target.features, &features, &self.params)
-        {
-            Err(e) => (Err(MeasureError::Vision(e)), None),
-            Ok(est) => {
-                stats.matches = est.matches.len();
-                stats.inliers = est.n_homography_inliers();
-                stats.fundamental_determined =
-                    matches!(est.fundamental_state, FundamentalState::Determined { .. });
-                stats.matching_ms = est.timing.matching;
-                stats.homography_ms = est.timing.homography;
-                stats.fundamental_ms = est.timing.fundamental;
-                let m = Measurement::from_estimate(&est, &self.camera, &self.check).map(|mut m| {
-                    m.plane_margin = self
-                        .target
-                        .patch_px
-                        .map(|c| transferred_margin(&est.homography, &c, &self.camera));
-                    m
-                });
-                (m, Some(est))
-            }
-        };
+        let (measurement, estimate) =
+            match estimate_pair(&self.target.features, &features, &self.params) {
+                Err(e) => (Err(MeasureError::Vision(e)), None),
+                Ok(est) => {
+                    stats.matches = est.matches.len();
+                    stats.inliers = est.n_homography_inliers();
+                    stats.fundamental_determined =
+                        matches!(est.fundamental_state, FundamentalState::Determined { .. });
+                    stats.matching_ms = est.timing.matching;
+                    stats.homography_ms = est.timing.homography;
+                    stats.fundamental_ms = est.timing.fundamental;
+                    let m =
+                        Measurement::from_estimate(&est, &self.camera, &self.check).map(|mut m| {
+                            m.plane_margin = self
+                                .target
+                                .patch_px
+                                .map(|c| transferred_margin(&est.homography, &c, &self.camera));
+                            m
+                        });
+                    (m, Some(est))
+                }
+            };
         stats.cycle_ms = t1.elapsed().as_secs_f64() * 1e3;
         stats.rejected = measurement.as_ref().err().map(|e| e.to_string());
         Frame {
@@ -177,7 +178,9 @@ pub enum StopReason {
     #[error("controller cannot start: {0}")]
     CannotStart(ControlError),
     /// No usable update for longer than the hold time.
-    #[error("no usable measurement for {since:.2} s (hold limit {hold_time} s), robot stopped: {last}")]
+    #[error(
+        "no usable measurement for {since:.2} s (hold limit {hold_time} s), robot stopped: {last}"
+    )]
     HoldExpired {
         /// Seconds since the last good command.
         since: f64,
@@ -282,9 +285,7 @@ impl ControlLoop {
             };
             match Controller::new(self.config, &m0) {
                 Ok(c) => self.controller = Some(c),
-                Err(e) => {
-                    return self.stop_decision(Outcome::Stopped(StopReason::CannotStart(e)))
-                }
+                Err(e) => return self.stop_decision(Outcome::Stopped(StopReason::CannotStart(e))),
             }
             self.t0 = t;
             self.last_good = t;
@@ -336,7 +337,9 @@ impl ControlLoop {
     }
 
     fn law(&self) -> Law {
-        self.controller.as_ref().map_or(Law::Homography, Controller::law)
+        self.controller
+            .as_ref()
+            .map_or(Law::Homography, Controller::law)
     }
 
     fn stop_decision(&self, outcome: Outcome) -> Decision {
@@ -484,7 +487,10 @@ mod tests {
         let bad = || Err(MeasureError::PlaneBehind { distance: -1.0 });
         for t in [10.2, 10.6, 11.0] {
             let d = l.update(t, bad());
-            assert!(matches!(d.outcome, Outcome::Held(Rejection::Measurement(_))));
+            assert!(matches!(
+                d.outcome,
+                Outcome::Held(Rejection::Measurement(_))
+            ));
             assert_eq!(d.cmd, good.cmd);
             assert_eq!(l.command(), good.cmd);
         }
@@ -520,7 +526,11 @@ mod tests {
         );
         let step = rt.step(0.0, &img);
         let m = step.frame.measurement.as_ref().expect("a measurement");
-        assert!(m.h13().abs() < 0.05 && (m.h33() - 1.0).abs() < 1e-4, "{}", m.h);
+        assert!(
+            m.h13().abs() < 0.05 && (m.h33() - 1.0).abs() < 1e-4,
+            "{}",
+            m.h
+        );
         assert!(step.frame.stats.inliers > 100, "{:?}", step.frame.stats);
         let _ = Pose::ORIGIN;
     }

@@ -286,7 +286,13 @@ pub fn run_servo(
     let frames = (s.sim.steps() / s.sim.period_steps()) as u64 + 1;
     let mut pilot = CameraPilot::new(camera, s.target, HomingRuntime::from_parts(sensor, control))
         .keeping_pictures(FramePictures::new(frames));
-    let run = crate::sim::simulate(&course, &mut pilot, s.trajectory.t2, Some(s.view_check()), true);
+    let run = crate::sim::simulate(
+        &course,
+        &mut pilot,
+        s.trajectory.t2,
+        Some(s.view_check()),
+        true,
+    );
     let pictures = pilot.pictures.take().unwrap_or_default();
     Ok((run, pictures, target))
 }

@@ -3,9 +3,9 @@
 
 use std::process::Command;
 
-use homing::montecarlo::{montecarlo, summarise, Region};
+use homing::app::montecarlo::{montecarlo, summarise, Region};
+use homing::app::sweep::{sweep, SweepParam, SweepSpec};
 use homing::scenario::Scenario;
-use homing::sweep::{sweep, SweepParam, SweepSpec};
 
 fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
     rayon::ThreadPoolBuilder::new()

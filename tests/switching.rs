@@ -159,7 +159,7 @@ fn switching_keys_are_checked() {
 /// goal.
 #[test]
 fn limits_hold_over_random_starts() {
-    use homing::montecarlo::Region;
+    use homing::app::montecarlo::Region;
     let mut rng = homing::rng::Rng::new(11);
     let region = Region::default();
     let mut base = Scenario::preset("thesis-i").unwrap();

@@ -159,7 +159,8 @@ fn homing_measurement_from_two_views_agrees_with_spec() {
         let est = estimate_from_correspondences(&c, &p).expect("estimate");
         // The homography in centred coordinates with h22 = 1 is SPEC §4's (off-plane points that
         // fall within the 3 px threshold pull it a little, as they would on real images).
-        let m = Measurement::from_estimate(&est, &cam, &PlanarMotionCheck::default()).expect("measurement");
+        let m = Measurement::from_estimate(&est, &cam, &PlanarMotionCheck::default())
+            .expect("measurement");
         let h = homography_centred(&pose, &plane, cam.alpha_x, cam.alpha_y);
         assert!(
             (m.h13() - h[(0, 2)]).abs() < 0.05,

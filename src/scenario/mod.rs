@@ -14,7 +14,9 @@ use std::path::Path;
 use serde::Deserialize;
 
 use crate::camera::Camera;
-use crate::control::{ControllerConfig, Gains, LawModel, Limits, SwitchConfig, TrajectoryKind, ViewKeep};
+use crate::control::{
+    ControllerConfig, Gains, LawModel, Limits, SwitchConfig, TrajectoryKind, ViewKeep,
+};
 use crate::geometry::{homography_centred, PlanePatch};
 use crate::measurement::{AnalyticSensor, OutputNoise};
 use crate::pose::Pose;
@@ -30,11 +32,17 @@ pub use sections::{
 pub const PRESETS: &[(&str, &str)] = &[
     ("thesis-i", include_str!("../../scenarios/thesis-i.toml")),
     ("thesis-ii", include_str!("../../scenarios/thesis-ii.toml")),
-    ("thesis-iii", include_str!("../../scenarios/thesis-iii.toml")),
+    (
+        "thesis-iii",
+        include_str!("../../scenarios/thesis-iii.toml"),
+    ),
     ("thesis-iv", include_str!("../../scenarios/thesis-iv.toml")),
     ("thesis-v", include_str!("../../scenarios/thesis-v.toml")),
     ("thesis-vi", include_str!("../../scenarios/thesis-vi.toml")),
-    ("thesis-vii", include_str!("../../scenarios/thesis-vii.toml")),
+    (
+        "thesis-vii",
+        include_str!("../../scenarios/thesis-vii.toml"),
+    ),
 ];
 
 /// The embedded default scenario of `homing servo` (`scenarios/servo-default.toml`).
@@ -363,8 +371,8 @@ impl Scenario {
 
     /// The analytic sensor of this scenario (with the patch's margin where switching needs it).
     pub fn analytic_sensor(&self) -> AnalyticSensor {
-        let noise = (self.noise.sigma > 0.0)
-            .then(|| OutputNoise::new(self.noise.sigma, self.noise.seed));
+        let noise =
+            (self.noise.sigma > 0.0).then(|| OutputNoise::new(self.noise.sigma, self.noise.seed));
         let sensor = AnalyticSensor::new(
             self.camera,
             self.plane.plane(),
@@ -469,7 +477,10 @@ mod tests {
         assert_eq!(s.controller.camera, Camera::seed());
         assert_eq!(s.controller_config().model.nz_over_d, -0.1);
         assert_eq!(s.noise.sigma, 0.0);
-        assert_eq!(s.servo.ratio, crate::vision::matching::MatchParams::default().ratio);
+        assert_eq!(
+            s.servo.ratio,
+            crate::vision::matching::MatchParams::default().ratio
+        );
     }
 
     #[test]

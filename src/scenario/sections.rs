@@ -618,7 +618,10 @@ pub struct NoiseSettings {
 
 impl Default for NoiseSettings {
     fn default() -> Self {
-        NoiseSettings { sigma: 0.0, seed: 1 }
+        NoiseSettings {
+            sigma: 0.0,
+            seed: 1,
+        }
     }
 }
 
@@ -741,7 +744,8 @@ impl ServoSettings {
         c.at_least("servo.noise_sigma", f64::from(self.noise_sigma), 0.0)?;
         c.positive("servo.gain", f64::from(self.gain))?;
         check_ratio(self.ratio).map_err(|cause| c.invalid("servo.ratio", cause))?;
-        check_threshold(self.threshold_px).map_err(|cause| c.invalid("servo.threshold_px", cause))?;
+        check_threshold(self.threshold_px)
+            .map_err(|cause| c.invalid("servo.threshold_px", cause))?;
         c.positive("servo.max_h21", self.max_h21)?;
         c.positive("servo.max_h23_px", self.max_h23_px)?;
         if let Some(o) = &self.occluder {
@@ -749,10 +753,7 @@ impl ServoSettings {
                 || !o.from.is_finite()
                 || !o.to.is_finite()
             {
-                return Err(c.invalid(
-                    "servo.occluder",
-                    "corners and times must be finite numbers",
-                ));
+                return Err(c.invalid("servo.occluder", "corners and times must be finite numbers"));
             }
             if o.from > o.to {
                 return Err(c.invalid(

@@ -5,30 +5,9 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::pose::Pose;
+use crate::pose::PoseReport;
 use crate::scenario::Scenario;
 use crate::sim::{Run, Sample};
-
-/// A planar pose error in report units.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct PoseReport {
-    /// Lateral, m.
-    pub x_m: f64,
-    /// Forward, m.
-    pub z_m: f64,
-    /// Heading, degrees.
-    pub phi_deg: f64,
-}
-
-impl From<Pose> for PoseReport {
-    fn from(p: Pose) -> Self {
-        PoseReport {
-            x_m: p.x,
-            z_m: p.z,
-            phi_deg: p.phi.to_degrees(),
-        }
-    }
-}
 
 /// The contents of `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -308,10 +287,10 @@ pub fn write_run_figures(
     scenario: &Scenario,
     samples: &[Sample],
 ) -> anyhow::Result<()> {
-    use crate::figures::{error_figure, homography_figure, state_figure};
-    crate::plot::save(&state_figure(scenario, samples), dir, "state")?;
-    crate::plot::save(&homography_figure(scenario, samples), dir, "homography")?;
-    crate::plot::save(&error_figure(scenario, samples), dir, "error")
+    use crate::app::figures::{error_figure, homography_figure, state_figure};
+    crate::app::plot::save(&state_figure(scenario, samples), dir, "state")?;
+    crate::app::plot::save(&homography_figure(scenario, samples), dir, "homography")?;
+    crate::app::plot::save(&error_figure(scenario, samples), dir, "error")
 }
 
 /// Writes everything `homing simulate` produces into `dir`: `summary.json`, `trajectory.csv`
@@ -331,9 +310,9 @@ pub struct SweepSummary<'a> {
     /// Scenario name.
     pub scenario: &'a str,
     /// The sweep's parameter, range and runs.
-    pub sweep: &'a crate::sweep::SweepSpec,
+    pub sweep: &'a crate::app::sweep::SweepSpec,
     /// Per value: the statistics and each run's status and final error.
-    pub points: &'a [crate::sweep::SweepPoint],
+    pub points: &'a [crate::app::sweep::SweepPoint],
     /// Values at which at least one run could not start or stopped early.
     pub failed_values: Vec<f64>,
 }
@@ -342,8 +321,8 @@ pub struct SweepSummary<'a> {
 pub fn write_sweep_outputs(
     dir: &Path,
     scenario: &Scenario,
-    spec: &crate::sweep::SweepSpec,
-    points: &[crate::sweep::SweepPoint],
+    spec: &crate::app::sweep::SweepSpec,
+    points: &[crate::app::sweep::SweepPoint],
 ) -> anyhow::Result<String> {
     let mut csv = String::from("value,run,status,x_m,z_m,phi_deg\n");
     for p in points {
@@ -373,8 +352,8 @@ pub fn write_sweep_outputs(
     };
     let json = serde_json::to_string_pretty(&summary)?;
     write_file(dir, "summary.json", &format!("{json}\n"))?;
-    crate::plot::save(
-        &crate::figures::sweep_figure(scenario, spec.param, points),
+    crate::app::plot::save(
+        &crate::app::figures::sweep_figure(scenario, spec.param, points),
         dir,
         "sweep",
     )?;
@@ -385,8 +364,8 @@ pub fn write_sweep_outputs(
 pub fn write_montecarlo_outputs(
     dir: &Path,
     scenario: &Scenario,
-    summary: &crate::montecarlo::McSummary,
-    runs: &[crate::montecarlo::McRun],
+    summary: &crate::app::montecarlo::McSummary,
+    runs: &[crate::app::montecarlo::McRun],
 ) -> anyhow::Result<String> {
     let mut csv = String::from(
         "run,x0_m,z0_m,phi0_deg,status,case,x_m,z_m,phi_deg,distance_m,max_abs_v_mps,max_abs_omega_dps,visible_at_start,plane_left_view\n",
@@ -417,8 +396,8 @@ pub fn write_montecarlo_outputs(
     write_file(dir, "runs.csv", &csv)?;
     let json = serde_json::to_string_pretty(summary)?;
     write_file(dir, "summary.json", &format!("{json}\n"))?;
-    crate::plot::save(
-        &crate::figures::montecarlo_figure(scenario, runs),
+    crate::app::plot::save(
+        &crate::app::figures::montecarlo_figure(scenario, runs),
         dir,
         "map",
     )?;
@@ -599,13 +578,13 @@ pub fn write_servo_outputs(
     }
     write_file(dir, "trajectory.csv", &csv)?;
     write_run_figures(dir, scenario, &run.samples)?;
-    crate::plot::save(
-        &crate::figures::measured_vs_true_figure(scenario, &run.samples, &truth),
+    crate::app::plot::save(
+        &crate::app::figures::measured_vs_true_figure(scenario, &run.samples, &truth),
         dir,
         "measured_vs_true",
     )?;
-    crate::plot::save(
-        &crate::figures::paths_figure(
+    crate::app::plot::save(
+        &crate::app::figures::paths_figure(
             scenario,
             &[
                 ("images (servo)", &run.samples),

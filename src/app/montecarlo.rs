@@ -5,10 +5,10 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::pose::Pose;
-use crate::report::PoseReport;
+use crate::pose::PoseReport;
+use crate::rng::run_seed;
 use crate::rng::Rng;
 use crate::scenario::Scenario;
-use crate::sweep::run_seed;
 
 /// A box of start poses in the target frame: x, z in metres, φ in degrees.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

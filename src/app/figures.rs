@@ -1,7 +1,7 @@
 //! The figures of one run, in the style of the seed's figures 6.2–6.4: pose and commands, the
 //! nine homography entries with the desired h13 and h33, and the pose error.
 
-use crate::plot::{colors, Figure, Panel, Series};
+use crate::app::plot::{colors, Figure, Panel, Series};
 use crate::scenario::Scenario;
 use crate::sim::Sample;
 
@@ -183,18 +183,19 @@ pub fn error_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
 /// Values whose runs could not start or stopped early are not drawn.
 pub fn sweep_figure(
     scenario: &Scenario,
-    param: crate::sweep::SweepParam,
-    points: &[crate::sweep::SweepPoint],
+    param: crate::app::sweep::SweepParam,
+    points: &[crate::app::sweep::SweepPoint],
 ) -> Figure {
-    use crate::sweep::Stat;
+    use crate::app::sweep::Stat;
     let several = points.iter().any(|p| p.runs.len() > 1);
-    let curve = |f: fn(&crate::sweep::SweepPoint) -> Option<Stat>, k: f64| -> Vec<(f64, f64)> {
-        points
-            .iter()
-            .filter_map(|p| f(p).map(|s| (p.value, s.mean + k * s.std)))
-            .collect()
-    };
-    let mk = |title: &str, unit: &str, f: fn(&crate::sweep::SweepPoint) -> Option<Stat>| {
+    let curve =
+        |f: fn(&crate::app::sweep::SweepPoint) -> Option<Stat>, k: f64| -> Vec<(f64, f64)> {
+            points
+                .iter()
+                .filter_map(|p| f(p).map(|s| (p.value, s.mean + k * s.std)))
+                .collect()
+        };
+    let mk = |title: &str, unit: &str, f: fn(&crate::app::sweep::SweepPoint) -> Option<Stat>| {
         let mut series = vec![Series {
             label: if several {
                 "mean".into()
@@ -203,13 +204,13 @@ pub fn sweep_figure(
             },
             points: curve(f, 0.0),
             color: colors::BLUE,
-            style: crate::plot::Style::Line,
+            style: crate::app::plot::Style::Line,
         }];
         series.push(Series {
             label: String::new(),
             points: curve(f, 0.0),
             color: colors::BLUE,
-            style: crate::plot::Style::Points(3),
+            style: crate::app::plot::Style::Points(3),
         });
         if several {
             series.push(Series::dashed("mean ± std", curve(f, 1.0), colors::RED));
@@ -250,7 +251,7 @@ const MAP_CLASSES: [(f64, &str, plotters::style::RGBColor); 4] = [
 
 /// The convergence map: each start in the x–z plane (target frame) coloured by its final
 /// distance to the target, runs that could not start or stopped early in grey; the target marked.
-pub fn montecarlo_figure(scenario: &Scenario, runs: &[crate::montecarlo::McRun]) -> Figure {
+pub fn montecarlo_figure(scenario: &Scenario, runs: &[crate::app::montecarlo::McRun]) -> Figure {
     let mut series = Vec::new();
     let mut lower = f64::NEG_INFINITY;
     for (upper, label, color) in MAP_CLASSES {
@@ -265,7 +266,7 @@ pub fn montecarlo_figure(scenario: &Scenario, runs: &[crate::montecarlo::McRun])
                 label: format!("{label} ({})", pts.len()),
                 points: pts,
                 color,
-                style: crate::plot::Style::Points(3),
+                style: crate::app::plot::Style::Points(3),
             });
         }
     }
@@ -279,7 +280,7 @@ pub fn montecarlo_figure(scenario: &Scenario, runs: &[crate::montecarlo::McRun])
             label: format!("stopped or cannot start ({})", failed.len()),
             points: failed,
             color: colors::GREY,
-            style: crate::plot::Style::Points(3),
+            style: crate::app::plot::Style::Points(3),
         });
     }
     series.push(Series::marker("target", (0.0, 0.0), colors::BLACK));
@@ -331,7 +332,7 @@ pub fn measured_vs_true_figure(
                 label: "measured (images)".into(),
                 points: m,
                 color: colors::BLUE,
-                style: crate::plot::Style::Points(2),
+                style: crate::app::plot::Style::Points(2),
             },
             Series::line("true (analytic)", t, colors::RED),
         ],

@@ -5,7 +5,8 @@
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::report::PoseReport;
+use crate::pose::PoseReport;
+use crate::rng::run_seed;
 use crate::scenario::Scenario;
 
 /// What a sweep varies.
@@ -248,14 +249,6 @@ pub struct SweepPoint {
     pub z_m: Option<Stat>,
     /// Final φ error, degrees.
     pub phi_deg: Option<Stat>,
-}
-
-/// The noise seed of run `r` at value index `i`: distinct, and fixed by the scenario's seed.
-pub fn run_seed(base: u64, value_index: usize, run: usize) -> u64 {
-    let mut z = base ^ ((value_index as u64) << 32) ^ run as u64;
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z ^ (z >> 27)
 }
 
 /// Runs the sweep in parallel (rayon); the results are in value order and do not depend on the

@@ -1,6 +1,7 @@
 //! `homing match` and `homing features`: the vision front end on image files.
 
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
@@ -8,6 +9,8 @@ use serde::Serialize;
 use homing::vision::draw::{keypoints_picture, matches_picture};
 use homing::vision::pipeline::{timed_features, Timing};
 use homing::vision::{estimate_pair, FrontEndParams, FundamentalState, GrayImage};
+
+use super::{Failure, VisionArgs};
 
 /// Exit code when the images are fine but no estimate can be made (too few keypoints, matches
 /// or inliers).
@@ -109,7 +112,7 @@ struct MatchReport {
 }
 
 /// `homing match A B`.
-pub fn run_match(
+pub fn match_images(
     a_path: &Path,
     b_path: &Path,
     opts: &VisionOptions,
@@ -242,7 +245,7 @@ struct FeaturesReport {
 }
 
 /// `homing features IMAGE`.
-pub fn run_features(
+pub fn detect_features(
     path: &Path,
     opts: &VisionOptions,
     json: bool,
@@ -289,4 +292,59 @@ pub fn run_features(
         }
     }
     Ok(())
+}
+
+#[derive(clap::Args)]
+pub(crate) struct MatchArgs {
+    /// Image A (PNG, JPEG or PGM).
+    a: PathBuf,
+    /// Image B, of the same size.
+    b: PathBuf,
+    #[command(flatten)]
+    vision: VisionArgs,
+    /// Print the result as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Also write match.json and a side-by-side picture of the inlier matches here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// `homing match`.
+pub(crate) fn run_match(args: MatchArgs) -> Result<ExitCode, Failure> {
+    let MatchArgs {
+        a,
+        b,
+        vision,
+        json,
+        out,
+    } = args;
+    match_images(&a, &b, &vision.options(), json, &out)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+#[derive(clap::Args)]
+pub(crate) struct FeaturesArgs {
+    /// The image (PNG, JPEG or PGM).
+    image: PathBuf,
+    #[command(flatten)]
+    vision: VisionArgs,
+    /// Print the keypoints as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Write keypoints.png here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// `homing features`.
+pub(crate) fn run_features(args: FeaturesArgs) -> Result<ExitCode, Failure> {
+    let FeaturesArgs {
+        image,
+        vision,
+        json,
+        out,
+    } = args;
+    detect_features(&image, &vision.options(), json, &out)?;
+    Ok(ExitCode::SUCCESS)
 }

@@ -1,0 +1,9 @@
+//! Application code of the command-line tool, over the library: the studies (parameter sweeps
+//! and Monte Carlo convergence maps), the run reports (`summary.json`, CSV logs) and the
+//! figures. A user of the library needs none of it; the binary and the benchmarks use it.
+
+pub mod figures;
+pub mod montecarlo;
+pub mod plot;
+pub mod report;
+pub mod sweep;

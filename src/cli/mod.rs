@@ -1,0 +1,275 @@
+//! The command-line interface: one module per command, each a thin layer over the library;
+//! the arguments they share and the mapping of failures to exit codes are here.
+//!
+//! Exit codes: 0 success; 1 an I/O or internal failure; 2 bad input (arguments, scenario or
+//! image files); 3 the run stopped early (its outputs are written and `status` says why);
+//! 4 the images are readable but no estimate can be made (too few keypoints, matches or inliers).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use homing::app::montecarlo::{montecarlo, summarise, Region};
+use homing::app::report::{write_montecarlo_outputs, write_run_outputs, write_sweep_outputs};
+use homing::app::sweep::{sweep, SweepParam, SweepSpec};
+use homing::scenario::{Scenario, PRESETS};
+
+mod compare;
+mod montecarlo;
+mod presets;
+mod render;
+mod servo;
+mod simulate;
+mod sweep;
+mod vision;
+use vision::{VisionFailure, VisionOptions, EXIT_NO_ESTIMATE};
+
+/// Exit code for bad input.
+const EXIT_BAD_INPUT: u8 = 2;
+/// Exit code for a run that stopped before its end.
+const EXIT_STOPPED: u8 = 3;
+
+#[derive(Parser)]
+#[command(
+    name = "homing",
+    version,
+    about = "Homography-based visual homing of a unicycle robot with one camera"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// Overrides of a scenario's trajectory and duration.
+#[derive(clap::Args)]
+struct RunArgs {
+    /// Desired trajectories: seed (SPEC §9) or smooth (issue 6, with the robot's limits).
+    #[arg(long)]
+    trajectory: Option<String>,
+    /// Simulated time in s (overrides simulation.duration; re-timed runs need longer).
+    #[arg(long)]
+    duration: Option<f64>,
+}
+
+impl RunArgs {
+    /// Applies the overrides to `scenario` and validates it again.
+    fn apply(&self, scenario: &mut Scenario) -> Result<(), Failure> {
+        if let Some(d) = self.duration {
+            scenario.sim.duration = d;
+        }
+        match self.trajectory.as_deref() {
+            None => {}
+            Some("seed") => scenario.use_seed_trajectory(),
+            // As for `kind = "smooth"` in a file: the robot's limits and switching apply (a file
+            // that is smooth already keeps its own settings).
+            Some("smooth")
+                if !matches!(
+                    scenario.trajectory.kind,
+                    homing::control::TrajectoryKind::Smooth { .. }
+                ) =>
+            {
+                scenario.use_smooth_trajectory()
+            }
+            Some("smooth") => {}
+            Some(other) => {
+                return Err(Failure::BadInput(format!(
+                    "--trajectory '{other}': unknown (seed or smooth)"
+                )))
+            }
+        }
+        scenario
+            .validate()
+            .map_err(|e| Failure::BadInput(e.to_string()))
+    }
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the closed loop with the analytic measurement (SPEC §4–§9) and write summary.json,
+    /// trajectory.csv and figures. Without a scenario: the preset thesis-i.
+    Simulate(simulate::SimulateArgs),
+    /// Robustness study (SPEC §10): vary one parameter, run the closed loop at each value, and
+    /// report the final pose error (sweep.csv, summary.json, sweep.png/svg).
+    Sweep(sweep::SweepArgs),
+    /// Monte Carlo convergence map: N start poses drawn in a region (target frame), the closed
+    /// loop from each (runs.csv, summary.json, map.png/svg).
+    Montecarlo(montecarlo::MontecarloArgs),
+    /// Estimate the homography (A → B, pixels, H[2][2] = 1) and the fundamental matrix
+    /// (x_Bᵀ F x_A = 0) between two images with this project's SIFT front end.
+    Match(vision::MatchArgs),
+    /// Detect SIFT keypoints in an image and report them (and draw them with --out).
+    Features(vision::FeaturesArgs),
+    /// The closed loop on rendered images (SPEC §11): render, SIFT, homography and ψ from the
+    /// target epipole, control, motion. Without a scenario: the embedded default.
+    Servo(servo::ServoArgs),
+    /// Run a scenario with the seed's and with the smooth trajectory (with the robot's limits)
+    /// and draw their paths, v and ω overlaid (compare.png/svg, summaries in compare.json).
+    Compare(compare::CompareArgs),
+    /// Render the camera image of a world (default: the embedded world) from a pose.
+    Render(render::RenderArgs),
+    /// List the built-in presets, one per line.
+    Presets(presets::PresetsArgs),
+}
+
+/// Which scenario: a file, or a preset (default: thesis-i; for montecarlo the start is ignored).
+#[derive(clap::Args)]
+struct ScenarioArgs {
+    /// Scenario file (TOML).
+    #[arg(conflicts_with = "preset")]
+    scenario: Option<PathBuf>,
+    /// A built-in preset (see `homing presets`).
+    #[arg(long)]
+    preset: Option<String>,
+}
+
+/// Where results go.
+#[derive(clap::Args)]
+struct OutputArgs {
+    /// Output folder (default: out/<scenario name>, with -sweep-<param> or -montecarlo).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the summary as JSON on stdout instead of the human summary.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+struct VisionArgs {
+    /// Lowe's ratio for matching.
+    #[arg(long, default_value_t = homing::vision::matching::LOWE_RATIO)]
+    ratio: f32,
+    /// Inlier threshold of the homography in pixels.
+    #[arg(long, default_value_t = 3.0)]
+    threshold: f64,
+    /// Seed of the robust estimators.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Keep only mutual nearest neighbours.
+    #[arg(long)]
+    mutual: bool,
+    /// Start the scale space from the doubled image (more keypoints, about 4× slower).
+    #[arg(long)]
+    upsample: bool,
+    /// Estimate the homography from the ratio-test matches alone, without the rounds of
+    /// guided matching.
+    #[arg(long)]
+    no_guided: bool,
+}
+
+impl VisionArgs {
+    fn options(&self) -> VisionOptions {
+        VisionOptions {
+            ratio: self.ratio,
+            threshold: self.threshold,
+            seed: self.seed,
+            mutual: self.mutual,
+            upsample: self.upsample,
+            guided: !self.no_guided,
+        }
+    }
+}
+
+impl From<VisionFailure> for Failure {
+    fn from(f: VisionFailure) -> Self {
+        match f {
+            VisionFailure::BadInput(m) => Failure::BadInput(m),
+            VisionFailure::NoEstimate(m) => Failure::NoEstimate(m),
+            VisionFailure::Other(e) => Failure::Other(e),
+        }
+    }
+}
+
+enum Failure {
+    BadInput(String),
+    NoEstimate(String),
+    Other(anyhow::Error),
+}
+
+/// Parses the arguments, runs the command and maps its failure to an exit code.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => code,
+        Err(Failure::BadInput(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(EXIT_BAD_INPUT)
+        }
+        Err(Failure::NoEstimate(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(EXIT_NO_ESTIMATE)
+        }
+        Err(Failure::Other(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn load_scenario(args: ScenarioArgs) -> Result<Scenario, Failure> {
+    let s = match (args.scenario, args.preset) {
+        (Some(path), _) => Scenario::load(&path),
+        (None, Some(name)) => Scenario::preset(&name),
+        (None, None) => Scenario::preset("thesis-i"),
+    };
+    s.map_err(|e| Failure::BadInput(e.to_string()))
+}
+
+/// The output folder: the given one or out/<default>; refused if it is an existing file.
+fn output_dir(out: Option<PathBuf>, default: &str) -> Result<PathBuf, Failure> {
+    let dir = out.unwrap_or_else(|| PathBuf::from("out").join(default));
+    if dir.exists() && !dir.is_dir() {
+        return Err(Failure::BadInput(format!(
+            "--out '{}' exists and is not a folder",
+            dir.display()
+        )));
+    }
+    Ok(dir)
+}
+
+/// Parses `x,z,phi_deg`.
+fn parse_pose(text: &str) -> Result<homing::Pose, String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| {
+            format!("--pose '{text}': three comma-separated numbers x,z,phi_deg expected: {e}")
+        })?;
+    if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
+        return Err(format!(
+            "--pose '{text}': three finite numbers x,z,phi_deg expected"
+        ));
+    }
+    Ok(homing::Pose::from_degrees(v[0], v[1], v[2]))
+}
+
+/// A progress bar on stderr when it is a terminal, hidden otherwise.
+fn progress_bar(len: usize, what: &str) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len as u64);
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} runs, {eta} left")
+    {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_message(what.to_string());
+    bar
+}
+
+fn run(cli: Cli) -> Result<ExitCode, Failure> {
+    match cli.command {
+        Command::Simulate(a) => simulate::run_simulate(a),
+        Command::Sweep(a) => sweep::run_sweep(a),
+        Command::Montecarlo(a) => montecarlo::run_montecarlo(a),
+        Command::Match(a) => vision::run_match(a),
+        Command::Features(a) => vision::run_features(a),
+        Command::Servo(a) => servo::run_servo(a),
+        Command::Compare(a) => compare::run_compare(a),
+        Command::Render(a) => render::run_render(a),
+        Command::Presets(a) => presets::run_presets(a),
+    }
+}
