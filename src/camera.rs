@@ -1,13 +1,13 @@
-//! Pinhole camera model (SPEC §3).
+//! Pinhole camera model (method §3).
 //!
 //! Image coordinates are pixels, u to the right and v down, origin at the top-left pixel.
-//! The control law works in *centred* coordinates, `p_c = p_pixel − (x0, y0)` (SPEC §3), in
-//! which the calibration matrix reduces to `K = diag(αx, αy, 1)` (SPEC §4).
+//! The control law works in *centred* coordinates, `p_c = p_pixel − (x0, y0)` (method §3), in
+//! which the calibration matrix reduces to `K = diag(αx, αy, 1)` (method §4).
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::Serialize;
 
-/// Intrinsics of a pinhole camera with zero skew (SPEC §3): image size, focal lengths in pixels
+/// Intrinsics of a pinhole camera with zero skew (method §3): image size, focal lengths in pixels
 /// and principal point in pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Camera {
@@ -26,7 +26,7 @@ pub struct Camera {
 }
 
 impl Camera {
-    /// The seed's simulation camera (SPEC §3): 640×480, f = 6 mm with 7.5 µm pixels
+    /// The seed's simulation camera (method §3): 640×480, f = 6 mm with 7.5 µm pixels
     /// (αx = αy = 800 px), principal point at the image centre.
     pub fn seed() -> Self {
         Camera {
@@ -40,12 +40,12 @@ impl Camera {
     }
 
     /// Focal length in pixels from a focal length in mm and a pixel pitch in µm
-    /// (αx = f / pitch, SPEC §3).
+    /// (αx = f / pitch, method §3).
     pub fn alpha_from_focal(focal_mm: f64, pixel_pitch_um: f64) -> f64 {
         focal_mm * 1000.0 / pixel_pitch_um
     }
 
-    /// The calibration matrix K = [[αx, 0, x0], [0, αy, y0], [0, 0, 1]] (SPEC §3).
+    /// The calibration matrix K = [[αx, 0, x0], [0, αy, y0], [0, 0, 1]] (method §3).
     pub fn k(&self) -> Matrix3<f64> {
         Matrix3::new(
             self.alpha_x,
@@ -60,7 +60,7 @@ impl Camera {
         )
     }
 
-    /// K in centred coordinates, diag(αx, αy, 1) (SPEC §4).
+    /// K in centred coordinates, diag(αx, αy, 1) (method §4).
     pub fn k_centred(&self) -> Matrix3<f64> {
         Matrix3::from_diagonal(&Vector3::new(self.alpha_x, self.alpha_y, 1.0))
     }
@@ -82,7 +82,7 @@ impl Camera {
         ))
     }
 
-    /// Pixel coordinates to centred coordinates, p_c = p − (x0, y0) (SPEC §3).
+    /// Pixel coordinates to centred coordinates, p_c = p − (x0, y0) (method §3).
     pub fn to_centred(&self, p: &Vector2<f64>) -> Vector2<f64> {
         Vector2::new(p.x - self.x0, p.y - self.y0)
     }
@@ -95,7 +95,7 @@ impl Camera {
         p.x.min(w - p.x).min(p.y).min(h - p.y)
     }
 
-    /// Whether a pixel lies inside the image (the field-of-view test, SPEC §3).
+    /// Whether a pixel lies inside the image (the field-of-view test, method §3).
     pub fn in_view(&self, p: &Vector2<f64>) -> bool {
         self.fov_margin(p) >= 0.0
     }
@@ -115,7 +115,7 @@ mod tests {
     fn seed_camera_matches_spec() {
         let c = Camera::seed();
         assert_relative_eq!(Camera::alpha_from_focal(6.0, 7.5), 800.0, epsilon = 1e-9);
-        // About 44° horizontal field of view (SPEC §3).
+        // About 44° horizontal field of view (method §3).
         assert!((c.horizontal_fov().to_degrees() - 43.6).abs() < 0.1);
     }
 

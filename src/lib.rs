@@ -1,16 +1,81 @@
 #![warn(missing_docs)]
-//! # homing — homography-based visual homing of a unicycle robot with one camera
+//! # homing — visual homing of a unicycle robot with one camera
 //!
-//! The method of `SPEC.md` (Tepe 2010, after Sagüés, López-Nicolás and Guerrero): the
-//! homography between the target image and the current image is measured, its entries h13 and
-//! h33 are driven along desired trajectories by an exactly input–output-linearised controller,
-//! and the angle ψ to the goal comes from the target epipole.
+//! A robot with one fixed forward camera is given the image taken at its goal pose and drives
+//! back to that pose from its live images alone: the homography between the target image and
+//! the current image is measured, its entries h13 and h33 are driven along desired trajectories
+//! by an exactly input–output-linearised controller, and the angle ψ to the goal comes from the
+//! epipoles. The method, with every equation and convention, is `docs/method.md` of the
+//! repository (cited as "method §n"; after Tepe 2010, and Sagüés, López-Nicolás and Guerrero).
 //!
-//! Modules follow the data flow:
-//! [`camera`] and [`pose`] (SPEC §2–§3) → [`geometry`] (homography and epipoles, SPEC §4–§6) →
-//! [`measurement`] (what the controller is given) → [`control`] (SPEC §7–§9) →
-//! [`robot`] (unicycle kinematics) → [`sim`] (the closed loop). [`scenario`] reads run
-//! descriptions, [`report`] writes summaries and logs, [`plot`] draws figures.
+//! ## Use it on your own images
+//!
+//! The [`runtime`] is what a robot runs: built from the target image, the controller's camera
+//! model and its configuration, it takes a timestamped image each control period and returns
+//! the command (v, ω), knowing nothing of poses. Here the images come from a camera of the
+//! user's own — this one renders the embedded world from a pose it keeps, and moves by the
+//! commands it is sent, standing in for a robot:
+//!
+//! ```
+//! use homing::render::{render, RenderOptions, World};
+//! use homing::robot::{step, Command};
+//! use homing::runtime::{HomingRuntime, Outcome, Target};
+//! use homing::vision::{FrontEndParams, GrayImage};
+//! use homing::{Camera, Pose, Scenario};
+//!
+//! /// A camera on a robot: any source of images will do.
+//! struct MyRobot { world: World, camera: Camera, pose: Pose }
+//! impl MyRobot {
+//!     fn image(&self) -> GrayImage {
+//!         render(&self.world, &self.pose, &self.camera, &RenderOptions::default(), &[])
+//!     }
+//!     fn drive(&mut self, cmd: &Command, dt: f64) {
+//!         self.pose = step(&self.pose, cmd, dt);
+//!     }
+//! }
+//!
+//! // The controller's settings from a scenario (here the embedded default of `homing servo`).
+//! let s = Scenario::from_toml_str(homing::scenario::SERVO_DEFAULT, "servo-default").unwrap();
+//! let mut robot = MyRobot { world: World::default_world(), camera: s.camera, pose: Pose::ORIGIN };
+//! // At the goal: take the target image.
+//! let params = FrontEndParams::default();
+//! let target = Target::from_image(robot.image(), &params);
+//! // Then somewhere else, the loop: image in, command out.
+//! robot.pose = Pose::from_degrees(-0.2, -1.0, -3.0);
+//! let mut runtime = HomingRuntime::new(
+//!     target, s.controller.camera, s.controller_config(), params, Default::default(), 1.0,
+//! );
+//! for k in 0..3 {
+//!     let t = 0.2 * k as f64;
+//!     let step = runtime.step(t, &robot.image());
+//!     assert_eq!(step.decision.outcome, Outcome::Fresh);
+//!     robot.drive(&step.decision.cmd, 0.2);
+//! }
+//! ```
+//!
+//! ## Modules, in the order of the data flow
+//!
+//! - [`camera`], [`pose`]: the pinhole camera, planar poses and frames (method §2–§3).
+//! - [`vision`]: images, SIFT features, matching, guided matching, the front end's pair
+//!   estimate (method §5).
+//! - [`estimate`]: robust DLT homography and 8-point fundamental matrix, epipoles signed by
+//!   cheirality (method §5–§6).
+//! - [`geometry`]: the homography and epipoles of a pose, the scene plane, visibility
+//!   (method §4, §6).
+//! - [`measurement`]: what the controller is given ([`measurement::Measurement`]), made from a
+//!   front-end estimate or analytically from a pose.
+//! - [`control`]: decoupling matrix, law, desired trajectories, limits, switching
+//!   (method §7–§9, §14–§17).
+//! - [`runtime`]: image in, command out — the visual sensor and the supervised control loop
+//!   (method §11).
+//! - [`robot`]: unicycle kinematics, exact-arc integration.
+//! - [`sim`]: the simulated closed loop: a pilot (sensor and control loop), the robot, an
+//!   observer that records the run.
+//! - [`render`]: camera images of worlds of textured quads; [`servo`]: the renderer as the
+//!   camera of the image-based loop.
+//! - [`scenario`]: run descriptions (TOML), section by section; presets.
+//! - [`rng`]: the deterministic random numbers of the studies.
+//! - [`app`]: the command-line tool's application code: studies, reports, figures.
 
 pub mod app;
 pub mod camera;

@@ -1,4 +1,4 @@
-//! Measurements: what the controller is given each control period (SPEC §4–§6), and the
+//! Measurements: what the controller is given each control period (method §4–§6), and the
 //! sensors that produce them.
 //!
 //! A [`Sensor`] turns the robot's situation into a [`Measurement`]. The analytic sensor here
@@ -18,7 +18,7 @@ use crate::rng::Rng;
 use crate::vision::{PairEstimate, VisionError};
 
 /// One measurement for the controller: the homography in centred coordinates scaled so that
-/// h22 = 1 (SPEC §4–§5), the epipoles in homogeneous centred coordinates (SPEC §6), and ψ.
+/// h22 = 1 (method §4–§5), the epipoles in homogeneous centred coordinates (method §6), and ψ.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Measurement {
     /// H, target image → current image, centred coordinates, h22 = 1.
@@ -27,7 +27,7 @@ pub struct Measurement {
     pub e_target: Option<Vector3<f64>>,
     /// Current epipole e_c (homogeneous, centred), `None` where undetermined.
     pub e_current: Option<Vector3<f64>>,
-    /// ψ = −arctan(e_tx/αx) in radians (SPEC §6, 6.1), `None` where the epipole is undetermined.
+    /// ψ = −arctan(e_tx/αx) in radians (method §6, 6.1), `None` where the epipole is undetermined.
     pub psi: Option<f64>,
     /// Margin in px of the scene plane's patch to the image border in the current image
     /// (negative: part of it out of view), where the sensor knows it; the switching controller
@@ -96,12 +96,12 @@ impl Default for PlanarMotionCheck {
 }
 
 impl Measurement {
-    /// h13, the first output (SPEC §7).
+    /// h13, the first output (method §7).
     pub fn h13(&self) -> f64 {
         self.h[(0, 2)]
     }
 
-    /// h33, the second output (SPEC §7).
+    /// h33, the second output (method §7).
     pub fn h33(&self) -> f64 {
         self.h[(2, 2)]
     }
@@ -258,7 +258,7 @@ pub struct FrameStats {
     pub rejected: Option<String>,
 }
 
-/// White Gaussian noise added to h13 and h33 after normalisation, as in the seed's study (SPEC §10).
+/// White Gaussian noise added to h13 and h33 after normalisation, as in the seed's study (method §10).
 #[derive(Debug, Clone)]
 pub struct OutputNoise {
     /// Standard deviation σ, the same on h13 and h33.
@@ -277,7 +277,7 @@ impl OutputNoise {
 }
 
 /// The analytic measurement: the homography and epipoles that the true camera would see of the
-/// true plane from the true pose (SPEC §4, §6), interpreted with the controller's camera model
+/// true plane from the true pose (method §4, §6), interpreted with the controller's camera model
 /// and optionally corrupted by [`OutputNoise`].
 ///
 /// With A = T_est K_true (the controller's centring after the true calibration), the centred
@@ -341,7 +341,7 @@ impl AnalyticSensor {
         let h = normalise_h22(&h_c).ok_or(MeasureError::Unnormalisable { h22: h_c[(1, 1)] })?;
         let c = pose.centre();
         let e_t = self.a * c;
-        // The target centre in the current frame is −R c, with R c = (a, 0, b) (SPEC §4).
+        // The target centre in the current frame is −R c, with R c = (a, 0, b) (method §4).
         let rc = Vector3::new(pose.x * co + pose.z * s, 0.0, -pose.x * s + pose.z * co);
         let e_c = self.a * -rc;
         let nonzero = |e: Vector3<f64>| (e.norm_squared() > 0.0).then_some(e);
@@ -360,7 +360,7 @@ impl AnalyticSensor {
 }
 
 /// A M A⁻¹ for A = [[α, 0, p], [0, β, q], [0, 0, 1]] (a zero-skew calibration followed by a
-/// centring, SPEC §3), written out: (A M) row by row, then each row r times A⁻¹ is
+/// centring, method §3), written out: (A M) row by row, then each row r times A⁻¹ is
 /// (r1/α, r2/β, r3 − r1 p/α − r2 q/β).
 fn conjugate_by_calibration(m: &Matrix3<f64>, a: &Matrix3<f64>) -> Matrix3<f64> {
     let (alpha, beta, p, q) = (a[(0, 0)], a[(1, 1)], a[(0, 2)], a[(1, 2)]);

@@ -1,4 +1,4 @@
-//! Planar poses and the pose of the robot relative to its target (SPEC §2).
+//! Planar poses and the pose of the robot relative to its target (method §2).
 //!
 //! Frames: the world frame is the target camera frame, x lateral (right), y down, z forward.
 //! A planar pose q = (x, z, φ) has φ measured from the world z-axis to the robot's z-axis; the
@@ -7,7 +7,7 @@
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
 
-/// A planar pose q = (x, z, φ): position in metres, heading φ in radians (SPEC §2).
+/// A planar pose q = (x, z, φ): position in metres, heading φ in radians (method §2).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Pose {
     /// Lateral position x in metres.
@@ -35,7 +35,7 @@ impl Pose {
         }
     }
 
-    /// This pose expressed in the frame of `target` (SPEC §2):
+    /// This pose expressed in the frame of `target` (method §2):
     /// x_r = cos φt (x−xt) + sin φt (z−zt), z_r = −sin φt (x−xt) + cos φt (z−zt), φ_r = φ − φt.
     pub fn relative_to(&self, target: &Pose) -> Pose {
         TargetFrame::new(*target).relative(self)
@@ -62,24 +62,24 @@ impl Pose {
         }
     }
 
-    /// Rotation R(φ) = [[cos φ, 0, sin φ], [0, 1, 0], [−sin φ, 0, cos φ]] (SPEC §2, 5.12).
+    /// Rotation R(φ) = [[cos φ, 0, sin φ], [0, 1, 0], [−sin φ, 0, cos φ]] (method §2, 5.12).
     pub fn rotation(&self) -> Matrix3<f64> {
         let (s, c) = self.phi.sin_cos();
         Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
     }
 
-    /// Camera centre c = (x, 0, z)ᵀ in the target frame (SPEC §2, 5.13).
+    /// Camera centre c = (x, 0, z)ᵀ in the target frame (method §2, 5.13).
     pub fn centre(&self) -> Vector3<f64> {
         Vector3::new(self.x, 0.0, self.z)
     }
 
     /// Coordinates in this (current) camera frame of a point with target-frame coordinates X*:
-    /// X = R (X* − c) (SPEC §2).
+    /// X = R (X* − c) (method §2).
     pub fn to_camera(&self, p_target: &Vector3<f64>) -> Vector3<f64> {
         self.rotation() * (p_target - self.centre())
     }
 
-    /// Heading direction (x, z) = (−sin φ, cos φ) of the robot (SPEC §2).
+    /// Heading direction (x, z) = (−sin φ, cos φ) of the robot (method §2).
     pub fn heading(&self) -> (f64, f64) {
         (-self.phi.sin(), self.phi.cos())
     }
@@ -91,7 +91,7 @@ impl Pose {
 }
 
 /// The frame of a target pose with its sin φt and cos φt computed once, for expressing many
-/// poses relative to it (SPEC §2).
+/// poses relative to it (method §2).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TargetFrame {
     target: Pose,
@@ -171,7 +171,7 @@ mod tests {
         let (hx, hz) = q.heading();
         assert_relative_eq!(axis.x, hx, epsilon = 1e-12);
         assert_relative_eq!(axis.z, hz, epsilon = 1e-12);
-        // The target camera centre seen from the current camera (SPEC §2 transform).
+        // The target camera centre seen from the current camera (method §2 transform).
         let p = q.to_camera(&q.centre());
         assert_relative_eq!(p.norm(), 0.0, epsilon = 1e-12);
     }

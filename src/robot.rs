@@ -1,4 +1,4 @@
-//! Unicycle (differential-drive) kinematics and its integrator (SPEC §2, thesis 5.10).
+//! Unicycle (differential-drive) kinematics and its integrator (method §2, thesis 5.10).
 //!
 //! ẋ = −v sin φ, ż = v cos φ, φ̇ = ω.
 //!
@@ -30,7 +30,7 @@ impl Command {
     }
 }
 
-/// The kinematic vector field f(q, u) = (−v sin φ, v cos φ, ω) (SPEC §2).
+/// The kinematic vector field f(q, u) = (−v sin φ, v cos φ, ω) (method §2).
 pub fn velocity(q: &Pose, u: &Command) -> [f64; 3] {
     let (s, c) = q.phi.sin_cos();
     [-u.v * s, u.v * c, u.omega]

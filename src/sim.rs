@@ -35,7 +35,7 @@ pub struct SimParams {
 }
 
 impl SimParams {
-    /// The seed's timing (SPEC §9): 100 s at a 10 ms step, a command every step.
+    /// The seed's timing (method §9): 100 s at a 10 ms step, a command every step.
     pub fn seed() -> Self {
         SimParams {
             duration: 100.0,
@@ -123,7 +123,7 @@ impl Status {
 pub struct RunSummary {
     /// Final pose relative to the target.
     pub final_error: Pose,
-    /// Case of SPEC §9, `None` if the controller could not start.
+    /// Case of method §9, `None` if the controller could not start.
     pub case: Option<Case>,
     /// h13 at t = 0 as measured.
     pub h13_0: f64,
@@ -131,7 +131,7 @@ pub struct RunSummary {
     pub h33_0: f64,
     /// ψ at t = 0 as measured, radians.
     pub psi_0: Option<f64>,
-    /// ψ at the last measurement at or before T2, radians (SPEC §12: ≠ 0 means a jump at T2).
+    /// ψ at the last measurement at or before T2, radians (method §12: ≠ 0 means a jump at T2).
     pub psi_t2: Option<f64>,
     /// Largest |v| commanded, m/s.
     pub max_abs_v: f64,

@@ -1,4 +1,4 @@
-//! The geometry and the law against independent computations (SPEC §4–§8).
+//! The geometry and the law against independent computations (method §4–§8).
 
 use homing::control::{decoupling_matrix, LawModel};
 use homing::geometry::{homography_entries, Plane};
@@ -20,7 +20,7 @@ fn planes() -> Vec<Plane> {
 }
 
 /// Central differences of h13 and h33 along the unicycle's exact motion equal
-/// ḣ13 = αx h33 ω and ḣ33 = (nz/d) v − (h13/αx) ω (SPEC §7), for any plane.
+/// ḣ13 = αx h33 ω and ḣ33 = (nz/d) v − (h13/αx) ω (method §7), for any plane.
 #[test]
 fn finite_difference_rates_equal_spec_formulas() {
     let ax = 800.0;
@@ -62,7 +62,7 @@ fn finite_difference_rates_equal_spec_formulas() {
     }
 }
 
-/// rank{g1, g2, [g1, g2]} = 3 everywhere (SPEC §7), with the Lie bracket computed from
+/// rank{g1, g2, [g1, g2]} = 3 everywhere (method §7), with the Lie bracket computed from
 /// finite-difference Jacobians of the vector fields, not from its closed form.
 #[test]
 fn accessibility_distribution_has_rank_three() {
@@ -109,9 +109,9 @@ fn accessibility_distribution_has_rank_three() {
     ] {
         let v1 = Vector3::from(g1(q));
         let v2 = Vector3::from(g2(q));
-        // SPEC §7's sign convention: [g1, g2] = (∂g1/∂q) g2 − (∂g2/∂q) g1.
+        // method §7's sign convention: [g1, g2] = (∂g1/∂q) g2 − (∂g2/∂q) g1.
         let bracket = jac(&g1, q) * v2 - jac(&g2, q) * v1;
-        // Closed form of SPEC §7 as a cross-check of the numbers.
+        // Closed form of method §7 as a cross-check of the numbers.
         let expect = Vector3::new(-q[2].cos(), -q[2].sin(), 0.0);
         assert!((bracket - expect).norm() < 1e-6, "{bracket} vs {expect}");
         let m = Matrix3::from_columns(&[v1, v2, bracket]);
@@ -120,7 +120,7 @@ fn accessibility_distribution_has_rank_three() {
     }
 }
 
-/// The homography at a pose on the family h13 = 0, h33 = 1 (SPEC §12): sin φ = −x nz/d, with
+/// The homography at a pose on the family h13 = 0, h33 = 1 (method §12): sin φ = −x nz/d, with
 /// the sign the thesis's (5.26) drops.
 #[test]
 fn equilibrium_family_has_the_corrected_sign() {

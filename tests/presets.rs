@@ -1,4 +1,4 @@
-//! The seed's seven configurations run end to end (SPEC §10), and the behaviours SPEC §12
+//! The seed's seven configurations run end to end (method §10), and the behaviours method §12
 //! describes for the seed's trajectories show where they occur.
 
 use homing::scenario::{Scenario, PRESETS};
@@ -73,7 +73,7 @@ fn omega_jumps_at_t2_exactly_when_psi_has_not_decayed() {
     assert!(r2.summary.final_error.x.abs() < 1e-3);
 }
 
-/// With exact knowledge of αx and nz/d the law makes ė = −k e (SPEC §8): the outputs track the
+/// With exact knowledge of αx and nz/d the law makes ė = −k e (method §8): the outputs track the
 /// desired trajectories closely until T2 (the zero-order hold costs a little).
 #[test]
 fn outputs_track_the_desired_trajectories() {
@@ -95,7 +95,7 @@ fn outputs_track_the_desired_trajectories() {
     }
 }
 
-/// φ passes 90° in configuration iv (SPEC §12): the analytic simulation ignores visibility.
+/// φ passes 90° in configuration iv (method §12): the analytic simulation ignores visibility.
 #[test]
 fn configuration_iv_turns_past_ninety_degrees() {
     let (_, r) = run("thesis-iv");
@@ -121,7 +121,7 @@ fn slow_control_period_still_homes() {
 }
 
 /// A start straight behind the target has ψ(0) = 0: the seed's case-1 trajectory cannot start,
-/// and the run says so instead of dividing by zero (SPEC §12).
+/// and the run says so instead of dividing by zero (method §12).
 #[test]
 fn psi_zero_at_start_is_reported() {
     let s = Scenario::from_toml_str(
@@ -180,7 +180,7 @@ fn smooth_run(
     (s, r)
 }
 
-/// The smooth trajectory (issue 6) without limits: from every seed configuration it reaches
+/// The smooth trajectory without limits: from every seed configuration it reaches
 /// the goal pose itself, without the seed's jump at T2 (or any other), and h13ᵈ starts at the
 /// measured h13.
 #[test]
@@ -288,7 +288,7 @@ fn smooth_trajectory_respects_the_limits() {
         );
         let arrival = r.summary.arrival_time.expect("arrives");
         assert!(arrival > 0.0);
-        // Once the whole plane patch is in view it stays in view (issue 6); where the
+        // Once the whole plane patch is in view it stays in view; where the
         // trajectory found a γ predicted to keep the margin and the patch was in view from the
         // start, the margin held to within a few pixels of the prediction.
         assert!(

@@ -56,7 +56,7 @@ fn noise_sweep_is_the_same_for_any_thread_count() {
     assert_eq!(a[0].x_m.unwrap().std, 0.0);
 }
 
-/// With the controller knowing αx exactly, αx cancels from the closed loop (SPEC §8: ω and v
+/// With the controller knowing αx exactly, αx cancels from the closed loop (method §8: ω and v
 /// scale out of h13 and ψ = −arctan(e_tx/αx)): every value gives the same final error.
 #[test]
 fn alpha_x_known_exactly_has_no_effect() {
@@ -93,7 +93,7 @@ fn alpha_x_known_exactly_has_no_effect() {
 }
 
 /// A principal-point offset in v has no effect while the plane has ny = 0: h13 and h33 do not
-/// depend on it (the controller ignores y0 in SPEC §8); one in u does.
+/// depend on it (the controller ignores y0 in method §8); one in u does.
 #[test]
 fn y0_offset_has_no_effect_with_a_vertical_plane() {
     let base = Scenario::preset("thesis-i").unwrap();

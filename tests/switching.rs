@@ -1,4 +1,4 @@
-//! Switching between the homography law and the epipole law (issue 6): the demo scenario, a
+//! Switching between the homography law and the epipole law: the demo scenario, a
 //! plane with nz → 0, and the scenario keys.
 
 use homing::control::Law;
@@ -46,7 +46,7 @@ fn the_epipole_law_bridges_the_start_out_of_view() {
     }
 }
 
-/// With the controller's nz/d near 0 the decoupling matrix is singular (SPEC §7): the plane is
+/// With the controller's nz/d near 0 the decoupling matrix is singular (method §7): the plane is
 /// never used; the epipole law alone turns to face the goal, then heads for the target's axis
 /// (ψ, the target epipole, falls) while closing in.
 #[test]

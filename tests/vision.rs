@@ -1,5 +1,5 @@
 //! The vision front end: warps with known homographies, repeatability, two-view geometry from
-//! synthetic scenes, the homing measurement (SPEC §4–§6), and real pairs when present.
+//! synthetic scenes, the homing measurement (method §4–§6), and real pairs when present.
 
 use homing::camera::Camera;
 use homing::estimate::{apply, Correspondence};
@@ -157,7 +157,7 @@ fn homing_measurement_from_two_views_agrees_with_spec() {
     ] {
         let c = scene(&pose, &plane, 150);
         let est = estimate_from_correspondences(&c, &p).expect("estimate");
-        // The homography in centred coordinates with h22 = 1 is SPEC §4's (off-plane points that
+        // The homography in centred coordinates with h22 = 1 is method §4's (off-plane points that
         // fall within the 3 px threshold pull it a little, as they would on real images).
         let m = Measurement::from_estimate(&est, &cam, &PlanarMotionCheck::default())
             .expect("measurement");
@@ -196,7 +196,7 @@ fn homing_measurement_from_two_views_agrees_with_spec() {
             "{psi} vs {}",
             psi_from_pose(&pose)
         );
-        // The epipoles are the projected camera centres (SPEC §6).
+        // The epipoles are the projected camera centres (method §6).
         let et = cam.k() * pose.centre();
         let ea = est.epipole_a.unwrap();
         assert!((ea.x / ea.z - et.x / et.z).abs() < 1e-3);

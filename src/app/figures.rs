@@ -304,7 +304,7 @@ pub fn montecarlo_figure(scenario: &Scenario, runs: &[crate::app::montecarlo::Mc
 }
 
 /// Measured against true h13, h33 and ψ of an image-based run (the true values from the same
-/// poses with the analytic measurement, SPEC §4, §6).
+/// poses with the analytic measurement, method §4, §6).
 pub fn measured_vs_true_figure(
     scenario: &Scenario,
     samples: &[Sample],

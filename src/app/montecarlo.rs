@@ -78,7 +78,7 @@ impl Region {
         }
         if self.z.1 >= 0.0 {
             return Err(format!(
-                "zmax = {} must be < 0: start poses are behind the target (SPEC §2)",
+                "zmax = {} must be < 0: start poses are behind the target (method §2)",
                 self.z.1
             ));
         }

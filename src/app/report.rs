@@ -16,7 +16,7 @@ pub struct Summary {
     pub scenario: String,
     /// `"ok"` or why the run stopped early.
     pub status: String,
-    /// `"two-step"` or `"three-step"` (SPEC §9), null if the controller could not start.
+    /// `"two-step"` or `"three-step"` (method §9), null if the controller could not start.
     pub case: Option<&'static str>,
     /// Final pose relative to the target.
     pub final_error: PoseReport,
@@ -28,7 +28,7 @@ pub struct Summary {
     pub h33_0: f64,
     /// ψ at t = 0, degrees.
     pub psi_0_deg: Option<f64>,
-    /// ψ at T2, degrees: where it is not 0 the seed's h13ᵈ jumps at T2 (SPEC §12).
+    /// ψ at T2, degrees: where it is not 0 the seed's h13ᵈ jumps at T2 (method §12).
     pub psi_t2_deg: Option<f64>,
     /// Largest |v|, m/s.
     pub max_abs_v_mps: f64,

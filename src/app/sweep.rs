@@ -1,4 +1,4 @@
-//! The seed's robustness study (SPEC §10; thesis figures 6.23–6.30): one scenario parameter is
+//! The seed's robustness study (method §10; thesis figures 6.23–6.30): one scenario parameter is
 //! varied over a range, the whole closed loop runs at each value, and the final pose error is
 //! reported against the value.
 
@@ -25,7 +25,7 @@ pub enum SweepParam {
     Y0,
     /// σ of white noise on h13 and h33. Seed: 0–2.
     Noise,
-    /// αx of the true camera, px, known exactly to the controller: no effect in theory (SPEC §8).
+    /// αx of the true camera, px, known exactly to the controller: no effect in theory (method §8).
     AlphaX,
 }
 

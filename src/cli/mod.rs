@@ -44,7 +44,7 @@ struct Cli {
 /// Overrides of a scenario's trajectory and duration.
 #[derive(clap::Args)]
 struct RunArgs {
-    /// Desired trajectories: seed (SPEC §9) or smooth (issue 6, with the robot's limits).
+    /// Desired trajectories: seed (method §9) or smooth (method §14, with the robot's limits).
     #[arg(long)]
     trajectory: Option<String>,
     /// Simulated time in s (overrides simulation.duration; re-timed runs need longer).
@@ -86,10 +86,10 @@ impl RunArgs {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the closed loop with the analytic measurement (SPEC §4–§9) and write summary.json,
+    /// Run the closed loop with the analytic measurement (method §4–§9) and write summary.json,
     /// trajectory.csv and figures. Without a scenario: the preset thesis-i.
     Simulate(simulate::SimulateArgs),
-    /// Robustness study (SPEC §10): vary one parameter, run the closed loop at each value, and
+    /// Robustness study (method §10): vary one parameter, run the closed loop at each value, and
     /// report the final pose error (sweep.csv, summary.json, sweep.png/svg).
     Sweep(sweep::SweepArgs),
     /// Monte Carlo convergence map: N start poses drawn in a region (target frame), the closed
@@ -100,7 +100,7 @@ enum Command {
     Match(vision::MatchArgs),
     /// Detect SIFT keypoints in an image and report them (and draw them with --out).
     Features(vision::FeaturesArgs),
-    /// The closed loop on rendered images (SPEC §11): render, SIFT, homography and ψ from the
+    /// The closed loop on rendered images (method §11): render, SIFT, homography and ψ from the
     /// target epipole, control, motion. Without a scenario: the embedded default.
     Servo(servo::ServoArgs),
     /// Run a scenario with the seed's and with the smooth trajectory (with the robot's limits)

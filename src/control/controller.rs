@@ -1,5 +1,5 @@
 //! The homography-based controller: desired trajectory + input–output-linearising law
-//! (SPEC §7–§9). It sees [`Measurement`]s only.
+//! (method §7–§9). It sees [`Measurement`]s only.
 
 use serde::Serialize;
 
@@ -80,7 +80,7 @@ const RATE_FILTER_S: f64 = 0.5;
 /// The family of desired trajectories.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub enum TrajectoryKind {
-    /// The seed's (SPEC §9), with T1 and T2.
+    /// The seed's (method §9), with T1 and T2.
     Seed,
     /// The smooth one ([`SmoothTrajectory`]): h13ᵈ reaches the manifold at T1, h33ᵈ reaches 1
     /// at T2, ψ decays as (ρ/ρ0)^γ.
@@ -122,7 +122,7 @@ pub enum ControlError {
     NoEpipole,
 }
 
-/// The closed-loop controller of SPEC §8 with the seed's trajectories of SPEC §9 or the smooth
+/// The closed-loop controller of method §8 with the seed's trajectories of method §9 or the smooth
 /// ones of [`SmoothTrajectory`].
 pub struct Controller {
     config: ControllerConfig,
@@ -180,7 +180,7 @@ fn build_trajectory(
 
 impl Controller {
     /// A controller initialised from the first measurement (the case test and h13(0), h33(0),
-    /// ψ(0) of SPEC §9 are taken from it). With switching it starts on the epipole law if the
+    /// ψ(0) of method §9 are taken from it). With switching it starts on the epipole law if the
     /// homography cannot serve yet, or its trajectory cannot be laid out yet.
     pub fn new(config: ControllerConfig, m0: &Measurement) -> Result<Self, ControlError> {
         let m0 = config.complete(m0);
@@ -284,7 +284,7 @@ impl Controller {
         out
     }
 
-    /// The homography law (SPEC §8) on the desired trajectory, under the limits.
+    /// The homography law (method §8) on the desired trajectory, under the limits.
     fn homography_command(
         &mut self,
         t: f64,
@@ -305,7 +305,7 @@ impl Controller {
         )?;
         if let Some(l) = self.config.limits {
             // The re-timing looks at the feed-forward part of the command only (the desired
-            // rates through L⁻¹, SPEC §8), so that measurement noise in the feedback part does
+            // rates through L⁻¹, method §8), so that measurement noise in the feedback part does
             // not stall the clock; the guard bounds the whole command.
             let ff = control_law(
                 m.h13(),
@@ -424,7 +424,7 @@ impl Controller {
         self.min_rate
     }
 
-    /// The case of SPEC §9 the start fell into.
+    /// The case of method §9 the start fell into.
     pub fn case(&self) -> Case {
         self.case
     }

@@ -1,4 +1,4 @@
-//! Outputs, decoupling matrix and control law (SPEC §7–§8, thesis 5.15–5.21).
+//! Outputs, decoupling matrix and control law (method §7–§8, thesis 5.15–5.21).
 
 use nalgebra::Matrix2;
 use serde::Serialize;
@@ -7,10 +7,10 @@ use super::trajectory::Desired;
 use crate::robot::Command;
 
 /// Smallest |h33| (and |det L| scale) at which the law is still evaluated; below it the
-/// decoupling matrix is treated as singular (SPEC §8).
+/// decoupling matrix is treated as singular (method §8).
 pub const H33_MIN: f64 = 1e-6;
 
-/// Gains k13, k33 > 0 of the error dynamics ė = −k e (SPEC §8; seed: 1, 1).
+/// Gains k13, k33 > 0 of the error dynamics ė = −k e (method §8; seed: 1, 1).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Gains {
     /// Gain on the h13 error, 1/s.
@@ -26,7 +26,7 @@ impl Default for Gains {
 }
 
 /// What the law needs to know of the camera and the plane: the controller's *estimates* of
-/// αx and nz/d (SPEC §8), which may differ from the truth.
+/// αx and nz/d (method §8), which may differ from the truth.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct LawModel {
     /// Focal length αx in pixels as the controller believes it.
@@ -38,7 +38,7 @@ pub struct LawModel {
 /// Why the law cannot be evaluated.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum LawError {
-    /// det L = −αx h33 nz/d vanishes (SPEC §7–§8).
+    /// det L = −αx h33 nz/d vanishes (method §7–§8).
     #[error(
         "decoupling matrix singular: h33 = {h33:.3e}, nz/d = {nz_over_d:.3e}, αx = {alpha_x:.3e}"
     )]
@@ -51,8 +51,8 @@ pub enum LawError {
         alpha_x: f64,
     },
     /// h33 ≤ 0: outside the region where the law is defined; the seed shows h33 > 0 wherever
-    /// the target is visible (SPEC §8).
-    #[error("h33 = {h33:.4} ≤ 0: outside the region where the control law is defined (SPEC §8)")]
+    /// the target is visible (method §8).
+    #[error("h33 = {h33:.4} ≤ 0: outside the region where the control law is defined (method §8)")]
     H33NotPositive {
         /// Measured h33.
         h33: f64,
@@ -65,7 +65,7 @@ pub enum LawError {
     },
 }
 
-/// The decoupling matrix L with [ḣ13, ḣ33]ᵀ = L [v, ω]ᵀ (SPEC §7, 5.15, 5.21):
+/// The decoupling matrix L with [ḣ13, ḣ33]ᵀ = L [v, ω]ᵀ (method §7, 5.15, 5.21):
 /// L = [[0, αx h33], [nz/d, −h13/αx]].
 pub fn decoupling_matrix(h13: f64, h33: f64, model: &LawModel) -> Matrix2<f64> {
     Matrix2::new(
@@ -76,14 +76,14 @@ pub fn decoupling_matrix(h13: f64, h33: f64, model: &LawModel) -> Matrix2<f64> {
     )
 }
 
-/// The output rates ḣ13 = αx h33 ω, ḣ33 = (nz/d) v − (h13/αx) ω (SPEC §7).
+/// The output rates ḣ13 = αx h33 ω, ḣ33 = (nz/d) v − (h13/αx) ω (method §7).
 pub fn output_rates(h13: f64, h33: f64, model: &LawModel, cmd: &Command) -> (f64, f64) {
     let l = decoupling_matrix(h13, h33, model);
     let r = l * nalgebra::Vector2::new(cmd.v, cmd.omega);
     (r.x, r.y)
 }
 
-/// The control law (SPEC §8, 5.16–5.20): with u1 = ḣ13ᵈ + k13 (h13ᵈ − h13) and
+/// The control law (method §8, 5.16–5.20): with u1 = ḣ13ᵈ + k13 (h13ᵈ − h13) and
 /// u2 = ḣ33ᵈ + k33 (h33ᵈ − h33),
 /// v = (h13 d / (αx² h33 nz)) u1 + (d/nz) u2,  ω = u1 / (αx h33),
 /// that is [v, ω]ᵀ = L⁻¹ [u1, u2]ᵀ.
@@ -116,7 +116,7 @@ pub fn control_law(
             alpha_x: ax,
         });
     }
-    // L⁻¹ (SPEC §8) with the reciprocals taken first: they depend on the measurement only, so
+    // L⁻¹ (method §8) with the reciprocals taken first: they depend on the measurement only, so
     // they are computed while the desired values are still being worked out.
     let inv_ax_h33 = 1.0 / (ax * h33);
     let (inv_ax, d_over_nz) = (1.0 / ax, 1.0 / nd);
@@ -153,7 +153,7 @@ mod tests {
             let l_inv = l.try_inverse().unwrap();
             let prod = l * l_inv;
             prop_assert!((prod - Matrix2::identity()).norm() < 1e-9);
-            // det L = −αx h33 nz/d (SPEC §7).
+            // det L = −αx h33 nz/d (method §7).
             prop_assert!((l.determinant() - (-ax * h33 * nd)).abs() < 1e-9 * (1.0 + (ax * h33 * nd).abs()));
             // The closed-form law equals L⁻¹ [u1, u2] and makes ẏ = u.
             let des = Desired { h13: a, h13_dot: b, h33: c, h33_dot: e };

@@ -1,5 +1,5 @@
-//! The controller: outputs and decoupling matrix (SPEC §7), the input–output-linearising law
-//! (SPEC §8) and the desired trajectories (SPEC §9).
+//! The controller: outputs and decoupling matrix (method §7), the input–output-linearising law
+//! (method §8) and the desired trajectories (method §9).
 //!
 //! The controller consumes [`Measurement`](crate::measurement::Measurement)s only — h13, h33,
 //! ψ and the epipoles — never the robot's true pose.

@@ -1,7 +1,7 @@
-//! A desired trajectory that always arrives (issue "past the seed"), in two phases:
+//! A desired trajectory that always arrives (method §14), in two phases:
 //!
 //! 1. **Turn onto the manifold** (0 ≤ t ≤ T1). A turn in place keeps (h13/αx, h33) on a circle
-//!    (SPEC §4: h13/αx = A sin φ + B cos φ, h33 = A cos φ − B sin φ with A = 1 + z nz/d,
+//!    (method §4: h13/αx = A sin φ + B cos φ, h33 = A cos φ − B sin φ with A = 1 + z nz/d,
 //!    B = x nz/d, so the point rotates by exactly the turn angle). (h13ᵈ/αx, h33ᵈ) moves along
 //!    that circle, by a quintic in time, from the measured start to the angle θ* at which the
 //!    manifold condition below holds: v stays near 0 while the robot turns.
@@ -12,15 +12,15 @@
 //!    from its value at T2 by a quintic over T2/10 (ψ means nothing at the goal itself).
 //!
 //! **Why it arrives.** With the target at the origin, distance ρ and ψ the direction of the line
-//! of sight (SPEC §6; with the robot at (x, z) = ρ (sin ψ, −cos ψ)), the unicycle gives
+//! of sight (method §6; with the robot at (x, z) = ρ (sin ψ, −cos ψ)), the unicycle gives
 //! ρ̇ = −v cos(φ − ψ) and ψ̇ = −(v/ρ) sin(φ − ψ), so dψ/dρ = tan(φ − ψ)/ρ. On the manifold
 //! tan(φ − ψ) = γ ψ, hence dψ/dρ = γ ψ/ρ and ψ = ψ(0) (ρ/ρ(0))^γ exactly, whatever the speed
 //! profile: ψ → 0 with the γ-th power of the distance, and φ = ψ + δ → 0 with it. The law makes
-//! the output error decay as e^(−k13 t) (SPEC §8), so the robot converges onto the manifold. On the manifold
+//! the output error decay as e^(−k13 t) (method §8), so the robot converges onto the manifold. On the manifold
 //! h33 = cos φ + ρ (|nz|/d) cos δ → 1 only as ρ → 0, so h33 = h33ᵈ(T) = 1 is the goal pose itself,
 //! not the one-parameter family of the seed.
 //!
-//! **The output on the manifold (SPEC §4).** With a = x cos φ + z sin φ = −ρ sin δ and
+//! **The output on the manifold (method §4).** With a = x cos φ + z sin φ = −ρ sin δ and
 //! b = −x sin φ + z cos φ = −ρ cos δ: h13/αx = sin φ + a nz/d and h33 = cos φ + b nz/d, so
 //! eliminating ρ nz/d gives h13ᵈ = αx [sin φ + (h33 − cos φ) tan δ] with φ = ψ + δ — measurable:
 //! ψ from the epipole, h33 from the homography, αx the controller's. It is odd in ψ (either side
@@ -31,7 +31,7 @@
 use super::trajectory::{Case, Desired, DesiredTrajectory, PsiTracker, TrajectoryError};
 use crate::measurement::Measurement;
 
-/// What the smooth trajectory needs to keep the plane patch in view (issue 6), all in pixels
+/// What the smooth trajectory needs to keep the plane patch in view, all in pixels
 /// centred on the controller's principal point, horizontal only (the vertical margin is
 /// smallest at the goal itself, where the target image shows it).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -50,7 +50,7 @@ pub const GAMMA_MIN: f64 = 0.4;
 
 /// The normalised distance ρ/D to the target (D = d/|nz|, the plane's distance along the target
 /// axis) from the measured radius r = |(h13/αx, h33)| and ψ: the point is R(φ) (−ρ̃ sin ψ,
-/// 1 + ρ̃ cos ψ) (SPEC §4 with nz/d = −1/D), so r² = ρ̃² + 2ρ̃ cos ψ + 1.
+/// 1 + ρ̃ cos ψ) (method §4 with nz/d = −1/D), so r² = ρ̃² + 2ρ̃ cos ψ + 1.
 pub fn normalised_distance(radius: f64, psi: f64) -> Option<f64> {
     let (s, c) = psi.sin_cos();
     let disc = radius * radius - s * s;
@@ -73,7 +73,7 @@ pub struct PathPrediction {
 
 /// The manifold path from the normalised distance `rho0` (ρ/D, D = d/|nz|) and `psi0` to the
 /// goal with this γ (ψ = ψ0 (ρ/ρ0)^γ, φ = ψ + arctan(γψ); positions in units of D, the patch at
-/// depth 1; h33 = cos φ + ρ cos δ, SPEC §4), sampled from the end of the turn to the goal.
+/// depth 1; h33 = cos φ + ρ cos δ, method §4), sampled from the end of the turn to the goal.
 pub fn predict_path(
     view: Option<&ViewKeep>,
     alpha_x: f64,
@@ -479,7 +479,7 @@ mod tests {
         assert!(!predict_path(None, 800.0, 0.84, side, 1.0).h33_monotone);
         let (g, _) = choose_gamma(None, 800.0, 0.84, side, 1.0, any);
         assert!(g < 1.0 && predict_path(None, 800.0, 0.84, side, g).h33_monotone);
-        // h33 on the predicted path is SPEC §4's at the corresponding pose.
+        // h33 on the predicted path is method §4's at the corresponding pose.
         let (rho, psi_s) = (8.4, side);
         let q = Pose {
             x: rho * psi_s.sin(),
@@ -548,7 +548,7 @@ mod tests {
 
     #[test]
     fn on_the_manifold_the_formula_is_the_homography() {
-        // Place the robot on φ = ψ + atan(γψ) and compare with SPEC §4's h13.
+        // Place the robot on φ = ψ + atan(γψ) and compare with method §4's h13.
         let plane = Plane::seed();
         for &(rho, psi_deg, gamma) in &[(12.0, 15.0, 1.0), (5.0, -20.0, 2.0), (0.7, 3.0, 0.5)] {
             let psi = f64::to_radians(psi_deg);

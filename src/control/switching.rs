@@ -1,10 +1,10 @@
 //! Switching between the homography law and an epipole-based law when the plane cannot serve
-//! (issue 6; the seed's future work, thesis §8 and SPEC §12; in the manner of López-Nicolás,
+//! (the seed's future work, thesis §8 and method §12; in the manner of López-Nicolás,
 //! Sagüés and Guerrero, "Switching visual control based on epipoles for mobile robots", 2008).
 //!
-//! **The rule** ([`SwitchRule`]). The homography law (SPEC §8 with the smooth trajectory) runs
+//! **The rule** ([`SwitchRule`]). The homography law (method §8 with the smooth trajectory) runs
 //! while the homography is usable: the controller's |nz/d| is at least
-//! [`SwitchConfig::nz_over_d_min`] (at nz = 0 the decoupling matrix of SPEC §7 is singular), the
+//! [`SwitchConfig::nz_over_d_min`] (at nz = 0 the decoupling matrix of method §7 is singular), the
 //! law could be evaluated (h33 > 0, a non-degenerate measurement), and the plane patch's margin
 //! in the image is at least [`SwitchConfig::margin_off`]. As soon as one of these fails, the
 //! epipole law takes over. Control returns to the homography law only when the model allows it
@@ -14,7 +14,7 @@
 //! trajectory is laid anew from the measurement at that instant (its T1, T2 counted from then).
 //!
 //! **The epipole law** ([`epipole_law`]). The current epipole e_c is the image of the target
-//! camera's centre (SPEC §6): its angle β = atan2(e_cx/αx, e_cz) = φ − ψ is the bearing of the
+//! camera's centre (method §6): its angle β = atan2(e_cx/αx, e_cz) = φ − ψ is the bearing of the
 //! goal from the optical axis, and a turn changes it at the rate of the turn (for x = 0,
 //! e_cx = αx tan φ); the target epipole gives ψ (6.1). The law steers β to a set value β*,
 //! ω = −k (β − β*), and drives on once β is within [`BEARING_GO`] of it,
@@ -79,7 +79,7 @@ impl Default for SwitchConfig {
 /// Which law produces the command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum Law {
-    /// The homography law (SPEC §8) with its desired trajectory.
+    /// The homography law (method §8) with its desired trajectory.
     Homography,
     /// The epipole law ([`epipole_law`]).
     Epipole,
@@ -247,7 +247,7 @@ mod tests {
     fn a_plane_with_nz_near_zero_is_not_used() {
         let c = SwitchConfig::default();
         let mut r = SwitchRule::new(c, Law::Homography);
-        // nz → 0: the decoupling matrix is singular (SPEC §7); the patch in view does not help.
+        // nz → 0: the decoupling matrix is singular (method §7); the patch in view does not help.
         assert_eq!(r.next(0.0, Some(100.0), -1e-4), Law::Epipole);
         for k in 1..30 {
             assert_eq!(r.next(0.1 * k as f64, Some(100.0), 1e-4), Law::Epipole);
@@ -279,7 +279,7 @@ mod tests {
                 let u = epipole_law(m.e_current.as_ref(), m.psi, false, cam.alpha_x, &c).unwrap();
                 q = step(&q, &u, 0.01);
             }
-            // The goal's bearing in the camera frame: X = −R c (SPEC §2), atan2(X, Z).
+            // The goal's bearing in the camera frame: X = −R c (method §2), atan2(X, Z).
             let bearing = (-(q.x * q.phi.cos() + q.z * q.phi.sin()))
                 .atan2(q.x * q.phi.sin() - q.z * q.phi.cos());
             assert!(bearing.abs() < 1e-3, "{start:?}: bearing {bearing}");

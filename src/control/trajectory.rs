@@ -1,11 +1,11 @@
-//! Desired trajectories of the outputs h13 and h33 (SPEC §9, thesis §5.3.3, following
+//! Desired trajectories of the outputs h13 and h33 (method §9, thesis §5.3.3, following
 //! Sagüés and López-Nicolás).
 
 use serde::Serialize;
 
 use crate::measurement::Measurement;
 
-/// Smallest |ψ| by which the seed's trajectory may divide (SPEC §12: ψ(0) = 0 is a division by
+/// Smallest |ψ| by which the seed's trajectory may divide (method §12: ψ(0) = 0 is a division by
 /// zero in case 1).
 pub const PSI_MIN: f64 = 1e-9;
 
@@ -39,7 +39,7 @@ impl Desired {
     }
 }
 
-/// The seed's case test on the signs of the epipoles at the start (SPEC §9).
+/// The seed's case test on the signs of the epipoles at the start (method §9).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum Case {
     /// e_cx(0)·e_tx(0) ≤ 0: h13ᵈ follows ψ directly.
@@ -82,9 +82,9 @@ pub enum TrajectoryError {
         /// Time of the measurement.
         t: f64,
     },
-    /// The seed's trajectory divides by ψ(0) or ψ(T1) and it is zero (SPEC §12).
+    /// The seed's trajectory divides by ψ(0) or ψ(T1) and it is zero (method §12).
     #[error(
-        "ψ({at}) = {psi:.3e} is zero: the seed's ψ-proportional h13ᵈ divides by it (SPEC §12)"
+        "ψ({at}) = {psi:.3e} is zero: the seed's ψ-proportional h13ᵈ divides by it (method §12)"
     )]
     PsiZero {
         /// "0" or "T1".
@@ -93,7 +93,7 @@ pub enum TrajectoryError {
         psi: f64,
     },
     /// The epipole x coordinates at the start are not available for the case test.
-    #[error("the epipoles at the start are undetermined: the case test of SPEC §9 needs them")]
+    #[error("the epipoles at the start are undetermined: the case test of method §9 needs them")]
     EpipolesUndefined,
     /// No heading reachable by turning in place puts the robot on the smooth trajectory's
     /// manifold (within ±90° of the current one).
@@ -115,7 +115,7 @@ pub trait DesiredTrajectory: Send {
     /// Called once per control period with non-decreasing `t`.
     fn evaluate(&mut self, t: f64, m: &Measurement) -> Result<Desired, TrajectoryError>;
 
-    /// Which case of SPEC §9 the start fell into.
+    /// Which case of method §9 the start fell into.
     fn case(&self) -> Case;
 
     /// Slows the trajectory's clock to `rate` ∈ (0, 1] of real time from the next evaluation on
@@ -129,7 +129,7 @@ pub trait DesiredTrajectory: Send {
     }
 }
 
-/// The seed's desired trajectories (SPEC §9):
+/// The seed's desired trajectories (method §9):
 /// h33ᵈ(t) = (h33(0)+1)/2 + (h33(0)−1)/2 · cos(πt/T2) for t ≤ T2, 1 after; h13ᵈ by the case test:
 /// two steps h13(0) ψ(t)/ψ(0) up to T2, or three steps, a cosine from h13(0) to −(2/3) h13(0)
 /// up to T1 then h13(T1) ψ(t)/ψ(T1) up to T2; 0 after T2. ψ̇ is a backward difference of
@@ -258,7 +258,7 @@ impl SeedTrajectory {
         self.psi = tracker;
     }
 
-    /// h33ᵈ and ḣ33ᵈ (SPEC §9).
+    /// h33ᵈ and ḣ33ᵈ (method §9).
     fn h33(&self, t: f64) -> (f64, f64) {
         if t > self.t2 {
             return (1.0, 0.0);
@@ -334,7 +334,7 @@ mod tests {
 
     #[test]
     fn boundary_values_of_the_seed_trajectories() {
-        // Configuration i is a three-step start (SPEC §9).
+        // Configuration i is a three-step start (method §9).
         let m0 = measure(Pose::from_degrees(-5.0, -15.0, 5.0));
         let mut tr = SeedTrajectory::new(40.0, 80.0, &m0).unwrap();
         assert_eq!(tr.case(), Case::ThreeStep);

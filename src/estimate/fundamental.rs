@@ -1,4 +1,4 @@
-//! Fundamental matrix x_bᵀ F x_a = 0: normalised 8-point with rank 2 enforced (SPEC §6,
+//! Fundamental matrix x_bᵀ F x_a = 0: normalised 8-point with rank 2 enforced (method §6,
 //! thesis B.2–B.3), Sampson error and the epipoles as its null vectors.
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
@@ -15,7 +15,7 @@ fn to_matrix(f: &[f64]) -> Matrix3<f64> {
     Matrix3::new(f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8])
 }
 
-/// Closest rank-2 matrix (smallest singular value set to zero, SPEC §6).
+/// Closest rank-2 matrix (smallest singular value set to zero, method §6).
 pub fn enforce_rank2(f: &Matrix3<f64>) -> Option<Matrix3<f64>> {
     let svd = f.svd(true, true);
     let (u, vt) = (svd.u?, svd.v_t?);
@@ -77,7 +77,7 @@ pub fn sampson_error(f: &Matrix3<f64>, c: &Correspondence) -> f64 {
 }
 
 /// The epipoles of F as homogeneous unit vectors: e_a with F e_a = 0 (image a) and e_b with
-/// Fᵀ e_b = 0 (image b) (SPEC §6).
+/// Fᵀ e_b = 0 (image b) (method §6).
 pub fn epipoles(f: &Matrix3<f64>) -> Option<(Vector3<f64>, Vector3<f64>)> {
     let svd = f.svd(true, true);
     let (u, vt) = (svd.u?, svd.v_t?);
@@ -92,7 +92,7 @@ pub fn epipoles(f: &Matrix3<f64>) -> Option<(Vector3<f64>, Vector3<f64>)> {
 /// most of the points `c` in front of both cameras is taken. Returns (e_a, e_b) = (K c_b, K c_a),
 /// each camera centre as seen from the other camera, homogeneous, with the sign that says whether
 /// it lies in front (third component > 0) or behind: what the null vectors of
-/// [`epipoles`] leave open, and what a bearing over the full circle needs (SPEC §6, §10).
+/// [`epipoles`] leave open, and what a bearing over the full circle needs (method §6, §10).
 /// `None` when `k` is singular or fewer than two thirds of the points agree on a motion.
 pub fn oriented_epipoles(
     f: &Matrix3<f64>,

@@ -1,4 +1,4 @@
-//! Homography x_b ≅ H x_a: normalised DLT (SPEC §5.3, thesis 5.5–5.7), transfer error and a
+//! Homography x_b ≅ H x_a: normalised DLT (method §5.3, thesis 5.5–5.7), transfer error and a
 //! Levenberg–Marquardt refinement.
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector2};
@@ -56,7 +56,7 @@ pub fn dlt_normalised(c: &[Correspondence]) -> Option<Matrix3<f64>> {
     smallest_eigenvector(&ata).map(|h| to_matrix(h.as_slice()))
 }
 
-/// The Hartley-normalised DLT homography of pixel correspondences (SPEC §5.3): normalise each
+/// The Hartley-normalised DLT homography of pixel correspondences (method §5.3): normalise each
 /// image, solve, denormalise; scaled so that ‖H‖ = 1 with h33 ≥ 0.
 pub fn fit_homography(c: &[Correspondence]) -> Option<Matrix3<f64>> {
     fit_normalised(c, dlt_normalised, denormalise)

@@ -62,7 +62,7 @@ pub fn null_vector_8x9(mut a: [[f64; 9]; 8]) -> Option<[f64; 9]> {
 }
 
 /// The unit vector minimising ‖A h‖ given the normal matrix AᵀA (9×9): the eigenvector of its
-/// smallest eigenvalue (the DLT least-squares solution, SPEC §5.3).
+/// smallest eigenvalue (the DLT least-squares solution, method §5.3).
 pub fn smallest_eigenvector(ata: &SMatrix<f64, 9, 9>) -> Option<SVector<f64, 9>> {
     if !ata.iter().all(|v| v.is_finite()) {
         return None;

@@ -1,11 +1,11 @@
 //! Robust two-view estimation, this project's own code: Hartley-normalised DLT for the
-//! homography (SPEC §5) and the normalised 8-point algorithm for the fundamental matrix with
-//! rank 2 enforced (SPEC §6), inside an MSAC/LO-RANSAC estimator with an adaptive iteration
+//! homography (method §5) and the normalised 8-point algorithm for the fundamental matrix with
+//! rank 2 enforced (method §6), inside an MSAC/LO-RANSAC estimator with an adaptive iteration
 //! count and a final Levenberg–Marquardt refinement of the homography.
 
 pub mod fundamental;
 pub mod homography;
-pub mod linalg;
+pub(crate) mod linalg;
 pub mod ransac;
 
 pub use fundamental::{epipoles, fit_fundamental};
@@ -17,7 +17,7 @@ use nalgebra::{Matrix3, Vector2};
 /// A correspondence x_a ↔ x_b in pixels.
 pub type Correspondence = (Vector2<f64>, Vector2<f64>);
 
-/// Hartley normalisation (SPEC §5.3): the similarity T with T x the points translated to their
+/// Hartley normalisation (method §5.3): the similarity T with T x the points translated to their
 /// centroid and scaled to a mean distance of √2.
 pub fn normalising_transform(points: impl Iterator<Item = Vector2<f64>> + Clone) -> Matrix3<f64> {
     let n = points.clone().count().max(1) as f64;

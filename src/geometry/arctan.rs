@@ -1,4 +1,4 @@
-//! arctan for the per-step measurement of ψ (SPEC §6, 6.1): the simulator evaluates one per
+//! arctan for the per-step measurement of ψ (method §6, 6.1): the simulator evaluates one per
 //! control step, and the C library's correctly rounded `atan` is the largest single cost there.
 //!
 //! The method is Cephes' `atan` (S. L. Moshier): the argument is reduced to |x| ≤ 0.66 with

@@ -1,4 +1,4 @@
-//! Epipoles of planar motion and the angle ψ to the goal (SPEC §6, thesis 6.1 and appendix A).
+//! Epipoles of planar motion and the angle ψ to the goal (method §6, thesis 6.1 and appendix A).
 
 use nalgebra::Vector3;
 
@@ -6,25 +6,25 @@ use crate::camera::Camera;
 use crate::pose::Pose;
 
 /// Target epipole, the image of the current camera centre in the target image, in homogeneous
-/// pixel coordinates: K c with c = (x, 0, z)ᵀ (SPEC §6). In centred coordinates e_tx = αx x/z.
+/// pixel coordinates: K c with c = (x, 0, z)ᵀ (method §6). In centred coordinates e_tx = αx x/z.
 pub fn target_epipole(pose: &Pose, camera: &Camera) -> Vector3<f64> {
     camera.k() * pose.centre()
 }
 
 /// Current epipole, the image of the target camera centre in the current image, in homogeneous
-/// pixel coordinates: K R (0 − c) (SPEC §6). In centred coordinates
+/// pixel coordinates: K R (0 − c) (method §6). In centred coordinates
 /// e_cx = αx (x cos φ + z sin φ)/(−x sin φ + z cos φ).
 pub fn current_epipole(pose: &Pose, camera: &Camera) -> Vector3<f64> {
     camera.k() * (pose.rotation() * -pose.centre())
 }
 
 /// ψ from the pose, the angle of the line from the robot to the target in the target frame:
-/// ψ = −arctan(x/z) (SPEC §6).
+/// ψ = −arctan(x/z) (method §6).
 pub fn psi_from_pose(pose: &Pose) -> f64 {
     psi_from_ratio(pose.x, pose.z)
 }
 
-/// ψ from the target epipole (SPEC §6, 6.1): ψ = −arctan(e_tx / αx), with the epipole given in
+/// ψ from the target epipole (method §6, 6.1): ψ = −arctan(e_tx / αx), with the epipole given in
 /// homogeneous *centred* coordinates (e_x, e_y, e_w), so that an epipole at infinity (e_w = 0,
 /// the robot level with the target) gives ψ = ∓90°. `None` for the zero vector.
 pub fn psi_from_epipole(e_centred: &Vector3<f64>, alpha_x: f64) -> Option<f64> {
@@ -36,7 +36,7 @@ pub fn psi_from_epipole(e_centred: &Vector3<f64>, alpha_x: f64) -> Option<f64> {
 }
 
 /// ψ from a centred homography (h22 = 1) when the epipoles are undetermined (near the goal, or
-/// a scene without parallax): with a frontal plane (nx = ny = 0) SPEC §4 gives h11 = cos φ and
+/// a scene without parallax): with a frontal plane (nx = ny = 0) method §4 gives h11 = cos φ and
 /// αx h31 = −sin φ, then a = (h13/αx − sin φ)/(nz/d), b = (h33 − cos φ)/(nz/d), and
 /// x = a cos φ − b sin φ, z = a sin φ + b cos φ, ψ = −arctan(x/z). Uses the controller's nz/d;
 /// `None` at the goal itself (x = z = 0) or for non-finite input.

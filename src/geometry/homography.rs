@@ -1,5 +1,5 @@
 //! The homography induced by the scene plane between the target and the current view
-//! (SPEC §4, thesis 5.4 and 5.11).
+//! (method §4, thesis 5.4 and 5.11).
 
 use nalgebra::Matrix3;
 
@@ -8,7 +8,7 @@ use crate::camera::Camera;
 use crate::pose::Pose;
 
 /// H in pixel coordinates from the target image to the current image, both taken by cameras
-/// with the intrinsics `camera`: p ≅ K R (I + c nᵀ/d) K⁻¹ p* (SPEC §4). `pose` is the current
+/// with the intrinsics `camera`: p ≅ K R (I + c nᵀ/d) K⁻¹ p* (method §4). `pose` is the current
 /// pose relative to the target.
 pub fn homography_pixel(pose: &Pose, plane: &Plane, camera: &Camera) -> Matrix3<f64> {
     let k = camera.k();
@@ -19,7 +19,7 @@ pub fn homography_pixel(pose: &Pose, plane: &Plane, camera: &Camera) -> Matrix3<
 }
 
 /// H in coordinates centred on the principal point, H = K R (I + c nᵀ/d) K⁻¹ with
-/// K = diag(αx, αy, 1) (SPEC §4). At the goal H = I.
+/// K = diag(αx, αy, 1) (method §4). At the goal H = I.
 pub fn homography_centred(pose: &Pose, plane: &Plane, alpha_x: f64, alpha_y: f64) -> Matrix3<f64> {
     let k = Matrix3::new(alpha_x, 0.0, 0.0, 0.0, alpha_y, 0.0, 0.0, 0.0, 1.0);
     let k_inv = Matrix3::new(
@@ -36,7 +36,7 @@ pub fn homography_centred(pose: &Pose, plane: &Plane, alpha_x: f64, alpha_y: f64
     k * euclidean_homography(pose, plane) * k_inv
 }
 
-/// The Euclidean homography R (I + c nᵀ/d) in normalised camera coordinates (SPEC §4),
+/// The Euclidean homography R (I + c nᵀ/d) in normalised camera coordinates (method §4),
 /// evaluated as R + (R c) nᵀ/d with R c = (a, 0, b), a = x cos φ + z sin φ,
 /// b = −x sin φ + z cos φ.
 pub fn euclidean_homography(pose: &Pose, plane: &Plane) -> Matrix3<f64> {
@@ -62,7 +62,7 @@ pub fn euclidean_homography_sc(pose: &Pose, plane: &Plane, s: f64, c: f64) -> Ma
     )
 }
 
-/// The nine entries of the centred homography in the closed form of SPEC §4, with
+/// The nine entries of the centred homography in the closed form of method §4, with
 /// a = x cos φ + z sin φ and b = −x sin φ + z cos φ:
 /// h11 = cos φ + a nx/d, h12 = (αx/αy) a ny/d, h13 = αx (sin φ + a nz/d); second row (0, 1, 0);
 /// h31 = (−sin φ + b nx/d)/αx, h32 = b ny/(d αy), h33 = cos φ + b nz/d.
@@ -87,7 +87,7 @@ pub fn homography_entries(pose: &Pose, plane: &Plane, alpha_x: f64, alpha_y: f64
     )
 }
 
-/// Scales a homography so that h22 = 1 (SPEC §4–§5); `None` when h22 is zero or not finite.
+/// Scales a homography so that h22 = 1 (method §4–§5); `None` when h22 is zero or not finite.
 pub fn normalise_h22(h: &Matrix3<f64>) -> Option<Matrix3<f64>> {
     let h22 = h[(1, 1)];
     if h22 == 1.0 {

@@ -1,7 +1,7 @@
-//! Two-view geometry of planar motion: the scene plane, the homography from a pose (SPEC §4)
-//! and the epipoles and the angle ψ (SPEC §6).
+//! Two-view geometry of planar motion: the scene plane, the homography from a pose (method §4)
+//! and the epipoles and the angle ψ (method §6).
 
-pub mod arctan;
+pub(crate) mod arctan;
 pub mod epipole;
 pub mod homography;
 pub mod plane;

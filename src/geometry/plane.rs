@@ -1,10 +1,10 @@
-//! The scene plane π (SPEC §4).
+//! The scene plane π (method §4).
 
 use crate::pose::Pose;
 use nalgebra::Vector3;
 
 /// Scene plane π in the target frame: unit normal n and distance d > 0 from the target camera
-/// centre, with nᵀX* = −d for its points X* (SPEC §4). nz < 0 for a plane ahead that faces
+/// centre, with nᵀX* = −d for its points X* (method §4). nz < 0 for a plane ahead that faces
 /// the camera.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Plane {
@@ -15,7 +15,7 @@ pub struct Plane {
 }
 
 impl Plane {
-    /// The seed's default plane (SPEC §4): n = (0, 0, −1), d = 10 m, a wall 10 m ahead of the goal.
+    /// The seed's default plane (method §4): n = (0, 0, −1), d = 10 m, a wall 10 m ahead of the goal.
     pub fn seed() -> Self {
         Plane {
             normal: Vector3::new(0.0, 0.0, -1.0),
@@ -23,7 +23,7 @@ impl Plane {
         }
     }
 
-    /// nz / d, the one plane parameter the control law needs (SPEC §7–§8).
+    /// nz / d, the one plane parameter the control law needs (method §7–§8).
     pub fn nz_over_d(&self) -> f64 {
         self.normal.z / self.d
     }

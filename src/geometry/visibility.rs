@@ -1,5 +1,5 @@
 //! Is the scene plane in view? A rectangular patch of the plane π (the textured part the vision
-//! front end needs) and its margin to the image border as seen by a camera at a pose (SPEC §3).
+//! front end needs) and its margin to the image border as seen by a camera at a pose (method §3).
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 
@@ -53,7 +53,7 @@ impl PlanePatch {
     /// [`PlanePatch::view_margin`] with `s` = sin φ and `c` = cos φ of the pose given.
     #[inline]
     pub fn view_margin_with_heading(&self, pose: &Pose, s: f64, c: f64, camera: &Camera) -> f64 {
-        // X = R(φ) (X* − c) written out for the planar rotation of SPEC §2 (y is unchanged).
+        // X = R(φ) (X* − c) written out for the planar rotation of method §2 (y is unchanged).
         let (w, h) = (f64::from(camera.width), f64::from(camera.height));
         let mut margin = f64::INFINITY;
         for x in &self.corners {
@@ -73,7 +73,7 @@ impl PlanePatch {
 
 /// The margin of [`PlanePatch::view_margin`] from a measured homography alone: the patch's
 /// corners as the target image shows them, `target_px`, transferred into the current image by
-/// `h` (pixels, target → current, SPEC §4; any scale with the target's depth positive, as the
+/// `h` (pixels, target → current, method §4; any scale with the target's depth positive, as the
 /// front end's h33 = 1), and the smallest distance to the border of `camera`'s image. −∞ when a
 /// corner maps to or beyond the line at infinity (behind the camera). For the true homography it
 /// is the patch's geometric margin at that pose.

@@ -1,5 +1,5 @@
-//! A renderer of scenes made of textured planar quads, seen by the robot's camera (SPEC §3),
-//! so that the closed loop can run on pixels (SPEC §11). Textures are mip-mapped and every
+//! A renderer of scenes made of textured planar quads, seen by the robot's camera (method §3),
+//! so that the closed loop can run on pixels (method §11). Textures are mip-mapped and every
 //! pixel is supersampled, so distant textures do not alias; photometric changes (gain, offset),
 //! Gaussian sensor noise and occluders are applied on request.
 

@@ -1,5 +1,5 @@
 //! Descriptor matching: nearest neighbours with Lowe's ratio test, an optional mutual check,
-//! the seed's angle criterion (SPEC §5.2), and guided matching with an estimated homography.
+//! the seed's angle criterion (method §5.2), and guided matching with an estimated homography.
 
 use nalgebra::Matrix3;
 use rayon::prelude::*;

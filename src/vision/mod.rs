@@ -1,11 +1,11 @@
-//! The vision front end (SPEC §5–§6, §11): SIFT features, matching, robust homography and
+//! The vision front end (method §5–§6, §11): SIFT features, matching, robust homography and
 //! fundamental matrix, epipoles, and the measurement the controller needs.
 
 pub mod image;
 pub mod matching;
 pub mod scale_space;
 pub mod sift;
-pub mod simd;
+pub(crate) mod simd;
 
 pub use image::{GrayImage, ImageError};
 pub use sift::{detect_and_describe, Detector, Features, Keypoint, SiftParams};

@@ -162,7 +162,7 @@ pub struct PairEstimate {
     /// Whether F is determined.
     pub fundamental_state: FundamentalState,
     /// The inliers of F as pixel correspondences (x_A, x_B), when F is determined: what the
-    /// epipoles' signs are decided from ([`PairEstimate::measurement`]).
+    /// epipoles' signs are decided from (`Measurement::from_estimate`).
     pub fundamental_points: Vec<Correspondence>,
     /// Epipole in A (F e_A = 0), homogeneous, when F is determined.
     pub epipole_a: Option<Vector3<f64>>,
@@ -176,7 +176,7 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-/// Matches B against A, then estimates H and F (SPEC §5–§6). The features are computed by
+/// Matches B against A, then estimates H and F (method §5–§6). The features are computed by
 /// the caller, so that the target's can be cached.
 pub fn estimate_pair(
     a: &Features,
@@ -291,7 +291,7 @@ fn guided_rounds(
 }
 
 /// The robust homography and fundamental matrix of pixel correspondences x_A ↔ x_B, with the
-/// plane test of F (SPEC §5–§6); `matches` of the result is left empty.
+/// plane test of F (method §5–§6); `matches` of the result is left empty.
 pub fn estimate_from_correspondences(
     c: &[Correspondence],
     p: &FrontEndParams,
@@ -315,7 +315,7 @@ pub fn estimate_from_weighted(
     Ok(est)
 }
 
-/// The robust homography of `c` (SPEC §5), scaled so that h33 = 1, or why there is none.
+/// The robust homography of `c` (method §5), scaled so that h33 = 1, or why there is none.
 fn robust_homography(
     c: &[Correspondence],
     weights: Option<&[f64]>,
@@ -340,7 +340,7 @@ fn robust_homography(
 }
 
 /// The estimate with the homography `hfit` (h33 = 1) and the robust fundamental matrix of `c`
-/// (SPEC §6), which counts as determined only when enough of its inliers lie off the plane of
+/// (method §6), which counts as determined only when enough of its inliers lie off the plane of
 /// that homography (transfer error above `off_plane_px`). Times: the fundamental matrix.
 fn with_fundamental(c: &[Correspondence], hfit: RobustFit, p: &FrontEndParams) -> PairEstimate {
     let h = hfit.model;

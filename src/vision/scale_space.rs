@@ -1,4 +1,4 @@
-//! Gaussian scale space by octaves and its difference of Gaussians (Lowe 2004, §3; SPEC §5.1).
+//! Gaussian scale space by octaves and its difference of Gaussians (Lowe 2004, §3; method §5.1).
 
 use rayon::prelude::*;
 
@@ -89,7 +89,7 @@ fn reflect101(mut i: isize, n: usize) -> usize {
 }
 
 /// Separable Gaussian blur with reflected borders. Rows are processed in parallel; the inner
-/// loops are [`simd::conv_row`] and [`simd::axpy_pair`] (the kernel is symmetric).
+/// loops are `simd::conv_row` and `simd::axpy_pair` (the kernel is symmetric).
 pub fn blur(src: &[f32], w: usize, h: usize, sigma: f32, pool: &BufferPool) -> Vec<f32> {
     let k = gaussian_kernel(sigma);
     let r = k.len() / 2;

@@ -1,7 +1,7 @@
 //! SIFT keypoints and descriptors after Lowe (2004): DoG extrema over 26 neighbours, sub-pixel
 //! and sub-scale quadratic refinement, low-contrast and edge rejection, 36-bin orientation
 //! histograms with extra keypoints for peaks within 80 %, and 4×4×8 descriptors (normalised,
-//! clipped at 0.2, renormalised). SPEC §5.1. Constants follow Lowe and OpenCV's defaults.
+//! clipped at 0.2, renormalised). method §5.1. Constants follow Lowe and OpenCV's defaults.
 
 use rayon::prelude::*;
 
