@@ -8,11 +8,11 @@ use homing::sim::{simulate, SensorPilot, ViewCheck};
 
 /// One run through `simulate` itself, with or without the visibility check.
 fn direct(s: &Scenario, view: Option<ViewCheck>) -> homing::Pose {
-    let mut pilot = SensorPilot {
-        sensor: s.analytic_sensor(),
-        control: ControlLoop::new(s.controller_config(), s.sim.hold_time),
-    };
-    let r = simulate(&s.course(), &mut pilot, s.trajectory.t2, view, false);
+    let pilot = SensorPilot::new(
+        s.analytic_sensor(),
+        ControlLoop::new(s.controller_config(), s.sim.hold_time),
+    );
+    let (r, _) = simulate(&s.course(), pilot, s.trajectory.t2, view, false);
     black_box(r).summary.final_error
 }
 

@@ -362,6 +362,7 @@ impl AnalyticSensor {
 /// A M A⁻¹ for A = [[α, 0, p], [0, β, q], [0, 0, 1]] (a zero-skew calibration followed by a
 /// centring, method §3), written out: (A M) row by row, then each row r times A⁻¹ is
 /// (r1/α, r2/β, r3 − r1 p/α − r2 q/β).
+#[inline(always)]
 fn conjugate_by_calibration(m: &Matrix3<f64>, a: &Matrix3<f64>) -> Matrix3<f64> {
     let (alpha, beta, p, q) = (a[(0, 0)], a[(1, 1)], a[(0, 2)], a[(1, 2)]);
     let am = Matrix3::new(

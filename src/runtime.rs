@@ -197,10 +197,10 @@ pub enum Outcome {
     /// A new command from this measurement.
     Fresh,
     /// The update was unusable; the last good command is held.
-    Held(Rejection),
+    Held(Box<Rejection>),
     /// The robot is stopped (the command is zero); before the controller has started, see
     /// [`ControlLoop::started`].
-    Stopped(StopReason),
+    Stopped(Box<StopReason>),
 }
 
 /// The result of one control update.
@@ -225,9 +225,10 @@ pub struct ControlLoop {
     /// Time of the first measurement (the controller's clock starts there).
     t0: f64,
     last_good: f64,
-    cmd: Command,
-    desired: Desired,
-    measurement: Option<Measurement>,
+    /// The last good command and the desired values it tracked.
+    good: (Command, Desired),
+    /// What the last update did.
+    decision: Decision,
 }
 
 impl ControlLoop {
@@ -239,9 +240,13 @@ impl ControlLoop {
             controller: None,
             t0: 0.0,
             last_good: 0.0,
-            cmd: Command::STOP,
-            desired: Desired::GOAL,
-            measurement: None,
+            good: (Command::STOP, Desired::GOAL),
+            decision: Decision {
+                cmd: Command::STOP,
+                desired: Desired::GOAL,
+                law: Law::Homography,
+                outcome: Outcome::Fresh,
+            },
         }
     }
 
@@ -255,15 +260,16 @@ impl ControlLoop {
         self.controller.is_some()
     }
 
-    /// The last measurement the sensor gave (usable by the controller or not).
-    pub fn measurement(&self) -> Option<&Measurement> {
-        self.measurement.as_ref()
+    /// What the last update did: the command in force, the desired values, the law and the
+    /// outcome.
+    pub fn decision(&self) -> &Decision {
+        &self.decision
     }
 
     /// The command in force: the last good one, or zero before the start and once stopped.
     #[inline(always)]
     pub fn command(&self) -> Command {
-        self.cmd
+        self.decision.cmd
     }
 
     /// The case of the controller (method §9), once started.
@@ -272,68 +278,95 @@ impl ControlLoop {
     }
 
     /// The update at time `t` (seconds, any origin: the controller's clock starts at the first
-    /// measurement) with the sensor's reading.
-    #[inline]
-    pub fn update(&mut self, t: f64, reading: Result<Measurement, MeasureError>) -> Decision {
-        let first = self.controller.is_none();
-        if first {
-            let m0 = match reading {
-                Ok(m) => m,
-                Err(e) => {
-                    return self.stop_decision(Outcome::Stopped(StopReason::NoStartMeasurement(e)))
-                }
-            };
-            match Controller::new(self.config, &m0) {
-                Ok(c) => self.controller = Some(c),
-                Err(e) => return self.stop_decision(Outcome::Stopped(StopReason::CannotStart(e))),
-            }
-            self.t0 = t;
-            self.last_good = t;
-            self.measurement = Some(m0);
-        } else {
-            match reading {
-                Ok(m) => self.measurement = Some(m),
-                Err(e) => return self.reject(t, Rejection::Measurement(e), first),
-            }
-        }
-        let ctl = self.controller.as_mut().expect("started above");
-        let m = self.measurement.as_ref().expect("set above");
+    /// measurement) with the sensor's reading: the command to apply until the next update, with
+    /// the rest of the decision in [`ControlLoop::decision`]. (The command comes back by value,
+    /// in registers, so that a tight loop does not wait on it through memory.)
+    #[inline(always)]
+    pub fn update(&mut self, t: f64, reading: Result<&Measurement, &MeasureError>) -> Command {
+        let Some(ctl) = self.controller.as_mut() else {
+            return self.start(t, reading);
+        };
+        let m = match reading {
+            Ok(m) => m,
+            Err(e) => return self.reject(t, Rejection::Measurement(e.clone()), false),
+        };
         match ctl.update(t - self.t0, m) {
             Ok((c, d)) => {
-                self.cmd = c;
-                self.desired = d;
+                let law = ctl.law();
                 self.last_good = t;
-                Decision {
-                    cmd: c,
-                    desired: d,
-                    law: ctl.law(),
-                    outcome: Outcome::Fresh,
-                }
+                self.fresh(c, d, law);
+                c
             }
-            Err(e) => self.reject(t, Rejection::Control(e), first),
+            Err(e) => self.reject(t, Rejection::Control(e), false),
+        }
+    }
+
+    /// Records a good command.
+    #[inline(always)]
+    fn fresh(&mut self, cmd: Command, desired: Desired, law: Law) {
+        self.good = (cmd, desired);
+        self.decision.cmd = cmd;
+        self.decision.desired = desired;
+        self.decision.law = law;
+        if !matches!(self.decision.outcome, Outcome::Fresh) {
+            self.decision.outcome = Outcome::Fresh;
+        }
+    }
+
+    /// The first update: the controller is started from the measurement (or the robot stays
+    /// stopped), and its first command computed.
+    #[cold]
+    #[inline(never)]
+    fn start(&mut self, t: f64, reading: Result<&Measurement, &MeasureError>) -> Command {
+        let m0 = match reading {
+            Ok(m) => m,
+            Err(e) => {
+                return self.stop(Outcome::Stopped(Box::new(StopReason::NoStartMeasurement(
+                    e.clone(),
+                ))))
+            }
+        };
+        let mut ctl = match Controller::new(self.config, m0) {
+            Ok(c) => c,
+            Err(e) => return self.stop(Outcome::Stopped(Box::new(StopReason::CannotStart(e)))),
+        };
+        self.t0 = t;
+        self.last_good = t;
+        let result = ctl.update(0.0, m0);
+        let law = ctl.law();
+        self.controller = Some(ctl);
+        match result {
+            Ok((c, d)) => {
+                self.fresh(c, d, law);
+                c
+            }
+            Err(e) => self.reject(t, Rejection::Control(e), true),
         }
     }
 
     /// An unusable update: the last command held, or the robot stopped past the hold time (or
     /// at once if the controller has never given a command).
-    fn reject(&mut self, t: f64, why: Rejection, first: bool) -> Decision {
+    #[cold]
+    #[inline(never)]
+    fn reject(&mut self, t: f64, why: Rejection, first: bool) -> Command {
         let since = t - self.last_good;
         if since > self.hold_time + 1e-9 || first {
             // Stopped until a usable measurement comes (a runtime resumes then; the simulator
             // ends the run).
-            self.cmd = Command::STOP;
-            return self.stop_decision(Outcome::Stopped(StopReason::HoldExpired {
+            return self.stop(Outcome::Stopped(Box::new(StopReason::HoldExpired {
                 since,
                 hold_time: self.hold_time,
                 last: why,
-            }));
+            })));
         }
-        Decision {
-            cmd: self.cmd,
-            desired: self.desired,
+        let (cmd, desired) = self.good;
+        self.decision = Decision {
+            cmd,
+            desired,
             law: self.law(),
-            outcome: Outcome::Held(why),
-        }
+            outcome: Outcome::Held(Box::new(why)),
+        };
+        cmd
     }
 
     fn law(&self) -> Law {
@@ -342,13 +375,16 @@ impl ControlLoop {
             .map_or(Law::Homography, Controller::law)
     }
 
-    fn stop_decision(&self, outcome: Outcome) -> Decision {
-        Decision {
+    /// The robot stopped: a zero command.
+    fn stop(&mut self, outcome: Outcome) -> Command {
+        self.good.0 = Command::STOP;
+        self.decision = Decision {
             cmd: Command::STOP,
-            desired: self.desired,
+            desired: self.good.1,
             law: self.law(),
             outcome,
-        }
+        };
+        Command::STOP
     }
 }
 
@@ -406,8 +442,11 @@ impl HomingRuntime {
     /// One control period: measures `image`, taken at time `t` (s), and decides the command.
     pub fn step(&mut self, t: f64, image: &GrayImage) -> Step {
         let frame = self.sensor.measure(image);
-        let decision = self.control.update(t, frame.measurement.clone());
-        Step { decision, frame }
+        self.control.update(t, frame.measurement.as_ref());
+        Step {
+            decision: self.control.decision().clone(),
+            frame,
+        }
     }
 
     /// The image sensor.
@@ -443,6 +482,13 @@ mod tests {
     use crate::pose::Pose;
     use crate::scenario::Scenario;
 
+    /// One update and what it did.
+    fn upd(l: &mut ControlLoop, t: f64, r: Result<&Measurement, &MeasureError>) -> Decision {
+        let cmd = l.update(t, r);
+        assert_eq!(cmd, l.decision().cmd);
+        l.decision().clone()
+    }
+
     fn setup() -> (Scenario, crate::measurement::AnalyticSensor) {
         let s = Scenario::preset("thesis-i").unwrap();
         let sensor = s.analytic_sensor();
@@ -457,16 +503,16 @@ mod tests {
         let mut a = ControlLoop::new(s.controller_config(), 1.0);
         let mut b = ControlLoop::new(s.controller_config(), 1.0);
         // b sees two unusable frames first: it waits, then starts at t = 1000.5.
-        let none = || Err(MeasureError::PlaneBehind { distance: -1.0 });
+        let none = || Err::<Measurement, _>(MeasureError::PlaneBehind { distance: -1.0 });
         assert!(matches!(
-            b.update(1000.0, none()).outcome,
-            Outcome::Stopped(StopReason::NoStartMeasurement(_))
+            upd(&mut b, 1000.0, none().as_ref()).outcome,
+            Outcome::Stopped(ref r) if matches!(**r, StopReason::NoStartMeasurement(_))
         ));
         assert!(!b.started());
         for k in 0..50 {
             let t = 0.5 * k as f64;
-            let da = a.update(t, Ok(m.clone()));
-            let db = b.update(1000.5 + t, Ok(m.clone()));
+            let da = upd(&mut a, t, Ok(&m));
+            let db = upd(&mut b, 1000.5 + t, Ok(&m));
             assert_eq!(da.cmd, db.cmd, "at t = {t}");
             assert_eq!(da.outcome, Outcome::Fresh);
         }
@@ -478,30 +524,30 @@ mod tests {
         let q = s.start.relative_to(&s.target);
         let m = sensor.exact(&q).unwrap();
         let mut l = ControlLoop::new(s.controller_config(), 1.0);
-        let mut good = l.update(0.0, Ok(m.clone()));
+        let mut good = upd(&mut l, 0.0, Ok(&m));
         for k in 1..=20 {
-            good = l.update(0.5 * k as f64, Ok(m.clone()));
+            good = upd(&mut l, 0.5 * k as f64, Ok(&m));
         }
         assert_eq!(good.outcome, Outcome::Fresh);
         assert!(good.cmd.v.abs() > 1e-3, "{:?}", good.cmd);
-        let bad = || Err(MeasureError::PlaneBehind { distance: -1.0 });
+        let bad = || Err::<Measurement, _>(MeasureError::PlaneBehind { distance: -1.0 });
         for t in [10.2, 10.6, 11.0] {
-            let d = l.update(t, bad());
+            let d = upd(&mut l, t, bad().as_ref());
             assert!(matches!(
                 d.outcome,
-                Outcome::Held(Rejection::Measurement(_))
+                Outcome::Held(ref r) if matches!(**r, Rejection::Measurement(_))
             ));
             assert_eq!(d.cmd, good.cmd);
             assert_eq!(l.command(), good.cmd);
         }
-        let d = l.update(11.2, bad());
+        let d = upd(&mut l, 11.2, bad().as_ref());
         assert!(
-            matches!(d.outcome, Outcome::Stopped(StopReason::HoldExpired { .. })),
+            matches!(d.outcome, Outcome::Stopped(ref r) if matches!(**r, StopReason::HoldExpired { .. })),
             "{:?}",
             d.outcome
         );
         assert_eq!((d.cmd, l.command()), (Command::STOP, Command::STOP));
-        let d = l.update(11.4, Ok(m));
+        let d = upd(&mut l, 11.4, Ok(&m));
         assert_eq!(d.outcome, Outcome::Fresh);
         assert!(d.cmd.is_finite() && d.cmd != Command::STOP);
     }

@@ -7,7 +7,8 @@ use crate::camera::Camera;
 use crate::measurement::FrameStats;
 use crate::pose::Pose;
 use crate::render::{render, Quad, RenderOptions, World};
-use crate::runtime::{ControlLoop, Decision, HomingRuntime, Target, VisualSensor};
+use crate::robot::Command;
+use crate::runtime::{ControlLoop, HomingRuntime, Target, VisualSensor};
 use crate::sim::{Course, Pilot, Run};
 use crate::vision::{FrontEndParams, GrayImage};
 
@@ -145,6 +146,7 @@ pub struct CameraPilot<C: PoseCamera> {
     target_pose: Pose,
     runtime: HomingRuntime,
     pictures: Option<FramePictures>,
+    last: Option<crate::measurement::Measurement>,
 }
 
 impl<C: PoseCamera> CameraPilot<C> {
@@ -156,6 +158,7 @@ impl<C: PoseCamera> CameraPilot<C> {
             target_pose,
             runtime,
             pictures: None,
+            last: None,
         }
     }
 
@@ -177,16 +180,21 @@ impl<C: PoseCamera> CameraPilot<C> {
 }
 
 impl<C: PoseCamera> Pilot for CameraPilot<C> {
+    type Frame = FrameStats;
+
     fn decide(
         &mut self,
         t: f64,
         rel: &Pose,
         _heading: Option<(f64, f64)>,
-    ) -> (Decision, Option<FrameStats>) {
+    ) -> (Command, FrameStats) {
         let t0 = Instant::now();
         let img = self.camera.capture(t, &rel.compose_from(&self.target_pose));
         let render_ms = t0.elapsed().as_secs_f64() * 1e3;
         let step = self.runtime.step(t, &img);
+        if let Ok(m) = &step.frame.measurement {
+            self.last = Some(m.clone());
+        }
         let mut stats = step.frame.stats;
         stats.render_ms = render_ms;
         if let Some(p) = self.pictures.as_mut() {
@@ -207,11 +215,15 @@ impl<C: PoseCamera> Pilot for CameraPilot<C> {
                 inliers,
             });
         }
-        (step.decision, Some(stats))
+        (step.decision.cmd, stats)
     }
 
     fn control(&self) -> &ControlLoop {
         self.runtime.control()
+    }
+
+    fn measurement(&self) -> Option<&crate::measurement::Measurement> {
+        self.last.as_ref()
     }
 }
 
@@ -284,15 +296,10 @@ pub fn run_servo(
         params: s.sim,
     };
     let frames = (s.sim.steps() / s.sim.period_steps()) as u64 + 1;
-    let mut pilot = CameraPilot::new(camera, s.target, HomingRuntime::from_parts(sensor, control))
+    let pilot = CameraPilot::new(camera, s.target, HomingRuntime::from_parts(sensor, control))
         .keeping_pictures(FramePictures::new(frames));
-    let run = crate::sim::simulate(
-        &course,
-        &mut pilot,
-        s.trajectory.t2,
-        Some(s.view_check()),
-        true,
-    );
+    let (run, mut pilot) =
+        crate::sim::simulate(&course, pilot, s.trajectory.t2, Some(s.view_check()), true);
     let pictures = pilot.pictures.take().unwrap_or_default();
     Ok((run, pictures, target))
 }

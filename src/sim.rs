@@ -9,7 +9,7 @@ use serde::Serialize;
 use crate::camera::Camera;
 use crate::control::{Case, Desired, Law};
 use crate::geometry::PlanePatch;
-use crate::measurement::{FrameStats, Sensor};
+use crate::measurement::{FrameStats, MeasureError, Measurement, Sensor};
 use crate::pose::{Pose, TargetFrame};
 use crate::robot::{step_with_heading, Command, HEADING_RESYNC_STEPS};
 use crate::runtime::{ControlLoop, Decision, Outcome, StopReason};
@@ -191,44 +191,93 @@ pub struct Run {
 /// What decides the command in a simulated run: it observes the robot's true pose (relative to
 /// the target) through its sensor and answers with the control loop's decision.
 pub trait Pilot {
-    /// The decision at control time `t` with the robot at `rel`; `heading` is (sin φ, cos φ) of
-    /// `rel` where the integrator has them. The frame's figures come with it for image sensors.
-    fn decide(
-        &mut self,
-        t: f64,
-        rel: &Pose,
-        heading: Option<(f64, f64)>,
-    ) -> (Decision, Option<FrameStats>);
+    /// What the pilot reports of each frame: [`FrameStats`] for image sensors, `()` for the
+    /// analytic one.
+    type Frame: FrameReport;
 
-    /// The control loop (for the measurement it holds and the controller's figures).
+    /// The command at control time `t` with the robot at `rel` (the rest of the decision is
+    /// the control loop's, [`ControlLoop::decision`]); `heading` is (sin φ, cos φ) of `rel`
+    /// where the integrator has them. The frame's figures come with it.
+    fn decide(&mut self, t: f64, rel: &Pose, heading: Option<(f64, f64)>)
+        -> (Command, Self::Frame);
+
+    /// The control loop (for the controller's figures).
     fn control(&self) -> &ControlLoop;
+
+    /// The last measurement the sensor gave (usable by the controller or not).
+    fn measurement(&self) -> Option<&Measurement>;
+}
+
+/// What a pilot reports of a frame, as the run's log keeps it.
+pub trait FrameReport {
+    /// The frame's figures, if it has any.
+    fn into_stats(self) -> Option<FrameStats>;
+}
+
+impl FrameReport for () {
+    #[inline(always)]
+    fn into_stats(self) -> Option<FrameStats> {
+        None
+    }
+}
+
+impl FrameReport for FrameStats {
+    fn into_stats(self) -> Option<FrameStats> {
+        Some(self)
+    }
 }
 
 /// A [`Sensor`] given the pose (the analytic measurement, say) with the control loop.
 pub struct SensorPilot<S: Sensor> {
-    /// The sensor.
-    pub sensor: S,
-    /// The control loop.
-    pub control: ControlLoop,
+    sensor: S,
+    control: ControlLoop,
+    /// Two slots for the readings: each is written where the sensor returns it (no copy on the
+    /// loop's serial chain), into the slot that does not hold the last measurement.
+    readings: [Result<Measurement, MeasureError>; 2],
+    /// The slot of the last measurement, if any.
+    last: Option<usize>,
+}
+
+impl<S: Sensor> SensorPilot<S> {
+    /// The pilot of `sensor` and `control`.
+    pub fn new(sensor: S, control: ControlLoop) -> Self {
+        let none = || Err(MeasureError::Unnormalisable { h22: f64::NAN });
+        SensorPilot {
+            sensor,
+            control,
+            readings: [none(), none()],
+            last: None,
+        }
+    }
 }
 
 impl<S: Sensor> Pilot for SensorPilot<S> {
+    type Frame = ();
+
     #[inline(always)]
-    fn decide(
-        &mut self,
-        t: f64,
-        rel: &Pose,
-        heading: Option<(f64, f64)>,
-    ) -> (Decision, Option<FrameStats>) {
-        let reading = match heading {
+    fn decide(&mut self, t: f64, rel: &Pose, heading: Option<(f64, f64)>) -> (Command, ()) {
+        let slot = match self.last {
+            Some(0) => 1,
+            _ => 0,
+        };
+        self.readings[slot] = match heading {
             Some((s, c)) => self.sensor.measure_with_heading(t, rel, s, c),
             None => self.sensor.measure(t, rel),
         };
-        (self.control.update(t, reading), None)
+        let reading = &self.readings[slot];
+        let cmd = self.control.update(t, reading.as_ref());
+        if reading.is_ok() {
+            self.last = Some(slot);
+        }
+        (cmd, ())
     }
 
     fn control(&self) -> &ControlLoop {
         &self.control
+    }
+
+    fn measurement(&self) -> Option<&Measurement> {
+        self.last.and_then(|i| self.readings[i].as_ref().ok())
     }
 }
 
@@ -246,6 +295,8 @@ pub struct ControlEvent<'a> {
     pub frame: Option<FrameStats>,
     /// The control loop after the update.
     pub control: &'a ControlLoop,
+    /// The last measurement the sensor gave.
+    pub measurement: Option<&'a Measurement>,
 }
 
 /// Watches a run: every control update, every integration instant and step, and the end.
@@ -276,13 +327,13 @@ pub struct Course {
 
 /// Runs the closed loop on `course`: every control period the pilot observes the true relative
 /// pose and decides (v, ω) from its measurement alone, and the unicycle moves under the held
-/// command by the exact arc of [`step`](crate::robot::step). Returns how the run ended; what
-/// it did is the observer's.
+/// command by the exact arc of [`step`](crate::robot::step). Returns how the run ended, with
+/// the pilot and the observer (what the run did is the observer's).
 pub fn run_closed_loop<P: Pilot, O: Observer>(
     course: &Course,
-    pilot: &mut P,
-    observer: &mut O,
-) -> Status {
+    mut pilot: P,
+    mut observer: O,
+) -> (Status, P, O) {
     let params = &course.params;
     let mut q = course.start;
     // sin φ, cos φ of the robot and of the target, for the relative heading's (angle difference).
@@ -292,6 +343,7 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
     let steps = params.steps();
     let period = params.period_steps();
     let mut until_update = 0usize;
+    let mut cmd = Command::STOP;
     let mut status = Status::Ok;
     let mut t = 0.0;
     for k in 0..=steps {
@@ -303,7 +355,9 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
             until_update = period;
             // The first measurement is taken of the pose itself (sin φ, cos φ from φ).
             let heading = (k > 0).then_some(sin_cos);
-            let (decision, frame_stats) = pilot.decide(t, &rel, heading);
+            let frame_stats;
+            (cmd, frame_stats) = pilot.decide(t, &rel, heading);
+            let decision = pilot.control().decision();
             let stop = match &decision.outcome {
                 Outcome::Stopped(r) => Some(r.clone()),
                 _ => None,
@@ -312,9 +366,10 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
                 t,
                 rel: &rel,
                 sin_cos,
-                decision: &decision,
-                frame: frame_stats,
+                decision,
+                frame: frame_stats.into_stats(),
                 control: pilot.control(),
+                measurement: pilot.measurement(),
             });
             if let Some(reason) = stop {
                 status = Status::Stopped {
@@ -329,7 +384,6 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
             break;
         }
         until_update -= 1;
-        let cmd = observer_cmd(pilot);
         let (next, mut sin_n, mut cos_n) = step_with_heading(&q, sin_q, cos_q, &cmd, params.dt);
         if (k + 1) % HEADING_RESYNC_STEPS == 0 {
             (sin_n, cos_n) = next.phi.sin_cos();
@@ -345,13 +399,7 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
         (q, sin_q, cos_q) = (next, sin_n, cos_n);
     }
     observer.end(t, &status, pilot.control());
-    status
-}
-
-/// The command in force: the control loop's last.
-#[inline(always)]
-fn observer_cmd<P: Pilot>(pilot: &P) -> Command {
-    pilot.control().command()
+    (status, pilot, observer)
 }
 
 /// The standard observer: the run's summary, its view figures and (if asked) one sample per
@@ -413,8 +461,15 @@ impl RunRecorder {
     /// view at the start, the time out of view, the smallest margin from the first frame wholly
     /// in view on, and when it left the view. Kept out of the loop's body, whose serial chain
     /// (pose → measurement → command → pose) it would otherwise crowd.
+    #[inline(always)]
+    fn record_view(&mut self, rel: &Pose, sin_cos: (f64, f64), t: f64) {
+        if self.view.is_some() {
+            self.record_view_of(rel, sin_cos, t);
+        }
+    }
+
     #[inline(never)]
-    fn record_view(&mut self, rel: &Pose, (sin_rel, cos_rel): (f64, f64), t: f64) {
+    fn record_view_of(&mut self, rel: &Pose, (sin_rel, cos_rel): (f64, f64), t: f64) {
         let Some(v) = &self.view else { return };
         let summary = &mut self.summary;
         let margin = v
@@ -454,30 +509,37 @@ impl Observer for RunRecorder {
     #[inline(always)]
     fn control(&mut self, e: ControlEvent<'_>) {
         let d = e.decision;
-        if let Outcome::Stopped(StopReason::NoStartMeasurement(_) | StopReason::CannotStart(_)) =
-            d.outcome
-        {
-            // The run never started.
-            self.summary.arrival_time = None;
-            return;
+        if let Outcome::Stopped(r) = &d.outcome {
+            if matches!(
+                **r,
+                StopReason::NoStartMeasurement(_) | StopReason::CannotStart(_)
+            ) {
+                // The run never started.
+                self.summary.arrival_time = None;
+                return;
+            }
         }
         let t = e.t;
         if self.summary.case.is_none() {
-            if let (Some(case), Some(m0)) = (e.control.case(), e.control.measurement()) {
+            if let (Some(case), Some(m0)) = (e.control.case(), e.measurement) {
                 self.summary.case = Some(case);
                 self.summary.h13_0 = m0.h13();
                 self.summary.h33_0 = m0.h33();
                 self.summary.psi_0 = m0.psi;
             }
         }
-        if let Some(m) = e.control.measurement() {
-            self.held.h = m.h;
+        if let Some(m) = e.measurement {
             self.held.psi = m.psi;
+            if self.samples.is_some() {
+                self.held.h = m.h;
+            }
         }
-        self.held.cmd = d.cmd;
-        self.held.desired = d.desired;
-        self.held.law = d.law;
-        self.held.frame = e.frame;
+        if self.samples.is_some() {
+            self.held.cmd = d.cmd;
+            self.held.desired = d.desired;
+            self.held.law = d.law;
+            self.held.frame = e.frame;
+        }
         match &d.outcome {
             Outcome::Fresh => {}
             Outcome::Held(why) => {
@@ -588,12 +650,12 @@ impl RunSummary {
 /// `record`).
 pub fn simulate<P: Pilot>(
     course: &Course,
-    pilot: &mut P,
+    pilot: P,
     t2: f64,
     view: Option<ViewCheck>,
     record: bool,
-) -> Run {
-    let mut recorder = RunRecorder::new(course, t2, view, record);
-    run_closed_loop(course, pilot, &mut recorder);
-    recorder.into_run()
+) -> (Run, P) {
+    let recorder = RunRecorder::new(course, t2, view, record);
+    let (_, pilot, recorder) = run_closed_loop(course, pilot, recorder);
+    (recorder.into_run(), pilot)
 }

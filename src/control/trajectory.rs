@@ -152,7 +152,13 @@ pub struct SeedTrajectory {
 /// none. Shared by the desired trajectories.
 #[derive(Debug, Clone, Default)]
 pub struct PsiTracker {
+    /// The samples (t, ψ) the rate is taken from, oldest first: the last two for the backward
+    /// difference, those within the window (and at least two) for the slope.
     history: std::collections::VecDeque<(f64, f64)>,
+    /// The last two samples when the rate window is 0, newest second (`recent` of them valid):
+    /// the backward difference needs no more, and no queue.
+    last_two: [(f64, f64); 2],
+    recent: usize,
     rate_window: f64,
     hold: f64,
 }
@@ -161,15 +167,18 @@ impl PsiTracker {
     /// A tracker with a rate window and a hold time, in seconds (0, 0: the seed's behaviour).
     pub fn new(rate_window: f64, hold: f64) -> Self {
         PsiTracker {
-            history: std::collections::VecDeque::new(),
             rate_window: rate_window.max(0.0),
             hold: hold.max(0.0),
+            ..PsiTracker::default()
         }
     }
 
     /// Takes the measurement's ψ at time `t`; returns (ψ, ψ̇), with the last ψ and ψ̇ = 0 when
     /// the measurement has none and the hold allows, or `None`.
     pub fn update(&mut self, t: f64, psi: Option<f64>) -> Option<(f64, f64)> {
+        if self.rate_window == 0.0 {
+            return self.update_two_point(t, psi);
+        }
         match psi {
             Some(p) => {
                 if self.history.back().is_none_or(|(tp, _)| *tp < t) {
@@ -178,7 +187,7 @@ impl PsiTracker {
                 while self.history.len() > 2 && t - self.history[0].0 > self.rate_window + 1e-9 {
                     self.history.pop_front();
                 }
-                Some((p, self.rate()))
+                Some((p, self.slope()))
             }
             None => match self.history.back() {
                 Some(&(tl, pl)) if t - tl <= self.hold + 1e-9 => Some((pl, 0.0)),
@@ -187,20 +196,36 @@ impl PsiTracker {
         }
     }
 
-    /// ψ̇: the backward difference of the last two samples (window 0) or the slope of a
-    /// least-squares line through the samples within the window.
-    fn rate(&self) -> f64 {
+    /// [`PsiTracker::update`] with the seed's backward difference of the last two samples.
+    #[inline]
+    fn update_two_point(&mut self, t: f64, psi: Option<f64>) -> Option<(f64, f64)> {
+        let newest = self.last_two[1];
+        match psi {
+            Some(p) => {
+                if self.recent == 0 || newest.0 < t {
+                    self.last_two = [newest, (t, p)];
+                    self.recent = (self.recent + 1).min(2);
+                }
+                if self.recent < 2 {
+                    return Some((p, 0.0));
+                }
+                let [(t_prev, p_prev), (t_last, p_last)] = self.last_two;
+                // The reciprocal of the time step does not wait for ψ (latency of the loop).
+                let inv_dt = 1.0 / (t_last - t_prev);
+                Some((p, (p_last - p_prev) * inv_dt))
+            }
+            None if self.recent > 0 && t - newest.0 <= self.hold + 1e-9 => Some((newest.1, 0.0)),
+            None => None,
+        }
+    }
+
+    /// ψ̇ as the slope of a least-squares line through the samples within the window.
+    fn slope(&self) -> f64 {
         let n = self.history.len();
         if n < 2 {
             return 0.0;
         }
-        let (t_last, p_last) = self.history[n - 1];
-        if self.rate_window == 0.0 {
-            let (t_prev, p_prev) = self.history[n - 2];
-            // The reciprocal of the time step does not wait for ψ (latency of the loop).
-            let inv_dt = 1.0 / (t_last - t_prev);
-            return (p_last - p_prev) * inv_dt;
-        }
+        let (t_last, _) = self.history[n - 1];
         let (mut m, mut st, mut sp, mut stt, mut stp) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for (i, &(t, p)) in self.history.iter().enumerate() {
             if i + 2 >= n || t_last - t <= self.rate_window + 1e-9 {
@@ -319,6 +344,60 @@ impl DesiredTrajectory for SeedTrajectory {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The seed's two-point rate written as a queue (the tracker's first form): the fast path
+    /// must give the same numbers, bit for bit.
+    fn reference(
+        history: &mut Vec<(f64, f64)>,
+        t: f64,
+        psi: Option<f64>,
+        hold: f64,
+    ) -> Option<(f64, f64)> {
+        match psi {
+            Some(p) => {
+                if history.last().is_none_or(|(tp, _)| *tp < t) {
+                    history.push((t, p));
+                }
+                while history.len() > 2 && t - history[0].0 > 1e-9 {
+                    history.remove(0);
+                }
+                let n = history.len();
+                if n < 2 {
+                    return Some((p, 0.0));
+                }
+                let ((t0, p0), (t1, p1)) = (history[n - 2], history[n - 1]);
+                Some((p, (p1 - p0) * (1.0 / (t1 - t0))))
+            }
+            None => match history.last() {
+                Some(&(tl, pl)) if t - tl <= hold + 1e-9 => Some((pl, 0.0)),
+                _ => None,
+            },
+        }
+    }
+
+    #[test]
+    fn the_two_point_rate_equals_the_queue_it_replaced() {
+        let mut rng = crate::rng::Rng::new(5);
+        for hold in [0.0, 0.3] {
+            let mut tracker = PsiTracker::new(0.0, hold);
+            let mut history = Vec::new();
+            let mut t = 0.0;
+            for _ in 0..2000 {
+                // Repeated times and missing ψ included.
+                if rng.uniform_in(0.0, 1.0) > 0.1 {
+                    t += 0.1 * rng.uniform_in(0.0, 1.0);
+                }
+                let psi = (rng.uniform_in(0.0, 1.0) > 0.2).then(|| rng.uniform_in(-1.0, 1.0));
+                let a = tracker.update(t, psi);
+                let b = reference(&mut history, t, psi, hold);
+                assert_eq!(
+                    a.map(|(p, r)| (p.to_bits(), r.to_bits())),
+                    b.map(|(p, r)| (p.to_bits(), r.to_bits())),
+                    "at t = {t}"
+                );
+            }
+        }
+    }
     use crate::camera::Camera;
     use crate::geometry::Plane;
     use crate::measurement::AnalyticSensor;

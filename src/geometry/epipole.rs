@@ -27,6 +27,7 @@ pub fn psi_from_pose(pose: &Pose) -> f64 {
 /// ψ from the target epipole (method §6, 6.1): ψ = −arctan(e_tx / αx), with the epipole given in
 /// homogeneous *centred* coordinates (e_x, e_y, e_w), so that an epipole at infinity (e_w = 0,
 /// the robot level with the target) gives ψ = ∓90°. `None` for the zero vector.
+#[inline(always)]
 pub fn psi_from_epipole(e_centred: &Vector3<f64>, alpha_x: f64) -> Option<f64> {
     if e_centred.x == 0.0 && e_centred.z == 0.0 {
         return None;

@@ -45,6 +45,7 @@ pub fn euclidean_homography(pose: &Pose, plane: &Plane) -> Matrix3<f64> {
 }
 
 /// [`euclidean_homography`] with sin φ and cos φ given (the simulator computes them once a step).
+#[inline(always)]
 pub fn euclidean_homography_sc(pose: &Pose, plane: &Plane, s: f64, c: f64) -> Matrix3<f64> {
     let a = pose.x * c + pose.z * s;
     let b = -pose.x * s + pose.z * c;
@@ -88,6 +89,7 @@ pub fn homography_entries(pose: &Pose, plane: &Plane, alpha_x: f64, alpha_y: f64
 }
 
 /// Scales a homography so that h22 = 1 (method §4–§5); `None` when h22 is zero or not finite.
+#[inline(always)]
 pub fn normalise_h22(h: &Matrix3<f64>) -> Option<Matrix3<f64>> {
     let h22 = h[(1, 1)];
     if h22 == 1.0 {

@@ -389,17 +389,18 @@ impl Scenario {
 
     /// Runs the closed loop on the analytic measurement (samples kept if `record`).
     pub fn run(&self, record: bool) -> Run {
-        let mut pilot = SensorPilot {
-            sensor: self.analytic_sensor(),
-            control: ControlLoop::new(self.controller_config(), self.sim.hold_time),
-        };
+        let pilot = SensorPilot::new(
+            self.analytic_sensor(),
+            ControlLoop::new(self.controller_config(), self.sim.hold_time),
+        );
         simulate(
             &self.course(),
-            &mut pilot,
+            pilot,
             self.trajectory.t2,
             Some(self.view_check()),
             record,
         )
+        .0
     }
 
     /// Start, target and timing.
