@@ -4,7 +4,7 @@
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use homing::runtime::ControlLoop;
 use homing::scenario::Scenario;
-use homing::sim::{simulate, SensorPilot, ViewCheck};
+use homing::sim::{simulate, RunRecorder, SensorPilot, ViewCheck};
 
 /// One run through `simulate` itself, with or without the visibility check.
 fn direct(s: &Scenario, view: Option<ViewCheck>) -> homing::Pose {
@@ -12,7 +12,8 @@ fn direct(s: &Scenario, view: Option<ViewCheck>) -> homing::Pose {
         s.analytic_sensor(),
         ControlLoop::new(s.controller_config(), s.sim.hold_time),
     );
-    let (r, _) = simulate(&s.course(), pilot, s.trajectory.t2, view, false);
+    let recorder = RunRecorder::new(&s.course(), s.trajectory.t2, view, false);
+    let (r, _) = simulate(&s.course(), pilot, recorder);
     black_box(r).summary.final_error
 }
 

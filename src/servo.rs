@@ -283,9 +283,13 @@ pub fn image_sensor(
 }
 
 /// Runs the scenario on rendered images: the run (with its log) and the pictures of its start,
-/// middle and end frames.
+/// middle and end frames. `recorder` keeps the run ([`Scenario::recorder`], perhaps cancelled
+/// by a signal).
+///
+/// [`Scenario::recorder`]: crate::scenario::Scenario::recorder
 pub fn run_servo(
     s: &crate::scenario::Scenario,
+    recorder: crate::sim::RunRecorder,
 ) -> Result<(Run, FramePictures, Target), crate::render::WorldError> {
     let (camera, sensor) = image_sensor(s)?;
     let target = sensor.target().clone();
@@ -298,8 +302,7 @@ pub fn run_servo(
     let frames = (s.sim.steps() / s.sim.period_steps()) as u64 + 1;
     let pilot = CameraPilot::new(camera, s.target, HomingRuntime::from_parts(sensor, control))
         .keeping_pictures(FramePictures::new(frames));
-    let (run, mut pilot) =
-        crate::sim::simulate(&course, pilot, s.trajectory.t2, Some(s.view_check()), true);
+    let (run, mut pilot) = crate::sim::simulate(&course, pilot, recorder);
     let pictures = pilot.pictures.take().unwrap_or_default();
     Ok((run, pictures, target))
 }

@@ -19,6 +19,10 @@ pub const ARRIVAL_POSITION_M: f64 = 0.01;
 /// Heading error within which a run counts as arrived, rad (0.1°).
 pub const ARRIVAL_HEADING_RAD: f64 = 0.1 * std::f64::consts::PI / 180.0;
 
+/// Farthest the robot may get from the world origin, m, before the run is stopped as diverged
+/// (no start of a homing run is within orders of magnitude of it).
+pub const MAX_EXCURSION_M: f64 = 1e4;
+
 /// Timing of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct SimParams {
@@ -101,6 +105,11 @@ pub enum Status {
         /// Why.
         reason: String,
     },
+    /// Interrupted at time `t` by the user (SIGINT or SIGTERM); what it did up to then is kept.
+    Interrupted {
+        /// Time of the interruption in s.
+        t: f64,
+    },
 }
 
 impl Status {
@@ -109,6 +118,9 @@ impl Status {
         match self {
             Status::Ok => "ok".to_string(),
             Status::Stopped { t, reason } => format!("stopped at t = {t:.2} s: {reason}"),
+            Status::Interrupted { t } => {
+                format!("interrupted at t = {t:.2} s: the run so far is kept")
+            }
         }
     }
 
@@ -312,6 +324,11 @@ pub trait Observer {
     fn moved(&mut self, cmd: &Command, dt: f64);
     /// The run ended at time `t` with `status`.
     fn end(&mut self, t: f64, status: &Status, control: &ControlLoop);
+
+    /// Whether the run may go on (asked before every control update); `false` interrupts it.
+    fn keep_going(&self) -> bool {
+        true
+    }
 }
 
 /// Where a run starts and ends, and its timing.
@@ -352,6 +369,10 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
         let sin_cos = (sin_q * cos_t - cos_q * sin_t, cos_q * cos_t + sin_q * sin_t);
         observer.instant(t, &q, &rel);
         if until_update == 0 {
+            if !observer.keep_going() {
+                status = Status::Interrupted { t };
+                break;
+            }
             until_update = period;
             // The first measurement is taken of the pose itself (sin φ, cos φ from φ).
             let heading = (k > 0).then_some(sin_cos);
@@ -395,6 +416,16 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
             };
             break;
         }
+        if next.x.abs().max(next.z.abs()) > MAX_EXCURSION_M {
+            status = Status::Stopped {
+                t,
+                reason: format!(
+                    "diverged: the robot is more than {MAX_EXCURSION_M} m from the world origin (commanded v = {:.3e} m/s, ω = {:.3e} rad/s)",
+                    cmd.v, cmd.omega
+                ),
+            };
+            break;
+        }
         observer.moved(&cmd, params.dt);
         (q, sin_q, cos_q) = (next, sin_n, cos_n);
     }
@@ -414,6 +445,7 @@ pub struct RunRecorder {
     /// What the samples carry between control updates.
     held: Held,
     prev_omega: Option<f64>,
+    cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 /// The state of the loop that the samples log between control updates.
@@ -446,7 +478,14 @@ impl RunRecorder {
                 frame: None,
             },
             prev_omega: None,
+            cancel: None,
         }
+    }
+
+    /// The same recorder, interrupting the run once `flag` is set (by a signal handler, say).
+    pub fn cancelled_by(mut self, flag: std::sync::Arc<std::sync::atomic::AtomicBool>) -> Self {
+        self.cancel = Some(flag);
+        self
     }
 
     /// The finished run.
@@ -593,6 +632,13 @@ impl Observer for RunRecorder {
         self.summary.path_length += cmd.v.abs() * dt;
     }
 
+    #[inline(always)]
+    fn keep_going(&self) -> bool {
+        self.cancel
+            .as_ref()
+            .is_none_or(|f| !f.load(std::sync::atomic::Ordering::Relaxed))
+    }
+
     fn end(&mut self, _t: f64, status: &Status, control: &ControlLoop) {
         let summary = &mut self.summary;
         summary.status = status.clone();
@@ -646,16 +692,9 @@ impl RunSummary {
     }
 }
 
-/// Runs `pilot` on `course` with a [`RunRecorder`]: the run with its summary (and samples if
-/// `record`).
-pub fn simulate<P: Pilot>(
-    course: &Course,
-    pilot: P,
-    t2: f64,
-    view: Option<ViewCheck>,
-    record: bool,
-) -> (Run, P) {
-    let recorder = RunRecorder::new(course, t2, view, record);
+/// Runs `pilot` on `course` with `recorder`: the run with its summary (and samples if the
+/// recorder keeps them), and the pilot.
+pub fn simulate<P: Pilot>(course: &Course, pilot: P, recorder: RunRecorder) -> (Run, P) {
     let (_, pilot, recorder) = run_closed_loop(course, pilot, recorder);
     (recorder.into_run(), pilot)
 }

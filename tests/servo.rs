@@ -186,7 +186,7 @@ fn short_servo_run_reaches_the_goal() {
         .replace("duration = 50.0", "duration = 15.0")
         .replace("supersampling = 2", "supersampling = 1");
     let s = Scenario::from_toml_str(&text, "short.toml").unwrap();
-    let (run, _, _) = homing::servo::run_servo(&s).unwrap();
+    let (run, _, _) = homing::servo::run_servo(&s, s.recorder(true)).unwrap();
     assert!(
         run.summary.status.is_ok(),
         "{}",
@@ -253,7 +253,7 @@ fn on_images_the_epipole_law_turns_towards_the_goal() {
         .replace("duration = 120.0", "duration = 4.0")
         .replace("supersampling = 2", "supersampling = 1");
     let s = Scenario::from_toml_str(&text, "servo-switching.toml").unwrap();
-    let (run, _, _) = homing::servo::run_servo(&s).unwrap();
+    let (run, _, _) = homing::servo::run_servo(&s, s.recorder(true)).unwrap();
     assert!(
         run.summary.status.is_ok(),
         "{}",

@@ -166,10 +166,19 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> anyh
     Ok(())
 }
 
-/// Data range of all finite points, padded; a flat range is widened so that it can be drawn.
+/// Largest magnitude drawn: a value beyond it (a diverged run's) is left out like a non-finite
+/// one, so that every axis has a finite, drawable range.
+const PLOT_LIMIT: f64 = 1e12;
+
+/// Whether a value can be drawn.
+fn plottable(v: f64) -> bool {
+    v.is_finite() && v.abs() <= PLOT_LIMIT
+}
+
+/// Data range of all plottable points, padded; a flat range is widened so that it can be drawn.
 fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in values.filter(|v| v.is_finite()) {
+    for v in values.filter(|v| plottable(*v)) {
         lo = lo.min(v);
         hi = hi.max(v);
     }
@@ -222,7 +231,7 @@ fn draw_panel<DB: DrawingBackend>(
             .points
             .iter()
             .copied()
-            .filter(|p| p.0.is_finite() && p.1.is_finite())
+            .filter(|p| plottable(p.0) && plottable(p.1))
             .collect();
         let color = s.color;
         let ann = match s.style {
@@ -274,5 +283,8 @@ mod tests {
         let (lo, hi) = range([2.0, 2.0].into_iter());
         assert!(lo < 2.0 && hi > 2.0);
         assert_eq!(range(std::iter::empty()), (-1.0, 1.0));
+        // A diverged run's values do not make an infinite axis.
+        let (lo, hi) = range([1.0, 1e308, -1e308, 7e41].into_iter());
+        assert!(lo.is_finite() && hi.is_finite() && lo < 1.0 && hi > 1.0);
     }
 }

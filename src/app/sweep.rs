@@ -116,6 +116,9 @@ impl SweepParam {
     }
 }
 
+/// Most runs a sweep makes (values × runs per value).
+pub const MAX_SWEEP_RUNS: usize = 1_000_000;
+
 /// A sweep's range and repetition.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct SweepSpec {
@@ -169,6 +172,17 @@ impl SweepSpec {
         }
         if self.steps > 100_000 || self.runs > 100_000 {
             return bad("--steps/--runs", "at most 100000 each".into());
+        }
+        if self.steps * self.runs > MAX_SWEEP_RUNS {
+            return bad(
+                "--steps/--runs",
+                format!(
+                    "{} × {} = {} runs, more than {MAX_SWEEP_RUNS} (their results are held in memory)",
+                    self.steps,
+                    self.runs,
+                    self.steps * self.runs
+                ),
+            );
         }
         Ok(())
     }

@@ -33,24 +33,25 @@ pub(crate) fn run_compare(args: CompareArgs) -> Result<ExitCode, Failure> {
     for s in [&seed, &smooth] {
         s.validate().map_err(|e| Failure::BadInput(e.to_string()))?;
     }
-    let dir = output_dir(out, &format!("{}-compare", base.name))?;
+    let staging = output_dir(out, &format!("{}-compare", base.name))?;
     let (rs, rm) = (seed.run(true), smooth.run(true));
     let summaries = serde_json::json!({
         "seed": homing::app::report::Summary::new(&seed, &rs),
         "smooth": homing::app::report::Summary::new(&smooth, &rm),
     });
     let text = serde_json::to_string_pretty(&summaries).map_err(|e| Failure::Other(e.into()))?;
-    homing::app::report::write_file(&dir, "compare.json", &format!("{text}\n"))
+    homing::app::report::write_file(staging.path(), "compare.json", &format!("{text}\n"))
         .map_err(Failure::Other)?;
     homing::app::plot::save(
         &homing::app::figures::comparison_figure(
             &base,
             &[("seed", &rs.samples), ("smooth, limited", &rm.samples)],
         ),
-        &dir,
+        staging.path(),
         "compare",
     )
     .map_err(Failure::Other)?;
+    let dir = staging.commit()?;
     if json {
         println!("{text}");
     } else {

@@ -17,9 +17,11 @@ use homing::scenario::{Scenario, PRESETS};
 
 mod compare;
 mod montecarlo;
+mod output;
 mod presets;
 mod render;
 mod servo;
+mod signals;
 mod simulate;
 mod sweep;
 mod vision;
@@ -29,6 +31,8 @@ use vision::{VisionFailure, VisionOptions, EXIT_NO_ESTIMATE};
 const EXIT_BAD_INPUT: u8 = 2;
 /// Exit code for a run that stopped before its end.
 const EXIT_STOPPED: u8 = 3;
+/// Exit code for a run interrupted by SIGINT or SIGTERM (128 + SIGINT, as shells report it).
+const EXIT_INTERRUPTED: u8 = 130;
 
 #[derive(Parser)]
 #[command(
@@ -188,6 +192,7 @@ enum Failure {
 
 /// Parses the arguments, runs the command and maps its failure to an exit code.
 pub fn main() -> ExitCode {
+    signals::default_sigpipe();
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => code,
@@ -215,16 +220,11 @@ fn load_scenario(args: ScenarioArgs) -> Result<Scenario, Failure> {
     s.map_err(|e| Failure::BadInput(e.to_string()))
 }
 
-/// The output folder: the given one or out/<default>; refused if it is an existing file.
-fn output_dir(out: Option<PathBuf>, default: &str) -> Result<PathBuf, Failure> {
-    let dir = out.unwrap_or_else(|| PathBuf::from("out").join(default));
-    if dir.exists() && !dir.is_dir() {
-        return Err(Failure::BadInput(format!(
-            "--out '{}' exists and is not a folder",
-            dir.display()
-        )));
-    }
-    Ok(dir)
+/// The output folder, staged: the given one or out/<default> (the default made one folder
+/// name, whatever the scenario's name holds).
+fn output_dir(out: Option<PathBuf>, default: &str) -> Result<output::Staging, Failure> {
+    let dir = out.unwrap_or_else(|| PathBuf::from("out").join(output::folder_name(default)));
+    output::Staging::new(dir)
 }
 
 /// Parses `x,z,phi_deg`.

@@ -47,13 +47,14 @@ pub(crate) fn run_montecarlo(args: MontecarloArgs) -> Result<ExitCode, Failure> 
     };
     let mut scenario = load_scenario(input)?;
     run.apply(&mut scenario)?;
-    let dir = output_dir(out, &format!("{}-montecarlo", scenario.name))?;
+    let staging = output_dir(out, &format!("{}-montecarlo", scenario.name))?;
     let bar = progress_bar(runs, "montecarlo");
     let results = montecarlo(&scenario, runs, seed, &region, &|| bar.inc(1));
     bar.finish_and_clear();
     let summary = summarise(&scenario, seed, region, &results);
-    let text =
-        write_montecarlo_outputs(&dir, &scenario, &summary, &results).map_err(Failure::Other)?;
+    let text = write_montecarlo_outputs(staging.path(), &scenario, &summary, &results)
+        .map_err(Failure::Other)?;
+    let dir = staging.commit()?;
     if json {
         println!("{text}");
     } else {

@@ -50,13 +50,24 @@ pub(crate) fn run_servo(args: ServoArgs) -> Result<ExitCode, Failure> {
         s.servo.occluder = Some(homing::scenario::OccluderSettings::left_half_of_the_wall());
     }
     s.validate().map_err(|e| Failure::BadInput(e.to_string()))?;
-    let dir = output_dir(out, &s.name)?;
+    let staging = output_dir(out, &s.name)?;
+    // SIGINT or SIGTERM ends the run at its next frame; what it did is written.
+    let recorder = s
+        .recorder(true)
+        .cancelled_by(super::signals::interruption_flag());
     let (run, pictures, target) =
-        homing::servo::run_servo(&s).map_err(|e| Failure::BadInput(e.to_string()))?;
+        homing::servo::run_servo(&s, recorder).map_err(|e| Failure::BadInput(e.to_string()))?;
     let analytic = s.run(true);
-    let summary =
-        homing::app::report::write_servo_outputs(&dir, &s, &run, &analytic, &pictures, &target)
-            .map_err(Failure::Other)?;
+    let summary = homing::app::report::write_servo_outputs(
+        staging.path(),
+        &s,
+        &run,
+        &analytic,
+        &pictures,
+        &target,
+    )
+    .map_err(Failure::Other)?;
+    let dir = staging.commit()?;
     if json {
         let text = serde_json::to_string_pretty(&summary).map_err(|e| Failure::Other(e.into()))?;
         println!("{text}");
@@ -78,9 +89,9 @@ pub(crate) fn run_servo(args: ServoArgs) -> Result<ExitCode, Failure> {
         );
         println!("outputs       {}", dir.display());
     }
-    Ok(if run.summary.status.is_ok() {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(EXIT_STOPPED)
+    Ok(match run.summary.status {
+        homing::sim::Status::Ok => ExitCode::SUCCESS,
+        homing::sim::Status::Interrupted { .. } => ExitCode::from(EXIT_INTERRUPTED),
+        homing::sim::Status::Stopped { .. } => ExitCode::from(EXIT_STOPPED),
     })
 }

@@ -20,9 +20,10 @@ pub(crate) fn run_simulate(args: SimulateArgs) -> Result<ExitCode, Failure> {
     let OutputArgs { out, json } = output;
     let mut scenario = load_scenario(input)?;
     run.apply(&mut scenario)?;
-    let dir = output_dir(out, &scenario.name)?;
+    let staging = output_dir(out, &scenario.name)?;
     let run = scenario.run(true);
-    let summary = write_run_outputs(&dir, &scenario, &run).map_err(Failure::Other)?;
+    let summary = write_run_outputs(staging.path(), &scenario, &run).map_err(Failure::Other)?;
+    let dir = staging.commit()?;
     if json {
         let text = serde_json::to_string_pretty(&summary).map_err(|e| Failure::Other(e.into()))?;
         println!("{text}");

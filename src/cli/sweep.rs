@@ -57,11 +57,13 @@ pub(crate) fn run_sweep(args: SweepArgs) -> Result<ExitCode, Failure> {
     spec.validate()
         .map_err(|e| Failure::BadInput(e.to_string()))?;
     let scenario = load_scenario(input)?;
-    let dir = output_dir(out, &format!("{}-sweep-{}", scenario.name, param.name()))?;
+    let staging = output_dir(out, &format!("{}-sweep-{}", scenario.name, param.name()))?;
     let bar = progress_bar(spec.steps * spec.runs, &format!("sweep {}", param.name()));
     let points = sweep(&scenario, &spec, &|| bar.inc(1));
     bar.finish_and_clear();
-    let text = write_sweep_outputs(&dir, &scenario, &spec, &points).map_err(Failure::Other)?;
+    let text =
+        write_sweep_outputs(staging.path(), &scenario, &spec, &points).map_err(Failure::Other)?;
+    let dir = staging.commit()?;
     if json {
         println!("{text}");
     } else {

@@ -10,6 +10,9 @@ use super::MipMap;
 use crate::estimate::fit_homography;
 use crate::vision::GrayImage;
 
+/// Most quads a world may have.
+pub const MAX_QUADS: usize = 256;
+
 /// A textured planar convex quad.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Quad {
@@ -28,8 +31,8 @@ pub struct Quad {
     pub e2: Vector3<f64>,
     /// Plane coordinates (along e1, e2 from corner 0) → texture texels, homogeneous.
     pub plane_to_texture: Matrix3<f64>,
-    /// The texture.
-    pub texture: MipMap,
+    /// The texture (shared by the quads that use the same file).
+    pub texture: std::sync::Arc<MipMap>,
 }
 
 /// Why a world cannot be used.
@@ -177,6 +180,19 @@ impl World {
                 cause: "the world has no [[quad]]".into(),
             });
         }
+        if f.quad.len() > MAX_QUADS {
+            return Err(WorldError::Invalid {
+                source_name: source_name.into(),
+                key: "quad".into(),
+                cause: format!(
+                    "{} quads, more than the {MAX_QUADS} the renderer takes (its time grows with each)",
+                    f.quad.len()
+                ),
+            });
+        }
+        // Each texture file is decoded (and mip-mapped) once, however many quads use it.
+        let mut decoded: std::collections::HashMap<String, std::sync::Arc<MipMap>> =
+            std::collections::HashMap::new();
         let mut quads = Vec::with_capacity(f.quad.len());
         for (i, q) in f.quad.into_iter().enumerate() {
             let name = q.name.clone().unwrap_or_else(|| format!("quad {}", i + 1));
@@ -199,8 +215,9 @@ impl World {
                     if !(0.0..=1.0).contains(&g) {
                         return Err(bad(format!("gray must be in [0, 1], got {g}")));
                     }
-                    GrayImage::filled(16, 16, g)
+                    std::sync::Arc::new(MipMap::new(GrayImage::filled(16, 16, g)))
                 }
+                (Some(t), None) if decoded.contains_key(t) => decoded[t].clone(),
                 (Some(t), None) => match &textures {
                     Textures::Embedded => {
                         let bytes = DEFAULT_TEXTURES
@@ -208,18 +225,26 @@ impl World {
                             .find(|(n, _)| n == t)
                             .map(|(_, b)| *b)
                             .ok_or_else(|| bad(format!("no embedded texture '{t}'")))?;
-                        GrayImage::decode(bytes, t).map_err(|e| bad(e.to_string()))?
+                        let m = std::sync::Arc::new(MipMap::new(
+                            GrayImage::decode(bytes, t).map_err(|e| bad(e.to_string()))?,
+                        ));
+                        decoded.insert(t.clone(), m.clone());
+                        m
                     }
                     Textures::Folder(dir) => {
                         let p = dir.join(t);
                         if !p.exists() {
                             return Err(bad(format!("texture '{}' does not exist", p.display())));
                         }
-                        GrayImage::load(&p).map_err(|e| bad(e.to_string()))?
+                        let m = std::sync::Arc::new(MipMap::new(
+                            GrayImage::load(&p).map_err(|e| bad(e.to_string()))?,
+                        ));
+                        decoded.insert(t.clone(), m.clone());
+                        m
                     }
                 },
             };
-            quads.push(Quad::new(&name, q.corners, texture).map_err(bad)?);
+            quads.push(Quad::with_texture(&name, q.corners, texture).map_err(bad)?);
         }
         Ok(World { background, quads })
     }
@@ -229,6 +254,15 @@ impl Quad {
     /// A quad from its corners and texture; an error for non-finite, degenerate, non-planar or
     /// non-convex corners, or for a quad entirely behind the target camera (z ≤ 0).
     pub fn new(name: &str, corners: [[f64; 3]; 4], texture: GrayImage) -> Result<Quad, String> {
+        Quad::with_texture(name, corners, std::sync::Arc::new(MipMap::new(texture)))
+    }
+
+    /// [`Quad::new`] with a texture already mip-mapped (and perhaps shared with other quads).
+    pub fn with_texture(
+        name: &str,
+        corners: [[f64; 3]; 4],
+        texture: std::sync::Arc<MipMap>,
+    ) -> Result<Quad, String> {
         if corners.iter().flatten().any(|v| !v.is_finite()) {
             return Err("corners must be finite numbers".into());
         }
@@ -256,7 +290,7 @@ impl Quad {
         }
         let e1 = (p[1] - p[0]).normalize();
         let e2 = n.cross(&e1);
-        let (w, h) = (texture.width as f64, texture.height as f64);
+        let (w, h) = (texture.width() as f64, texture.height() as f64);
         let c: Vec<(Vector2<f64>, Vector2<f64>)> = p
             .iter()
             .zip([(0.0, 0.0), (w, 0.0), (w, h), (0.0, h)])
@@ -274,7 +308,7 @@ impl Quad {
             e1,
             e2,
             plane_to_texture,
-            texture: MipMap::new(texture),
+            texture,
         })
     }
 }

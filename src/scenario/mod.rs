@@ -21,7 +21,7 @@ use crate::geometry::{homography_centred, PlanePatch};
 use crate::measurement::{AnalyticSensor, OutputNoise};
 use crate::pose::Pose;
 use crate::runtime::ControlLoop;
-use crate::sim::{simulate, Course, Run, SensorPilot, SimParams, ViewCheck};
+use crate::sim::{simulate, Course, Run, RunRecorder, SensorPilot, SimParams, ViewCheck};
 pub use sections::{
     ControllerSettings, NoiseSettings, OccluderSettings, PlaneSettings, ServoSettings,
     TrajectorySettings, DEFAULT_FOCAL_MM, DEFAULT_PIXEL_PITCH_UM, DEFAULT_PLANE_EXTENT,
@@ -393,14 +393,18 @@ impl Scenario {
             self.analytic_sensor(),
             ControlLoop::new(self.controller_config(), self.sim.hold_time),
         );
-        simulate(
+        simulate(&self.course(), pilot, self.recorder(record)).0
+    }
+
+    /// The standard recorder of this scenario's runs: the summary with the view figures, and
+    /// the samples if `record`.
+    pub fn recorder(&self, record: bool) -> RunRecorder {
+        RunRecorder::new(
             &self.course(),
-            pilot,
             self.trajectory.t2,
             Some(self.view_check()),
             record,
         )
-        .0
     }
 
     /// Start, target and timing.

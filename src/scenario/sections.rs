@@ -125,6 +125,17 @@ pub(crate) fn check_camera(
 ) -> Result<(), super::ScenarioError> {
     c.positive("camera.width", f64::from(cam.width))?;
     c.positive("camera.height", f64::from(cam.height))?;
+    let (w, h) = (u64::from(cam.width), u64::from(cam.height));
+    let (max_side, max_pixels) = (
+        crate::vision::image::MAX_SIDE,
+        crate::vision::image::MAX_PIXELS,
+    );
+    if cam.width > max_side || cam.height > max_side || w * h > max_pixels {
+        return Err(c.invalid(
+            "camera.width",
+            format!("{w}×{h} pixels is larger than the front end takes (at most {max_side} a side and {max_pixels} pixels in all)"),
+        ));
+    }
     c.positive_finite("camera.alpha_x", cam.alpha_x)?;
     c.positive_finite("camera.alpha_y", cam.alpha_y)?;
     c.finite("camera.x0", cam.x0)?;
@@ -281,6 +292,12 @@ impl ControllerSettings {
             return Err(c.invalid(
                 "controller.nz",
                 "must not be 0: the decoupling matrix is singular (det L = −αx h33 nz/d, method §7)",
+            ));
+        }
+        if self.nz > 0.0 {
+            return Err(c.invalid(
+                "controller.nz",
+                format!("must be < 0, got {}: the plane is ahead of the target camera and faces it (nz < 0, method §4); the opposite sign turns the law's h33 loop unstable", self.nz),
             ));
         }
         Ok(())

@@ -32,6 +32,20 @@ pub enum ImageError {
         /// The decoder's message.
         cause: String,
     },
+    /// The image is larger than the front end accepts (its memory grows with the pixels).
+    #[error("image '{path}': {width}×{height} pixels is too large (at most {max_side} pixels a side and {max_pixels} pixels in all)")]
+    TooLarge {
+        /// The file.
+        path: String,
+        /// Its width.
+        width: u64,
+        /// Its height.
+        height: u64,
+        /// The largest side accepted.
+        max_side: u32,
+        /// The most pixels accepted.
+        max_pixels: u64,
+    },
     /// The image is too small for the feature detector.
     #[error("image '{path}': {width}×{height} pixels is too small (at least {min}×{min} needed)")]
     TooSmall {
@@ -49,6 +63,13 @@ pub enum ImageError {
 /// Smallest side the detector accepts: one octave of 3 layers needs a border of 5 pixels and
 /// some interior.
 pub const MIN_SIDE: usize = 16;
+/// Largest image file read, bytes.
+pub const MAX_FILE_BYTES: u64 = 256 * 1024 * 1024;
+/// Largest side accepted, pixels.
+pub const MAX_SIDE: u32 = 8192;
+/// Most pixels accepted (12 MP: a 4000 × 3000 camera; the scale space of such an image takes
+/// about 1 GB).
+pub const MAX_PIXELS: u64 = 12_000_000;
 
 impl GrayImage {
     /// An image from raw values (the caller guarantees `data.len() == width * height`).
@@ -69,10 +90,22 @@ impl GrayImage {
     /// Loads PNG, JPEG or PGM (any bit depth or colour; converted to luma), checking the size.
     pub fn load(path: &Path) -> Result<GrayImage, ImageError> {
         let name = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|e| ImageError::Read {
+        let read_err = |cause: String| ImageError::Read {
             path: name.clone(),
-            cause: e.to_string(),
-        })?;
+            cause,
+        };
+        // Only a regular file of bounded size is read (not a device or a pipe that never ends).
+        let meta = std::fs::metadata(path).map_err(|e| read_err(e.to_string()))?;
+        if !meta.is_file() {
+            return Err(read_err("not a regular file".into()));
+        }
+        if meta.len() > MAX_FILE_BYTES {
+            return Err(read_err(format!(
+                "{} bytes, more than the {MAX_FILE_BYTES} an image file may have",
+                meta.len()
+            )));
+        }
+        let bytes = std::fs::read(path).map_err(|e| read_err(e.to_string()))?;
         GrayImage::decode(&bytes, &name)
     }
 
@@ -85,7 +118,32 @@ impl GrayImage {
         if bytes.is_empty() {
             return Err(dec("the file is empty".into()));
         }
-        let img = image::load_from_memory(bytes).map_err(|e| dec(e.to_string()))?;
+        // The size from the header first, so that no decoder allocates for a huge image.
+        let reader = || {
+            image::ImageReader::new(std::io::Cursor::new(bytes))
+                .with_guessed_format()
+                .map_err(|e| dec(e.to_string()))
+        };
+        let (w, h) = reader()?
+            .into_dimensions()
+            .map_err(|e| dec(e.to_string()))?;
+        let (w64, h64) = (u64::from(w), u64::from(h));
+        if w > MAX_SIDE || h > MAX_SIDE || w64 * h64 > MAX_PIXELS {
+            return Err(ImageError::TooLarge {
+                path: name.to_string(),
+                width: w64,
+                height: h64,
+                max_side: MAX_SIDE,
+                max_pixels: MAX_PIXELS,
+            });
+        }
+        let mut r = reader()?;
+        let mut limits = image::Limits::default();
+        limits.max_image_width = Some(MAX_SIDE);
+        limits.max_image_height = Some(MAX_SIDE);
+        limits.max_alloc = Some(MAX_PIXELS * 16);
+        r.limits(limits);
+        let img = r.decode().map_err(|e| dec(e.to_string()))?;
         let luma = img.to_luma32f();
         let (w, h) = (luma.width() as usize, luma.height() as usize);
         if w < MIN_SIDE || h < MIN_SIDE {

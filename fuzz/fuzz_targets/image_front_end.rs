@@ -1,0 +1,22 @@
+//! Image bytes as a user's file would give them → decoding → SIFT features → the pair estimate
+//! of the image against itself. Any input must give a value or a clear error: no panic, no
+//! abort, no runaway allocation.
+#![no_main]
+
+use homing::vision::{estimate_pair, Detector, FrontEndParams, GrayImage};
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let Ok(img) = GrayImage::decode(data, "fuzz") else {
+        return;
+    };
+    // Keep each run short: the detector's time grows with the pixels.
+    if img.width * img.height > 256 * 256 {
+        return;
+    }
+    let params = FrontEndParams::default();
+    let f = Detector::new(params.sift).detect(&img);
+    if let Ok(est) = estimate_pair(&f, &f, &params) {
+        assert!(est.homography.iter().all(|v| v.is_finite()));
+    }
+});
