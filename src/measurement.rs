@@ -68,6 +68,17 @@ pub enum MeasureError {
         /// Largest accepted |h23|, px.
         max_h23_px: f64,
     },
+    /// No image arrived in the control period (a dropped frame, a camera that went silent).
+    #[error("no image arrived")]
+    NoImage,
+    /// The image is not newer than the last one: a frozen camera repeating its frame.
+    #[error("the image is not newer than the last one (time stamp {stamp:.3} s, last {last:.3} s): a frozen camera?")]
+    StaleImage {
+        /// The image's time stamp, s.
+        stamp: f64,
+        /// The last image's, s.
+        last: f64,
+    },
     /// The homography has h22 = 0 or non-finite entries and cannot be scaled (method §4).
     #[error("homography cannot be normalised to h22 = 1 (h22 = {h22:.3e})")]
     Unnormalisable {

@@ -415,6 +415,8 @@ pub struct Step {
 pub struct HomingRuntime {
     sensor: VisualSensor,
     control: ControlLoop,
+    /// Time stamp of the last image measured.
+    last_stamp: Option<f64>,
 }
 
 impl HomingRuntime {
@@ -431,22 +433,55 @@ impl HomingRuntime {
         HomingRuntime {
             sensor: VisualSensor::new(target, camera, params, check),
             control: ControlLoop::new(config, hold_time),
+            last_stamp: None,
         }
     }
 
     /// The runtime of a sensor and a control loop built elsewhere.
     pub fn from_parts(sensor: VisualSensor, control: ControlLoop) -> Self {
-        HomingRuntime { sensor, control }
+        HomingRuntime {
+            sensor,
+            control,
+            last_stamp: None,
+        }
     }
 
     /// One control period: measures `image`, taken at time `t` (s), and decides the command.
     pub fn step(&mut self, t: f64, image: &GrayImage) -> Step {
-        let frame = self.sensor.measure(image);
-        self.control.update(t, frame.measurement.as_ref());
+        self.step_stamped(t, t, image)
+    }
+
+    /// One control period at time `now` (s) with an image taken at `stamp` (s, on the same
+    /// clock): the controller's clock and the hold time run on `now`, and an image not newer
+    /// than the last one (a frozen camera repeating its frame) is refused without being
+    /// measured, so the last command is held and, past the hold time, the robot stopped.
+    pub fn step_stamped(&mut self, now: f64, stamp: f64, image: &GrayImage) -> Step {
+        let frame = match self.last_stamp {
+            Some(last) if stamp <= last => Frame {
+                measurement: Err(MeasureError::StaleImage { stamp, last }),
+                stats: FrameStats {
+                    rejected: Some(MeasureError::StaleImage { stamp, last }.to_string()),
+                    ..FrameStats::default()
+                },
+                features: Features::default(),
+                estimate: None,
+            },
+            _ => {
+                self.last_stamp = Some(stamp);
+                self.sensor.measure(image)
+            }
+        };
+        self.control.update(now, frame.measurement.as_ref());
         Step {
             decision: self.control.decision().clone(),
             frame,
         }
+    }
+
+    /// A control period at time `now` in which no image arrived: the last command is held, and
+    /// past the hold time the robot stopped. Returns the command in force.
+    pub fn missed(&mut self, now: f64) -> Command {
+        self.control.update(now, Err(&MeasureError::NoImage))
     }
 
     /// The image sensor.

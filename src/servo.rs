@@ -9,6 +9,7 @@ use crate::pose::Pose;
 use crate::render::{render, Quad, RenderOptions, World};
 use crate::robot::Command;
 use crate::runtime::{ControlLoop, HomingRuntime, Target, VisualSensor};
+use crate::scenario::sections::FaultSettings;
 use crate::sim::{Course, Pilot, Run};
 use crate::vision::{FrontEndParams, GrayImage};
 
@@ -25,8 +26,9 @@ pub struct Occluder {
 
 /// A camera that is given its pose: the simulated camera of an image-based run.
 pub trait PoseCamera {
-    /// The image at time `t` with the camera at `world_pose` (world frame).
-    fn capture(&mut self, t: f64, world_pose: &Pose) -> GrayImage;
+    /// The frame at time `t` with the camera at `world_pose` (world frame): its time stamp and
+    /// image, or `None` when no frame arrives.
+    fn capture(&mut self, t: f64, world_pose: &Pose) -> Option<(f64, GrayImage)>;
 }
 
 /// The renderer as a camera: the world seen from the pose, with the photometric changes, the
@@ -83,10 +85,76 @@ impl RenderedCamera {
 }
 
 impl PoseCamera for RenderedCamera {
-    fn capture(&mut self, t: f64, world_pose: &Pose) -> GrayImage {
+    fn capture(&mut self, t: f64, world_pose: &Pose) -> Option<(f64, GrayImage)> {
         let img = self.image(world_pose, t, self.frame);
         self.frame += 1;
-        img
+        Some((t, img))
+    }
+}
+
+/// A camera with the faults a real one has ([`FaultSettings`]): frames that do not arrive,
+/// frames that arrive late, a frozen camera repeating one frame, corrupted frames, and a
+/// sudden change of exposure.
+pub struct FaultyCamera<C: PoseCamera> {
+    camera: C,
+    faults: FaultSettings,
+    /// Frames taken, oldest first, for the late ones.
+    queue: std::collections::VecDeque<(f64, GrayImage)>,
+    /// The frame a frozen camera repeats.
+    frozen: Option<(f64, GrayImage)>,
+    frame: u64,
+}
+
+impl<C: PoseCamera> FaultyCamera<C> {
+    /// `camera` with `faults`.
+    pub fn new(camera: C, faults: FaultSettings) -> Self {
+        FaultyCamera {
+            camera,
+            faults,
+            queue: std::collections::VecDeque::new(),
+            frozen: None,
+            frame: 0,
+        }
+    }
+}
+
+fn within(window: Option<[f64; 2]>, t: f64) -> bool {
+    window.is_some_and(|[a, b]| t >= a && t <= b)
+}
+
+impl<C: PoseCamera> PoseCamera for FaultyCamera<C> {
+    fn capture(&mut self, t: f64, world_pose: &Pose) -> Option<(f64, GrayImage)> {
+        let f = self.faults;
+        self.frame += 1;
+        let (stamp, mut img) = self.camera.capture(t, world_pose)?;
+        if let Some(e) = f.exposure {
+            if t >= e.at {
+                for v in &mut img.data {
+                    // An 8-bit camera: the gain, clipped and quantised.
+                    *v = ((*v * e.gain).clamp(0.0, 1.0) * 255.0).round() / 255.0;
+                }
+            }
+        }
+        if within(f.corrupted, t) {
+            let mut rng = crate::rng::Rng::new(f.seed.wrapping_add(self.frame));
+            for v in &mut img.data {
+                *v = rng.uniform_in(0.0, 1.0) as f32;
+            }
+        }
+        if within(f.frozen, t) {
+            let held = self.frozen.get_or_insert((stamp, img));
+            return Some((held.0, held.1.clone()));
+        }
+        self.frozen = None;
+        if within(f.dropped, t) {
+            return None;
+        }
+        self.queue.push_back((stamp, img));
+        if self.queue.len() > f.late_frames {
+            self.queue.pop_front()
+        } else {
+            None
+        }
     }
 }
 
@@ -189,9 +257,17 @@ impl<C: PoseCamera> Pilot for CameraPilot<C> {
         _heading: Option<(f64, f64)>,
     ) -> (Command, FrameStats) {
         let t0 = Instant::now();
-        let img = self.camera.capture(t, &rel.compose_from(&self.target_pose));
+        let Some((stamp, img)) = self.camera.capture(t, &rel.compose_from(&self.target_pose))
+        else {
+            let cmd = self.runtime.missed(t);
+            let stats = FrameStats {
+                rejected: Some(crate::measurement::MeasureError::NoImage.to_string()),
+                ..FrameStats::default()
+            };
+            return (cmd, stats);
+        };
         let render_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let step = self.runtime.step(t, &img);
+        let step = self.runtime.step_stamped(t, stamp, &img);
         if let Ok(m) = &step.frame.measurement {
             self.last = Some(m.clone());
         }
@@ -300,6 +376,7 @@ pub fn run_servo(
         params: s.sim,
     };
     let frames = (s.sim.steps() / s.sim.period_steps()) as u64 + 1;
+    let camera = FaultyCamera::new(camera, s.servo.faults);
     let pilot = CameraPilot::new(camera, s.target, HomingRuntime::from_parts(sensor, control))
         .keeping_pictures(FramePictures::new(frames));
     let (run, mut pilot) = crate::sim::simulate(&course, pilot, recorder);

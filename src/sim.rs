@@ -36,6 +36,10 @@ pub struct SimParams {
     /// Longest time in seconds the last good command is held through unusable frames (no
     /// measurement, or one the law rejects) before the robot is stopped.
     pub hold_time: f64,
+    /// Whether the run ends when the robot is stopped for want of usable frames (`true`, the
+    /// studies' behaviour), or the robot stands and resumes with the next usable frame, as on
+    /// a robot.
+    pub end_on_stop: bool,
 }
 
 impl SimParams {
@@ -46,6 +50,7 @@ impl SimParams {
             dt: 0.01,
             control_period: 0.01,
             hold_time: 1.0,
+            end_on_stop: true,
         }
     }
 
@@ -187,6 +192,9 @@ pub struct RunSummary {
     pub rejected_frames: usize,
     /// The last such frame and why, if any.
     pub last_rejection: Option<String>,
+    /// Control updates at which the robot stood stopped for want of usable frames (past the
+    /// hold time).
+    pub safety_stops: usize,
     /// How the run ended.
     pub status: Status,
 }
@@ -362,6 +370,7 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
     let mut until_update = 0usize;
     let mut cmd = Command::STOP;
     let mut status = Status::Ok;
+    let mut never_started = None;
     let mut t = 0.0;
     for k in 0..=steps {
         t = k as f64 * params.dt;
@@ -393,11 +402,17 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
                 measurement: pilot.measurement(),
             });
             if let Some(reason) = stop {
-                status = Status::Stopped {
-                    t,
-                    reason: reason.to_string(),
-                };
-                break;
+                if params.end_on_stop {
+                    status = Status::Stopped {
+                        t,
+                        reason: reason.to_string(),
+                    };
+                    break;
+                }
+                // The robot stands; it resumes (or starts) with the next usable frame.
+                if !pilot.control().started() {
+                    never_started = Some(reason);
+                }
             }
         }
         observer.sample(t, &q, &rel);
@@ -428,6 +443,12 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
         }
         observer.moved(&cmd, params.dt);
         (q, sin_q, cos_q) = (next, sin_n, cos_n);
+    }
+    if let (Some(reason), false) = (never_started, pilot.control().started()) {
+        status = Status::Stopped {
+            t,
+            reason: format!("the controller never started: {reason}"),
+        };
     }
     observer.end(t, &status, pilot.control());
     (status, pilot, observer)
@@ -585,8 +606,10 @@ impl Observer for RunRecorder {
                 self.summary.rejected_frames += 1;
                 self.summary.last_rejection = Some(format!("t = {t:.2} s: {why}"));
             }
-            Outcome::Stopped(_) => {
+            Outcome::Stopped(why) => {
                 self.summary.rejected_frames += 1;
+                self.summary.safety_stops += 1;
+                self.summary.last_rejection = Some(format!("t = {t:.2} s: robot stopped: {why}"));
                 self.record_view(e.rel, e.sin_cos, t);
                 return;
             }
@@ -687,6 +710,7 @@ impl RunSummary {
             arrival_time: None,
             rejected_frames: 0,
             last_rejection: None,
+            safety_stops: 0,
             status: Status::Ok,
         }
     }

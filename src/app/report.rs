@@ -71,6 +71,8 @@ pub struct Summary {
     pub rejected_frames: usize,
     /// The last of them and why.
     pub last_rejection: Option<String>,
+    /// Control updates at which the robot stood stopped for want of usable frames.
+    pub safety_stops: usize,
     /// Length of the path driven, m.
     pub path_length_m: f64,
     /// Commands the limit guard changed (0 without `[limits]`).
@@ -118,6 +120,7 @@ impl Summary {
             predicted_view_margin_px: s.predicted_margin.map(|m| m.max(-1e9)),
             rejected_frames: s.rejected_frames,
             last_rejection: s.last_rejection.clone(),
+            safety_stops: s.safety_stops,
             path_length_m: s.path_length,
             limits_clipped: s.clipped_commands,
             min_trajectory_rate: s.min_rate,
@@ -211,6 +214,13 @@ impl Summary {
                 "rejected      {} frames held through (last: {})",
                 self.rejected_frames,
                 self.last_rejection.as_deref().unwrap_or("-")
+            );
+        }
+        if self.safety_stops > 0 {
+            let _ = writeln!(
+                o,
+                "safety stops {} control updates with the robot stopped for want of usable frames",
+                self.safety_stops
             );
         }
         let _ = write!(

@@ -557,6 +557,7 @@ pub struct SimulationSection {
     dt: Option<f64>,
     control_period: Option<f64>,
     hold_time: f64,
+    end_on_stop: bool,
 }
 
 impl Default for SimulationSection {
@@ -567,6 +568,7 @@ impl Default for SimulationSection {
             dt: None,
             control_period: None,
             hold_time: s.hold_time,
+            end_on_stop: s.end_on_stop,
         }
     }
 }
@@ -579,6 +581,7 @@ impl From<SimulationSection> for SimParams {
             dt: f.dt.unwrap_or(s.dt),
             control_period: f.control_period.or(f.dt).unwrap_or(s.control_period),
             hold_time: f.hold_time,
+            end_on_stop: f.end_on_stop,
         }
     }
 }
@@ -713,6 +716,67 @@ pub struct ServoSettings {
     pub max_h23_px: f64,
     /// An occluder.
     pub occluder: Option<OccluderSettings>,
+    /// Faults of the camera (`[servo.faults]`).
+    pub faults: FaultSettings,
+}
+
+/// A sudden change of exposure: from `at` seconds on, the images are `gain` times as bright.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExposureStep {
+    /// Time of the change, s.
+    pub at: f64,
+    /// Gain from then on.
+    pub gain: f32,
+}
+
+/// Faults of the simulated camera (`[servo.faults]`), each in a time window [from, to] in s:
+/// none by default.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FaultSettings {
+    /// No frame arrives.
+    pub dropped: Option<[f64; 2]>,
+    /// The camera repeats the frame it took at the window's start (with its time stamp).
+    pub frozen: Option<[f64; 2]>,
+    /// The frames are noise.
+    pub corrupted: Option<[f64; 2]>,
+    /// Every frame arrives this many control periods late.
+    pub late_frames: usize,
+    /// A sudden change of exposure.
+    pub exposure: Option<ExposureStep>,
+    /// Seed of the corrupted frames.
+    pub seed: u64,
+}
+
+impl FaultSettings {
+    pub(crate) fn check(&self, c: &Check) -> Result<(), super::ScenarioError> {
+        for (key, w) in [
+            ("servo.faults.dropped", self.dropped),
+            ("servo.faults.frozen", self.frozen),
+            ("servo.faults.corrupted", self.corrupted),
+        ] {
+            if let Some([a, b]) = w {
+                if !(a.is_finite() && b.is_finite() && a <= b) {
+                    return Err(c.invalid(
+                        key,
+                        format!("must be a window [from, to] of finite times with from ≤ to, got [{a}, {b}]"),
+                    ));
+                }
+            }
+        }
+        if self.late_frames > 100 {
+            return Err(c.invalid(
+                "servo.faults.late_frames",
+                format!("at most 100 control periods, got {}", self.late_frames),
+            ));
+        }
+        if let Some(e) = self.exposure {
+            c.finite("servo.faults.exposure.at", e.at)?;
+            c.positive_finite("servo.faults.exposure.gain", f64::from(e.gain))?;
+        }
+        Ok(())
+    }
 }
 
 impl Default for ServoSettings {
@@ -730,6 +794,7 @@ impl Default for ServoSettings {
             max_h21: check.max_h21,
             max_h23_px: check.max_h23_px,
             occluder: None,
+            faults: FaultSettings::default(),
         }
     }
 }
@@ -763,6 +828,7 @@ impl ServoSettings {
         check_ratio(self.ratio).map_err(|cause| c.invalid("servo.ratio", cause))?;
         check_threshold(self.threshold_px)
             .map_err(|cause| c.invalid("servo.threshold_px", cause))?;
+        self.faults.check(c)?;
         c.positive("servo.max_h21", self.max_h21)?;
         c.positive("servo.max_h23_px", self.max_h23_px)?;
         if let Some(o) = &self.occluder {

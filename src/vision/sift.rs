@@ -75,7 +75,7 @@ pub struct Keypoint {
 }
 
 /// Keypoints and their descriptors (row `i` of `descriptors` belongs to keypoint `i`).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Features {
     /// Image width.
     pub width: usize,
