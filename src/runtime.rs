@@ -225,10 +225,11 @@ pub struct ControlLoop {
     /// Time of the first measurement (the controller's clock starts there).
     t0: f64,
     last_good: f64,
-    /// The last good command and the desired values it tracked.
+    /// The command in force and the desired values it tracks (the last good ones while held).
     good: (Command, Desired),
-    /// What the last update did.
-    decision: Decision,
+    /// What the last update did, when it was not a fresh command (the common case, which the
+    /// loop's hot path then only has to record in `good`).
+    exception: Option<(Command, Law, Outcome)>,
 }
 
 impl ControlLoop {
@@ -241,12 +242,7 @@ impl ControlLoop {
             t0: 0.0,
             last_good: 0.0,
             good: (Command::STOP, Desired::GOAL),
-            decision: Decision {
-                cmd: Command::STOP,
-                desired: Desired::GOAL,
-                law: Law::Homography,
-                outcome: Outcome::Fresh,
-            },
+            exception: None,
         }
     }
 
@@ -262,14 +258,33 @@ impl ControlLoop {
 
     /// What the last update did: the command in force, the desired values, the law and the
     /// outcome.
-    pub fn decision(&self) -> &Decision {
-        &self.decision
+    pub fn decision(&self) -> Decision {
+        match &self.exception {
+            None => Decision {
+                cmd: self.good.0,
+                desired: self.good.1,
+                law: self.law(),
+                outcome: Outcome::Fresh,
+            },
+            Some((cmd, law, outcome)) => Decision {
+                cmd: *cmd,
+                desired: self.good.1,
+                law: *law,
+                outcome: outcome.clone(),
+            },
+        }
+    }
+
+    /// Whether the last update gave a fresh command.
+    #[inline(always)]
+    pub fn fresh_command(&self) -> bool {
+        self.exception.is_none()
     }
 
     /// The command in force: the last good one, or zero before the start and once stopped.
     #[inline(always)]
     pub fn command(&self) -> Command {
-        self.decision.cmd
+        self.exception.as_ref().map_or(self.good.0, |e| e.0)
     }
 
     /// The case of the controller (method §9), once started.
@@ -292,9 +307,8 @@ impl ControlLoop {
         };
         match ctl.update(t - self.t0, m) {
             Ok((c, d)) => {
-                let law = ctl.law();
                 self.last_good = t;
-                self.fresh(c, d, law);
+                self.fresh(c, d);
                 c
             }
             Err(e) => self.reject(t, Rejection::Control(e), false),
@@ -303,13 +317,10 @@ impl ControlLoop {
 
     /// Records a good command.
     #[inline(always)]
-    fn fresh(&mut self, cmd: Command, desired: Desired, law: Law) {
+    fn fresh(&mut self, cmd: Command, desired: Desired) {
         self.good = (cmd, desired);
-        self.decision.cmd = cmd;
-        self.decision.desired = desired;
-        self.decision.law = law;
-        if !matches!(self.decision.outcome, Outcome::Fresh) {
-            self.decision.outcome = Outcome::Fresh;
+        if self.exception.is_some() {
+            self.exception = None;
         }
     }
 
@@ -333,11 +344,10 @@ impl ControlLoop {
         self.t0 = t;
         self.last_good = t;
         let result = ctl.update(0.0, m0);
-        let law = ctl.law();
         self.controller = Some(ctl);
         match result {
             Ok((c, d)) => {
-                self.fresh(c, d, law);
+                self.fresh(c, d);
                 c
             }
             Err(e) => self.reject(t, Rejection::Control(e), true),
@@ -359,13 +369,8 @@ impl ControlLoop {
                 last: why,
             })));
         }
-        let (cmd, desired) = self.good;
-        self.decision = Decision {
-            cmd,
-            desired,
-            law: self.law(),
-            outcome: Outcome::Held(Box::new(why)),
-        };
+        let cmd = self.good.0;
+        self.exception = Some((cmd, self.law(), Outcome::Held(Box::new(why))));
         cmd
     }
 
@@ -378,12 +383,7 @@ impl ControlLoop {
     /// The robot stopped: a zero command.
     fn stop(&mut self, outcome: Outcome) -> Command {
         self.good.0 = Command::STOP;
-        self.decision = Decision {
-            cmd: Command::STOP,
-            desired: self.good.1,
-            law: self.law(),
-            outcome,
-        };
+        self.exception = Some((Command::STOP, self.law(), outcome));
         Command::STOP
     }
 }
@@ -473,7 +473,7 @@ impl HomingRuntime {
         };
         self.control.update(now, frame.measurement.as_ref());
         Step {
-            decision: self.control.decision().clone(),
+            decision: self.control.decision(),
             frame,
         }
     }
@@ -521,7 +521,7 @@ mod tests {
     fn upd(l: &mut ControlLoop, t: f64, r: Result<&Measurement, &MeasureError>) -> Decision {
         let cmd = l.update(t, r);
         assert_eq!(cmd, l.decision().cmd);
-        l.decision().clone()
+        l.decision()
     }
 
     fn setup() -> (Scenario, crate::measurement::AnalyticSensor) {

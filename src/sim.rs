@@ -387,7 +387,7 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
             let heading = (k > 0).then_some(sin_cos);
             let frame_stats;
             (cmd, frame_stats) = pilot.decide(t, &rel, heading);
-            let decision = pilot.control().decision();
+            let decision = &pilot.control().decision();
             let stop = match &decision.outcome {
                 Outcome::Stopped(r) => Some(r.clone()),
                 _ => None,
