@@ -64,6 +64,11 @@ fn huge_images_and_cameras_are_refused_before_any_work() {
     image::GrayImage::new(9000, 20).save(&wide).unwrap();
     let o = homing(&["features", wide.to_str().unwrap()]);
     bad_input(&o, &["wide.png", "too large"]);
+    // 20000 × 20000 pixels in a file of 57 bytes: refused from the header, nothing decoded.
+    let huge = dir.join("huge.png");
+    std::fs::write(&huge, png_header(20_000, 20_000)).unwrap();
+    let o = homing(&["features", huge.to_str().unwrap()]);
+    bad_input(&o, &["huge.png", "too large"]);
     // 16 MP: over the pixel budget.
     let big = dir.join("big.png");
     image::GrayImage::new(4000, 4000).save(&big).unwrap();
@@ -258,4 +263,36 @@ fn sigint_during_servo_keeps_the_run_so_far() {
     assert!(summary.contains("interrupted at t = "), "{summary}");
     let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
     assert!(csv.lines().count() > 2);
+}
+
+/// A PNG file that says it has `w` × `h` gray pixels: signature, header, an empty data chunk.
+fn png_header(w: u32, h: u32) -> Vec<u8> {
+    fn crc32(bytes: &[u8]) -> u32 {
+        let mut c = 0xFFFF_FFFFu32;
+        for &b in bytes {
+            c ^= u32::from(b);
+            for _ in 0..8 {
+                c = if c & 1 != 0 {
+                    0xEDB8_8320 ^ (c >> 1)
+                } else {
+                    c >> 1
+                };
+            }
+        }
+        !c
+    }
+    let mut ihdr = b"IHDR".to_vec();
+    ihdr.extend_from_slice(&w.to_be_bytes());
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 0, 0, 0, 0]);
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    out.extend_from_slice(&13u32.to_be_bytes());
+    out.extend_from_slice(&ihdr);
+    out.extend_from_slice(&crc32(&ihdr).to_be_bytes());
+    for chunk in [&b"IDAT"[..], &b"IEND"[..]] {
+        out.extend_from_slice(&0u32.to_be_bytes());
+        out.extend_from_slice(chunk);
+        out.extend_from_slice(&crc32(chunk).to_be_bytes());
+    }
+    out
 }

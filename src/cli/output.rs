@@ -52,6 +52,7 @@ impl Staging {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "out".into());
+        remove_abandoned(&parent, &name);
         let staging = parent.join(format!(".{name}.partial-{}", std::process::id()));
         if staging.exists() {
             let _ = std::fs::remove_dir_all(&staging);
@@ -103,6 +104,28 @@ impl Drop for Staging {
     fn drop(&mut self) {
         if !self.committed {
             let _ = std::fs::remove_dir_all(&self.staging);
+        }
+    }
+}
+
+/// Removes the staging folders of earlier runs into `parent/name` whose process is gone (a run
+/// killed outright cannot remove its own).
+fn remove_abandoned(parent: &Path, name: &str) {
+    let prefix = format!(".{name}.partial-");
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let file = e.file_name().to_string_lossy().into_owned();
+        let Some(pid) = file.strip_prefix(&prefix) else {
+            continue;
+        };
+        let pid = pid.trim_end_matches(".old");
+        let alive = pid
+            .parse::<u32>()
+            .is_ok_and(|p| Path::new(&format!("/proc/{p}")).exists());
+        if !alive {
+            let _ = std::fs::remove_dir_all(e.path());
         }
     }
 }
@@ -183,6 +206,12 @@ mod tests {
         let staging = s.path().to_path_buf();
         drop(s);
         assert!(!staging.exists());
+        // A run killed outright leaves its staging folder; the next run into the same place
+        // removes it (its process is gone).
+        let abandoned = root.join(".run.partial-4000000000");
+        std::fs::create_dir_all(&abandoned).unwrap();
+        drop(Staging::new(target.clone()).ok().unwrap());
+        assert!(!abandoned.exists());
         // A folder of the user's.
         let mine = root.join("mine");
         std::fs::create_dir_all(&mine).unwrap();
