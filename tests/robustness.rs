@@ -296,3 +296,36 @@ fn png_header(w: u32, h: u32) -> Vec<u8> {
     }
     out
 }
+
+mod properties {
+    //! The small parsers of the command line, which the fuzz targets do not reach: any text
+    //! gives a value or an error (no panic), and what is written out reads back the same.
+    use homing::app::montecarlo::Region;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn any_region_text_is_a_region_or_an_error(text in ".{0,80}") {
+            let _ = Region::parse(&text);
+        }
+
+        #[test]
+        fn a_valid_region_reads_back(
+            x in -50.0f64..50.0, dx in 0.0f64..20.0,
+            z in -60.0f64..-1.0, dz in 0.0f64..0.5,
+            p in -80.0f64..0.0, dp in 0.0f64..80.0,
+        ) {
+            let text = format!("{x},{},{},{z},{p},{}", x + dx, z - dz, p + dp);
+            let r = Region::parse(&text).unwrap();
+            prop_assert_eq!(r.x, (x, x + dx));
+            prop_assert_eq!(r.z, (z - dz, z));
+            prop_assert_eq!(r.phi_deg, (p, p + dp));
+        }
+
+        #[test]
+        fn any_scenario_or_world_text_is_a_value_or_an_error(text in "[\\[\\]a-z_=.0-9 \"\n-]{0,200}") {
+            let _ = homing::Scenario::from_toml_str(&text, "p.toml");
+            let _ = homing::render::World::from_toml_str(&text, "p.toml", std::path::Path::new("."));
+        }
+    }
+}
