@@ -461,12 +461,29 @@ pub struct RunRecorder {
     view: Option<ViewCheck>,
     view_seen: bool,
     control_period: f64,
+    duration: f64,
     t2: f64,
     samples: Option<Vec<Sample>>,
     /// What the samples carry between control updates.
     held: Held,
     prev_omega: Option<f64>,
     cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    progress: Option<Box<dyn FnMut(&Progress)>>,
+}
+
+/// Where a run is, for a progress display: reported at every control update.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// Time, s.
+    pub t: f64,
+    /// Planned duration, s.
+    pub duration: f64,
+    /// Distance to the goal, m.
+    pub distance: f64,
+    /// Heading error, rad.
+    pub heading: f64,
+    /// The law in force.
+    pub law: Law,
 }
 
 /// The state of the loop that the samples log between control updates.
@@ -488,6 +505,7 @@ impl RunRecorder {
             view,
             view_seen: false,
             control_period: course.params.control_period,
+            duration: course.params.duration,
             t2,
             samples: record.then(|| Vec::with_capacity(course.params.steps() + 1)),
             held: Held {
@@ -500,7 +518,14 @@ impl RunRecorder {
             },
             prev_omega: None,
             cancel: None,
+            progress: None,
         }
+    }
+
+    /// The same recorder, calling `report` at every control update (a progress bar, say).
+    pub fn reporting(mut self, report: impl FnMut(&Progress) + 'static) -> Self {
+        self.progress = Some(Box::new(report));
+        self
     }
 
     /// The same recorder, interrupting the run once `flag` is set (by a signal handler, say).
@@ -630,6 +655,15 @@ impl Observer for RunRecorder {
         }
         self.prev_omega = Some(cmd.omega);
         self.record_view(e.rel, e.sin_cos, t);
+        if let Some(report) = self.progress.as_mut() {
+            report(&Progress {
+                t,
+                duration: self.duration,
+                distance: e.rel.x.hypot(e.rel.z),
+                heading: e.rel.phi,
+                law: d.law,
+            });
+        }
     }
 
     #[inline(always)]

@@ -52,11 +52,28 @@ pub(crate) fn run_servo(args: ServoArgs) -> Result<ExitCode, Failure> {
     s.validate().map_err(|e| Failure::BadInput(e.to_string()))?;
     let staging = output_dir(out, &s.name)?;
     // SIGINT or SIGTERM ends the run at its next frame; what it did is written.
+    let steps = s.sim.steps() as f64;
+    let bar = super::progress_bar(s.sim.steps(), "servo");
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {eta} left") {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    let shown = bar.clone();
     let recorder = s
         .recorder(true)
-        .cancelled_by(super::signals::interruption_flag());
+        .cancelled_by(super::signals::interruption_flag())
+        .reporting(move |p| {
+            shown.set_position((p.t / p.duration * steps) as u64);
+            shown.set_message(format!(
+                "servo t = {:.1} s: {:.2} m and {:+.1}° to the goal, {} law",
+                p.t,
+                p.distance,
+                p.heading.to_degrees(),
+                p.law.name()
+            ));
+        });
     let (run, pictures, target) =
         homing::servo::run_servo(&s, recorder).map_err(|e| Failure::BadInput(e.to_string()))?;
+    bar.finish_and_clear();
     let analytic = s.run(true);
     let summary = homing::app::report::write_servo_outputs(
         staging.path(),
