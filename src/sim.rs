@@ -468,8 +468,11 @@ pub struct RunRecorder {
     held: Held,
     prev_omega: Option<f64>,
     cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
-    progress: Option<Box<dyn FnMut(&Progress)>>,
+    progress: Option<ProgressReport>,
 }
+
+/// What a recorder calls with the run's progress.
+type ProgressReport = Box<dyn FnMut(&Progress)>;
 
 /// Where a run is, for a progress display: reported at every control update.
 #[derive(Debug, Clone, Copy, PartialEq)]
