@@ -1,21 +1,7 @@
 //! The command-line interface: outputs, exit codes and clear errors on bad input.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
-
-fn homing(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_homing"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("homing-cli-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::{homing, temp_dir};
 
 #[test]
 fn presets_lists_seven_lines() {

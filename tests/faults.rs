@@ -2,6 +2,8 @@
 //! command through short gaps, stops when the gap outlasts the hold time, and resumes when
 //! usable frames come back; it still reaches the goal.
 
+mod common;
+
 use homing::pose::Pose;
 use homing::scenario::Scenario;
 use homing::servo::{FaultyCamera, PoseCamera};
@@ -9,14 +11,8 @@ use homing::vision::GrayImage;
 
 /// The short run near the goal of the servo tests, which stands and resumes after a stop.
 fn short_run_with(extra: &str) -> homing::sim::Run {
-    let text = homing::scenario::SERVO_DEFAULT
-        .replace("x = -0.6\n", "x = -0.3\n")
-        .replace("z = -5.5\n", "z = -2.5\n")
-        .replace("phi_deg = -9.0\n", "phi_deg = -8.0\n")
-        .replace("t1 = 20.0", "t1 = 6.0")
-        .replace("t2 = 40.0", "t2 = 12.0")
-        .replace("duration = 50.0", "duration = 15.0\nend_on_stop = false")
-        .replace("supersampling = 2", "supersampling = 1")
+    let text = common::short_servo_text()
+        .replace("duration = 15.0", "duration = 15.0\nend_on_stop = false")
         + extra;
     let s = Scenario::from_toml_str(&text, "faults.toml").unwrap();
     assert!(!s.sim.end_on_stop);

@@ -1,22 +1,11 @@
 //! Hostile input and interruptions: every case gives a clear error (exit 2 naming the input)
 //! or a trustworthy status, with no panic, abort or hang, and nothing the user had is lost.
 
-use std::path::{Path, PathBuf};
+mod common;
+use common::{homing, temp_dir};
+
+use std::path::Path;
 use std::process::{Command, Output};
-
-fn homing(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_homing"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("homing-robust-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()

@@ -1,6 +1,8 @@
 //! The closed loop on pixels: the renderer against the analytic homography, the target image,
 //! bad world files, and a short image-based run to the goal.
 
+mod common;
+
 use homing::camera::Camera;
 use homing::estimate::apply;
 use homing::geometry::{homography_pixel, Plane};
@@ -177,14 +179,7 @@ fn bad_world_files_give_clear_errors() {
 /// A short image-based run from close to the goal reaches it, from images alone.
 #[test]
 fn short_servo_run_reaches_the_goal() {
-    let text = homing::scenario::SERVO_DEFAULT
-        .replace("x = -0.6\n", "x = -0.3\n")
-        .replace("z = -5.5\n", "z = -2.5\n")
-        .replace("phi_deg = -9.0\n", "phi_deg = -8.0\n")
-        .replace("t1 = 20.0", "t1 = 6.0")
-        .replace("t2 = 40.0", "t2 = 12.0")
-        .replace("duration = 50.0", "duration = 15.0")
-        .replace("supersampling = 2", "supersampling = 1");
+    let text = common::short_servo_text();
     let s = Scenario::from_toml_str(&text, "short.toml").unwrap();
     let (run, _, _) = homing::servo::run_servo(&s, s.recorder(true)).unwrap();
     assert!(
