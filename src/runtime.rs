@@ -275,12 +275,6 @@ impl ControlLoop {
         }
     }
 
-    /// Whether the last update gave a fresh command.
-    #[inline(always)]
-    pub fn fresh_command(&self) -> bool {
-        self.exception.is_none()
-    }
-
     /// The command in force: the last good one, or zero before the start and once stopped.
     #[inline(always)]
     pub fn command(&self) -> Command {

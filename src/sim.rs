@@ -9,7 +9,7 @@ use serde::Serialize;
 use crate::camera::Camera;
 use crate::control::{Case, Desired, Law};
 use crate::geometry::PlanePatch;
-use crate::measurement::{FrameStats, MeasureError, Measurement, Sensor};
+use crate::measurement::{FrameStats, Measurement, Sensor};
 use crate::pose::{Pose, TargetFrame};
 use crate::robot::{step_with_heading, Command, HEADING_RESYNC_STEPS};
 use crate::runtime::{ControlLoop, Decision, Outcome, StopReason};
@@ -251,21 +251,16 @@ impl FrameReport for FrameStats {
 pub struct SensorPilot<S: Sensor> {
     sensor: S,
     control: ControlLoop,
-    /// Two slots for the readings: each is written where the sensor returns it (no copy on the
-    /// loop's serial chain), into the slot that does not hold the last measurement.
-    readings: [Result<Measurement, MeasureError>; 2],
-    /// The slot of the last measurement, if any.
-    last: Option<usize>,
+    /// The last measurement the sensor gave.
+    last: Option<Measurement>,
 }
 
 impl<S: Sensor> SensorPilot<S> {
     /// The pilot of `sensor` and `control`.
     pub fn new(sensor: S, control: ControlLoop) -> Self {
-        let none = || Err(MeasureError::Unnormalisable { h22: f64::NAN });
         SensorPilot {
             sensor,
             control,
-            readings: [none(), none()],
             last: None,
         }
     }
@@ -276,18 +271,13 @@ impl<S: Sensor> Pilot for SensorPilot<S> {
 
     #[inline(always)]
     fn decide(&mut self, t: f64, rel: &Pose, heading: Option<(f64, f64)>) -> (Command, ()) {
-        let slot = match self.last {
-            Some(0) => 1,
-            _ => 0,
-        };
-        self.readings[slot] = match heading {
+        let reading = match heading {
             Some((s, c)) => self.sensor.measure_with_heading(t, rel, s, c),
             None => self.sensor.measure(t, rel),
         };
-        let reading = &self.readings[slot];
         let cmd = self.control.update(t, reading.as_ref());
-        if reading.is_ok() {
-            self.last = Some(slot);
+        if let Ok(m) = reading {
+            self.last = Some(m);
         }
         (cmd, ())
     }
@@ -297,7 +287,7 @@ impl<S: Sensor> Pilot for SensorPilot<S> {
     }
 
     fn measurement(&self) -> Option<&Measurement> {
-        self.last.and_then(|i| self.readings[i].as_ref().ok())
+        self.last.as_ref()
     }
 }
 

@@ -190,7 +190,7 @@ fn outputs_are_one_runs_and_nothing_of_the_users_is_touched() {
         .unwrap()
         .filter_map(|e| e.ok())
         .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.contains("partial") || n.ends_with(".old"))
+        .filter(|n| n.contains(".partial-") || n.contains(".old-"))
         .collect();
     assert!(left.is_empty(), "{left:?}");
 }
@@ -219,10 +219,12 @@ fn a_scenario_name_is_a_folder_name_under_out() {
 
 #[test]
 fn a_closed_pipe_ends_the_program_quietly() {
+    // About 200 kB of keypoints, more than a pipe holds: the write after `head` has gone fails.
+    let image = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/world/gravel.png");
     let o = Command::new("sh")
         .arg("-c")
         .arg(format!(
-            "'{}' presets | head -c 1 > /dev/null",
+            "'{}' features '{image}' --json | head -c 1 > /dev/null",
             env!("CARGO_BIN_EXE_homing")
         ))
         .output()

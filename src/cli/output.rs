@@ -14,6 +14,8 @@ pub(crate) const MARKER: &str = ".homing-run";
 /// [`Staging::commit`] puts it in place. Dropped without a commit, the staging folder is removed.
 pub(crate) struct Staging {
     target: PathBuf,
+    parent: PathBuf,
+    name: String,
     staging: PathBuf,
     committed: bool,
 }
@@ -65,6 +67,8 @@ impl Staging {
         })?;
         Ok(Staging {
             target,
+            parent,
+            name,
             staging,
             committed: false,
         })
@@ -86,7 +90,9 @@ impl Staging {
         )
         .map_err(|e| io("write", &self.staging, e))?;
         if self.target.exists() {
-            let old = self.staging.with_extension("old");
+            let old = self
+                .parent
+                .join(format!(".{}.old-{}", self.name, std::process::id()));
             std::fs::rename(&self.target, &old).map_err(|e| io("move aside", &self.target, e))?;
             std::fs::rename(&self.staging, &self.target)
                 .map_err(|e| io("rename into place", &self.staging, e))?;
@@ -111,16 +117,15 @@ impl Drop for Staging {
 /// Removes the staging folders of earlier runs into `parent/name` whose process is gone (a run
 /// killed outright cannot remove its own).
 fn remove_abandoned(parent: &Path, name: &str) {
-    let prefix = format!(".{name}.partial-");
+    let prefixes = [format!(".{name}.partial-"), format!(".{name}.old-")];
     let Ok(entries) = std::fs::read_dir(parent) else {
         return;
     };
     for e in entries.flatten() {
         let file = e.file_name().to_string_lossy().into_owned();
-        let Some(pid) = file.strip_prefix(&prefix) else {
+        let Some(pid) = prefixes.iter().find_map(|p| file.strip_prefix(p.as_str())) else {
             continue;
         };
-        let pid = pid.trim_end_matches(".old");
         let alive = pid
             .parse::<u32>()
             .is_ok_and(|p| Path::new(&format!("/proc/{p}")).exists());
