@@ -361,6 +361,7 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
     let mut cmd = Command::STOP;
     let mut status = Status::Ok;
     let mut never_started = None;
+    let mut standing = None;
     let mut t = 0.0;
     for k in 0..=steps {
         t = k as f64 * params.dt;
@@ -401,8 +402,11 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
                 }
                 // The robot stands; it resumes (or starts) with the next usable frame.
                 if !pilot.control().started() {
-                    never_started = Some(reason);
+                    never_started = Some(reason.clone());
                 }
+                standing = Some(reason);
+            } else {
+                standing = None;
             }
         }
         observer.sample(t, &q, &rel);
@@ -438,6 +442,12 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
         status = Status::Stopped {
             t,
             reason: format!("the controller never started: {reason}"),
+        };
+    } else if let (Some(reason), Status::Ok) = (standing, &status) {
+        // A robot that stands stopped at the end has not finished its run.
+        status = Status::Stopped {
+            t,
+            reason: format!("the robot stood stopped at the end of the run: {reason}"),
         };
     }
     observer.end(t, &status, pilot.control());

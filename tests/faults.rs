@@ -87,6 +87,14 @@ fn short_gaps_late_frames_and_exposure_are_ridden_through() {
     }
 }
 
+#[test]
+fn a_camera_that_stays_silent_is_no_ok_run() {
+    let run = short_run_with("[servo.faults]\ndropped = [5.0, 100.0]\n");
+    let status = run.summary.status.describe();
+    assert!(!run.summary.status.is_ok(), "{status}");
+    assert!(status.contains("stood stopped at the end"), "{status}");
+}
+
 /// A camera of numbered frames, to see what the faults do to them.
 struct Numbered;
 impl PoseCamera for Numbered {
