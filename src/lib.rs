@@ -73,6 +73,8 @@
 //!   observer that records the run.
 //! - [`render`]: camera images of worlds of textured quads; [`servo`]: the renderer as the
 //!   camera of the image-based loop.
+//! - [`ros2`]: the ROS 2 node's messages, conversions and logic (the DDS transport with the
+//!   cargo feature `ros2`).
 //! - [`scenario`]: run descriptions (TOML), section by section; presets.
 //! - [`rng`]: the deterministic random numbers of the studies.
 //! - [`app`]: the command-line tool's application code: studies, reports, figures.
@@ -86,6 +88,7 @@ pub mod pose;
 pub mod render;
 pub mod rng;
 pub mod robot;
+pub mod ros2;
 pub mod runtime;
 pub mod scenario;
 pub mod servo;

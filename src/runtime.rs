@@ -256,6 +256,12 @@ impl ControlLoop {
         self.controller.is_some()
     }
 
+    /// The time (on the updates' clock) of the measurement that started the controller: the
+    /// origin of the trajectory's clock.
+    pub fn started_at(&self) -> Option<f64> {
+        self.controller.is_some().then_some(self.t0)
+    }
+
     /// What the last update did: the command in force, the desired values, the law and the
     /// outcome.
     pub fn decision(&self) -> Decision {

@@ -20,6 +20,7 @@ mod montecarlo;
 mod output;
 mod presets;
 mod render;
+mod ros2;
 mod servo;
 mod signals;
 mod simulate;
@@ -114,6 +115,10 @@ enum Command {
     Render(render::RenderArgs),
     /// List the built-in presets, one per line.
     Presets(presets::PresetsArgs),
+    /// Run as a ROS 2 node (cargo feature `ros2`): camera images and camera_info in, Twist on
+    /// /cmd_vel and a JSON status line out; ends when the trajectory's time is over (exit 0
+    /// if the robot arrived, 3 if not), or captures the goal image with --capture-target.
+    Ros2(ros2::Ros2Args),
 }
 
 /// Which scenario: a file, or a preset (default: thesis-i; for montecarlo the start is ignored).
@@ -271,5 +276,6 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
         Command::Compare(a) => compare::run_compare(a),
         Command::Render(a) => render::run_render(a),
         Command::Presets(a) => presets::run_presets(a),
+        Command::Ros2(a) => ros2::run_ros2(a),
     }
 }

@@ -48,6 +48,10 @@ pub const PRESETS: &[(&str, &str)] = &[
 /// The embedded default scenario of `homing servo` (`scenarios/servo-default.toml`).
 pub const SERVO_DEFAULT: &str = include_str!("../../scenarios/servo-default.toml");
 
+/// The image-based loop with the smooth trajectory inside a robot's limits, view keeping and
+/// switching (`scenarios/servo-smooth.toml`): the default of `homing ros2`.
+pub const SERVO_SMOOTH: &str = include_str!("../../scenarios/servo-smooth.toml");
+
 /// A bad scenario: where it came from, which key, and why.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ScenarioError {

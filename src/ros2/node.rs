@@ -1,0 +1,471 @@
+//! The node's logic, without the transport: what it does with each image, camera-info message
+//! and timer tick, and what it publishes. The DDS side ([`super::dds`], feature `ros2`) only
+//! moves messages in and out, so every rule here is tested without a network.
+//!
+//! - The goal image is given, or the first usable frame becomes it (captured at the goal).
+//! - The camera model comes from `camera_info` (or from the scenario's `[controller]` camera).
+//! - Each image goes through the [`HomingRuntime`]; the image's stamp is the controller's clock
+//!   (the node's receive time where a driver leaves it zero), so the trajectory's clock starts at
+//!   the first good frame.
+//! - Zero twist: no image for the timeout (wall clock), the estimate lost beyond the hold time
+//!   (the runtime stops), at the end, on shutdown. Commands are held inside the scenario's
+//!   |v| and |ω| limits and are never non-finite.
+//! - The end: the trajectory's clock reaches the scenario's `duration`; the robot has arrived
+//!   if the last measurement is within [`GoalTolerance`] of the goal's (h13 = 0, h33 = 1).
+
+use std::collections::BTreeSet;
+
+use serde::Serialize;
+
+use crate::camera::Camera;
+use crate::control::Limits;
+use crate::measurement::{Measurement, PlanarMotionCheck};
+use crate::robot::Command;
+use crate::runtime::{ControlLoop, HomingRuntime, Outcome, Target, VisualSensor};
+use crate::scenario::Scenario;
+use crate::vision::{FrontEndParams, GrayImage};
+
+use super::convert::{camera_from_info, gray_from_image, has_distortion, twist};
+use super::msg::{CameraInfo, Image, Twist};
+
+/// How close to the goal's homography the last measurement must be for the robot to count as
+/// arrived. h33 − 1 is about −Δz nz/d: with the wall 10 m away, 0.02 is 20 cm of depth, the
+/// resolution of one image at that distance; h13 is in pixels (about αx Δφ).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct GoalTolerance {
+    /// |h13| at most, px.
+    pub h13_px: f64,
+    /// |h33 − 1| at most.
+    pub h33: f64,
+}
+
+impl Default for GoalTolerance {
+    /// 5 px and 0.02.
+    fn default() -> Self {
+        GoalTolerance {
+            h13_px: 5.0,
+            h33: 0.02,
+        }
+    }
+}
+
+/// The node's settings beyond the scenario's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NodeSettings {
+    /// Zero twist when no image has come for this long, s (wall clock).
+    pub image_timeout: f64,
+    /// Take the camera model from `camera_info` (otherwise the scenario's `[controller]` camera).
+    pub use_camera_info: bool,
+    /// The arrival check at the end.
+    pub goal: GoalTolerance,
+}
+
+impl Default for NodeSettings {
+    /// 0.5 s, camera_info, the default tolerance.
+    fn default() -> Self {
+        NodeSettings {
+            image_timeout: 0.5,
+            use_camera_info: true,
+            goal: GoalTolerance::default(),
+        }
+    }
+}
+
+/// What the node is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// No camera model yet (waiting for `camera_info`).
+    WaitingForCameraInfo,
+    /// No goal image yet (it will be the next usable frame).
+    WaitingForTarget,
+    /// Driving home (or waiting for the first usable frame to start).
+    Homing,
+    /// The trajectory's time is over; the robot stands.
+    Finished,
+}
+
+/// What the node publishes on its status topic (as one line of JSON), and prints.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Status {
+    /// The phase.
+    pub phase: Phase,
+    /// Images received.
+    pub frames: u64,
+    /// The trajectory's clock, s (from the first good frame).
+    pub t: Option<f64>,
+    /// The law in force (`homography` or `epipole`).
+    pub law: &'static str,
+    /// The command sent: v, m/s.
+    pub v: f64,
+    /// The command sent: ω, rad/s (ROS's yaw rate, positive to the left).
+    pub omega: f64,
+    /// Whether the command was cut to the scenario's limits.
+    pub saturated: bool,
+    /// The measured h13 (px, centred, h22 = 1) of this frame.
+    pub h13: Option<f64>,
+    /// The measured h33.
+    pub h33: Option<f64>,
+    /// ψ, degrees, where the epipoles gave it.
+    pub psi_deg: Option<f64>,
+    /// Keypoints in this image.
+    pub keypoints: usize,
+    /// Matches against the target.
+    pub matches: usize,
+    /// Homography inliers.
+    pub inliers: usize,
+    /// The vision cycle, ms.
+    pub cycle_ms: f64,
+    /// Why this frame gave no new command (held or stopped), or what the node waits for.
+    pub note: Option<String>,
+    /// At the end: whether the last measurement is within the goal tolerance.
+    pub arrived: Option<bool>,
+}
+
+impl Status {
+    fn new(phase: Phase, frames: u64) -> Self {
+        Status {
+            phase,
+            frames,
+            t: None,
+            law: "homography",
+            v: 0.0,
+            omega: 0.0,
+            saturated: false,
+            h13: None,
+            h33: None,
+            psi_deg: None,
+            keypoints: 0,
+            matches: 0,
+            inliers: 0,
+            cycle_ms: 0.0,
+            note: None,
+            arrived: None,
+        }
+    }
+}
+
+/// What to publish after an event.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reply {
+    /// The velocity command, `None` for nothing to send.
+    pub twist: Option<Twist>,
+    /// The status.
+    pub status: Status,
+    /// A problem to report once on the console (a bad message, distortion left out, …).
+    pub warning: Option<String>,
+}
+
+/// A configuration that cannot work, found while starting (the node exits with it).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NodeError {
+    /// The goal image and the camera model have different sizes.
+    #[error("the goal image is {image_w}×{image_h} pixels but the camera model is {camera_w}×{camera_h}")]
+    TargetSize {
+        /// Goal image width.
+        image_w: usize,
+        /// Goal image height.
+        image_h: usize,
+        /// Camera width.
+        camera_w: u32,
+        /// Camera height.
+        camera_h: u32,
+    },
+}
+
+/// The node's state: the runtime once it can be built, and the watchdog's clock.
+pub struct HomingNode {
+    settings: NodeSettings,
+    params: FrontEndParams,
+    check: PlanarMotionCheck,
+    scenario: Scenario,
+    target: Option<GrayImage>,
+    camera: Option<Camera>,
+    runtime: Option<HomingRuntime>,
+    /// Wall time of the last image, s.
+    last_image: Option<f64>,
+    /// The last good measurement.
+    last_good: Option<Measurement>,
+    frames: u64,
+    finished: Option<Status>,
+    /// Whether the watchdog has zeroed the command since the last image.
+    silent: bool,
+    /// Warnings already given (each once).
+    warned: BTreeSet<String>,
+}
+
+impl HomingNode {
+    /// A node with the scenario's controller, front end and supervision settings, and the goal
+    /// image (`None`: the first usable frame becomes the goal).
+    pub fn new(scenario: Scenario, target: Option<GrayImage>, settings: NodeSettings) -> Self {
+        let v = &scenario.servo;
+        let mut params = FrontEndParams::default().with_seed(v.seed);
+        params.matching.ratio = v.ratio;
+        params.homography.threshold_px = v.threshold_px;
+        let check = PlanarMotionCheck {
+            max_h21: v.max_h21,
+            max_h23_px: v.max_h23_px,
+        };
+        let camera = (!settings.use_camera_info).then_some(scenario.controller.camera);
+        HomingNode {
+            settings,
+            params,
+            check,
+            scenario,
+            target,
+            camera,
+            runtime: None,
+            last_image: None,
+            last_good: None,
+            frames: 0,
+            finished: None,
+            silent: false,
+            warned: BTreeSet::new(),
+        }
+    }
+
+    /// The goal image, once given or captured.
+    pub fn target(&self) -> Option<&GrayImage> {
+        self.target.as_ref()
+    }
+
+    /// The final status once the run is over.
+    pub fn finished(&self) -> Option<&Status> {
+        self.finished.as_ref()
+    }
+
+    /// A warning, the first time it is given.
+    fn once(&mut self, text: String) -> Option<String> {
+        self.warned.insert(text.clone()).then_some(text)
+    }
+
+    /// A camera-info message: the camera model (the first one is kept; a different one later
+    /// is reported and ignored). A reply (with no command) when there is something to say.
+    pub fn on_camera_info(&mut self, info: &CameraInfo) -> Option<Reply> {
+        let warning = self.camera_info(info)?;
+        let mut status = Status::new(self.phase(), self.frames);
+        status.note = Some(warning.clone());
+        Some(Reply {
+            twist: None,
+            status,
+            warning: Some(warning),
+        })
+    }
+
+    /// The camera model of a camera-info message, and a warning the first time one is due.
+    fn camera_info(&mut self, info: &CameraInfo) -> Option<String> {
+        if !self.settings.use_camera_info {
+            return None;
+        }
+        let camera = match camera_from_info(info) {
+            Ok(c) => c,
+            Err(e) => return self.once(e.to_string()),
+        };
+        match self.camera {
+            None => {
+                self.camera = Some(camera);
+                has_distortion(info).then(|| {
+                    format!(
+                        "camera_info: {} distortion coefficients {:?} are not corrected (pinhole model)",
+                        info.distortion_model, info.d
+                    )
+                })
+            }
+            Some(c) if c != camera => self.once(format!(
+                "camera_info changed ({camera:?}); the node keeps the first one ({c:?})"
+            )),
+            Some(_) => None,
+        }
+    }
+
+    /// The runtime for the camera and goal image, built when both are known.
+    fn runtime(&mut self, camera: Camera) -> Result<&mut HomingRuntime, NodeError> {
+        if self.runtime.is_none() {
+            let image = self.target.clone().expect("goal image present");
+            if (image.width, image.height) != (camera.width as usize, camera.height as usize) {
+                return Err(NodeError::TargetSize {
+                    image_w: image.width,
+                    image_h: image.height,
+                    camera_w: camera.width,
+                    camera_h: camera.height,
+                });
+            }
+            let mut s = self.scenario.clone();
+            s.controller.camera = camera;
+            let target = Target::from_image(image, &self.params);
+            let sensor = VisualSensor::new(target, camera, self.params.clone(), self.check);
+            let control = ControlLoop::new(s.controller_config(), s.sim.hold_time);
+            self.runtime = Some(HomingRuntime::from_parts(sensor, control));
+        }
+        Ok(self.runtime.as_mut().expect("runtime built"))
+    }
+
+    /// An image received at wall time `now` (s): the twist to send and the status.
+    pub fn on_image(&mut self, now: f64, msg: &Image) -> Result<Reply, NodeError> {
+        self.frames += 1;
+        if let Some(done) = &self.finished {
+            return Ok(Reply {
+                twist: Some(Twist::default()),
+                status: done.clone(),
+                warning: None,
+            });
+        }
+        let image = match gray_from_image(msg) {
+            Ok(i) => i,
+            Err(e) => {
+                // A frame that cannot be read counts as no frame: the watchdog stops the robot.
+                let mut status = Status::new(self.phase(), self.frames);
+                status.note = Some(e.to_string());
+                let warning = self.once(e.to_string());
+                return Ok(Reply {
+                    twist: None,
+                    status,
+                    warning,
+                });
+            }
+        };
+        let Some(camera) = self.camera else {
+            return Ok(self.waiting(Phase::WaitingForCameraInfo, "waiting for camera_info"));
+        };
+        if (image.width, image.height) != (camera.width as usize, camera.height as usize) {
+            let text = format!(
+                "image of {}×{} pixels, camera model of {}×{}: frame skipped",
+                image.width, image.height, camera.width, camera.height
+            );
+            let mut status = Status::new(self.phase(), self.frames);
+            status.note = Some(text.clone());
+            let warning = self.once(text);
+            return Ok(Reply {
+                twist: None,
+                status,
+                warning,
+            });
+        }
+        self.last_image = Some(now);
+        self.silent = false;
+        if self.target.is_none() {
+            self.target = Some(image);
+            let mut reply = self.waiting(Phase::Homing, "goal image captured from this frame");
+            reply.status.phase = Phase::Homing;
+            return Ok(reply);
+        }
+        let t = msg.header.stamp.seconds().unwrap_or(now);
+        let limits = self.scenario.limits;
+        let duration = self.scenario.sim.duration;
+        let tolerance = self.settings.goal;
+        let step = self.runtime(camera)?.step_stamped(t, t, &image);
+        if let Ok(m) = &step.frame.measurement {
+            self.last_good = Some(m.clone());
+        }
+        let control = self.runtime.as_ref().expect("runtime").control();
+        let clock = control.started_at().map(|t0| t - t0);
+        let (cmd, saturated) = within_limits(step.decision.cmd, &limits);
+        let mut status = Status::new(Phase::Homing, self.frames);
+        status.t = clock;
+        status.law = step.decision.law.name();
+        status.keypoints = step.frame.stats.keypoints;
+        status.matches = step.frame.stats.matches;
+        status.inliers = step.frame.stats.inliers;
+        status.cycle_ms = step.frame.stats.cycle_ms;
+        if let Ok(m) = &step.frame.measurement {
+            status.h13 = Some(m.h[(0, 2)]);
+            status.h33 = Some(m.h[(2, 2)]);
+            status.psi_deg = m.psi.map(f64::to_degrees);
+        }
+        status.note = match &step.decision.outcome {
+            Outcome::Fresh => None,
+            Outcome::Held(why) => Some(format!("held: {why}")),
+            Outcome::Stopped(why) => Some(format!("stopped: {why}")),
+        };
+        if clock.is_some_and(|c| c >= duration) {
+            status.phase = Phase::Finished;
+            status.arrived = Some(
+                self.last_good
+                    .as_ref()
+                    .is_some_and(|m| at_goal(m, &tolerance)),
+            );
+            self.finished = Some(status.clone());
+            return Ok(Reply {
+                twist: Some(Twist::default()),
+                status,
+                warning: None,
+            });
+        }
+        status.v = cmd.v;
+        status.omega = cmd.omega;
+        status.saturated = saturated;
+        Ok(Reply {
+            twist: Some(twist(cmd)),
+            status,
+            warning: None,
+        })
+    }
+
+    /// A zero twist and a status saying what the node waits for.
+    fn waiting(&mut self, phase: Phase, what: &str) -> Reply {
+        let mut status = Status::new(phase, self.frames);
+        status.note = Some(what.to_string());
+        Reply {
+            twist: Some(Twist::default()),
+            status,
+            warning: None,
+        }
+    }
+
+    fn phase(&self) -> Phase {
+        if self.finished.is_some() {
+            Phase::Finished
+        } else if self.camera.is_none() {
+            Phase::WaitingForCameraInfo
+        } else if self.target.is_none() {
+            Phase::WaitingForTarget
+        } else {
+            Phase::Homing
+        }
+    }
+
+    /// A timer tick at wall time `now` (s): the watchdog. Once images have come, no image for
+    /// the timeout gives a zero twist (at every tick until an image comes).
+    pub fn on_tick(&mut self, now: f64) -> Option<Reply> {
+        let last = self.last_image?;
+        if self.finished.is_some() || now - last <= self.settings.image_timeout {
+            return None;
+        }
+        let mut status = Status::new(self.phase(), self.frames);
+        status.note = Some(format!(
+            "no image for {:.2} s (timeout {} s): robot stopped",
+            now - last,
+            self.settings.image_timeout
+        ));
+        self.silent = true;
+        Some(Reply {
+            twist: Some(Twist::default()),
+            status,
+            warning: None,
+        })
+    }
+
+    /// Whether the watchdog holds the robot stopped.
+    pub fn silent(&self) -> bool {
+        self.silent
+    }
+}
+
+/// Whether a measurement is within the tolerance of the goal's (h13 = 0, h33 = 1).
+fn at_goal(m: &Measurement, tol: &GoalTolerance) -> bool {
+    m.h[(0, 2)].abs() <= tol.h13_px && (m.h[(2, 2)] - 1.0).abs() <= tol.h33
+}
+
+/// The command held inside |v| ≤ v_max and |ω| ≤ ω_max where the scenario has limits
+/// (non-finite: stop), and whether it was cut.
+fn within_limits(cmd: Command, limits: &Option<Limits>) -> (Command, bool) {
+    if !cmd.is_finite() {
+        return (Command::STOP, true);
+    }
+    let Some(limits) = limits else {
+        return (cmd, false);
+    };
+    let v = cmd.v.clamp(-limits.v_max, limits.v_max);
+    let omega = cmd.omega.clamp(-limits.omega_max, limits.omega_max);
+    (Command { v, omega }, v != cmd.v || omega != cmd.omega)
+}
