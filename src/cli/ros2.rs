@@ -7,7 +7,11 @@ use super::*;
 #[derive(clap::Args)]
 pub(crate) struct Ros2Args {
     /// The goal image (PNG, JPEG or PGM), taken by this camera at the goal.
-    #[arg(long, required_unless_present = "capture_target", conflicts_with = "capture_target")]
+    #[arg(
+        long,
+        required_unless_present = "capture_target",
+        conflicts_with = "capture_target"
+    )]
     target: Option<PathBuf>,
     /// Take the first usable frame as the goal image and save it here (a new file); the node
     /// then holds the robot still (run it again with --target to drive home).
@@ -77,7 +81,9 @@ fn setup(a: &Ros2Args) -> Result<Ros2Setup, Failure> {
         Some(d) => d,
         None => match std::env::var("ROS_DOMAIN_ID") {
             Ok(v) if !v.trim().is_empty() => v.trim().parse::<u16>().map_err(|_| {
-                bad(format!("ROS_DOMAIN_ID '{v}': a domain number 0..=232 expected"))
+                bad(format!(
+                    "ROS_DOMAIN_ID '{v}': a domain number 0..=232 expected"
+                ))
             })?,
             _ => 0,
         },
@@ -151,7 +157,9 @@ pub(crate) fn run_ros2(a: Ros2Args) -> Result<ExitCode, Failure> {
                 println!("{line}");
             }
         }
-        if let (Some(path), Some(img), false) = (&capture, n.target(), captured.load(Ordering::Relaxed)) {
+        if let (Some(path), Some(img), false) =
+            (&capture, n.target(), captured.load(Ordering::Relaxed))
+        {
             if let Err(e) = img.save_png(path) {
                 save_error = Some(e);
             } else {
@@ -175,11 +183,18 @@ pub(crate) fn run_ros2(a: Ros2Args) -> Result<ExitCode, Failure> {
         }
         Ending::Finished(status) => {
             if a.json {
-                println!("{}", serde_json::to_string_pretty(&status).map_err(|e| Failure::Other(e.into()))?);
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&status).map_err(|e| Failure::Other(e.into()))?
+                );
             } else {
                 println!(
                     "status        {}",
-                    if status.arrived == Some(true) { "ok" } else { "not arrived" }
+                    if status.arrived == Some(true) {
+                        "ok"
+                    } else {
+                        "not arrived"
+                    }
                 );
                 println!("frames        {}", status.frames);
                 println!(

@@ -71,7 +71,11 @@ pub fn gray_from_image(msg: &Image) -> Result<GrayImage, ImageMessageError> {
         layout(&msg.encoding).ok_or_else(|| ImageMessageError::Encoding(msg.encoding.clone()))?;
     let (w, h) = (msg.width, msg.height);
     let (w64, h64) = (u64::from(w), u64::from(h));
-    if w < MIN_SIDE as u32 || h < MIN_SIDE as u32 || w > MAX_SIDE || h > MAX_SIDE || w64 * h64 > MAX_PIXELS
+    if w < MIN_SIDE as u32
+        || h < MIN_SIDE as u32
+        || w > MAX_SIDE
+        || h > MAX_SIDE
+        || w64 * h64 > MAX_PIXELS
     {
         return Err(ImageMessageError::Size {
             width: w,
@@ -125,7 +129,9 @@ pub fn gray_from_image(msg: &Image) -> Result<GrayImage, ImageMessageError> {
 pub enum CameraInfoError {
     /// K is not the matrix of a pinhole camera (positive focal lengths, zero skew, last row
     /// (0, 0, 1)).
-    #[error("camera_info: K = {k:?} is not a pinhole camera's (fx, fy > 0, zero skew, last row 0 0 1)")]
+    #[error(
+        "camera_info: K = {k:?} is not a pinhole camera's (fx, fy > 0, zero skew, last row 0 0 1)"
+    )]
     Intrinsics {
         /// The message's K.
         k: [f64; 9],
@@ -231,15 +237,22 @@ mod tests {
         let (w, h) = (20u32, 17u32);
         let rgb = pattern((w * h * 3) as usize);
         // The image crate's own conversion of the same pixels (an independent implementation).
-        let expected = image::DynamicImage::ImageRgb8(
-            image::RgbImage::from_raw(w, h, rgb.clone()).unwrap(),
-        )
-        .to_luma32f()
-        .into_raw();
+        let expected =
+            image::DynamicImage::ImageRgb8(image::RgbImage::from_raw(w, h, rgb.clone()).unwrap())
+                .to_luma32f()
+                .into_raw();
         let bgr: Vec<u8> = rgb.chunks(3).flat_map(|p| [p[2], p[1], p[0]]).collect();
         let rgba: Vec<u8> = rgb.chunks(3).flat_map(|p| [p[0], p[1], p[2], 9]).collect();
-        let bgra: Vec<u8> = rgb.chunks(3).flat_map(|p| [p[2], p[1], p[0], 200]).collect();
-        for (enc, n, data) in [("rgb8", 3, rgb), ("bgr8", 3, bgr), ("rgba8", 4, rgba), ("bgra8", 4, bgra)] {
+        let bgra: Vec<u8> = rgb
+            .chunks(3)
+            .flat_map(|p| [p[2], p[1], p[0], 200])
+            .collect();
+        for (enc, n, data) in [
+            ("rgb8", 3, rgb),
+            ("bgr8", 3, bgr),
+            ("rgba8", 4, rgba),
+            ("bgra8", 4, bgra),
+        ] {
             let g = gray_from_image(&message(enc, w, h, n, data)).unwrap();
             assert_eq!((g.width, g.height), (20, 17));
             for (a, b) in g.data.iter().zip(&expected) {
@@ -259,7 +272,11 @@ mod tests {
             for r in mono.chunks(w as usize) {
                 for &v in r {
                     let x = u16::from(v) * 257;
-                    data.extend(if big { x.to_be_bytes() } else { x.to_le_bytes() });
+                    data.extend(if big {
+                        x.to_be_bytes()
+                    } else {
+                        x.to_le_bytes()
+                    });
                 }
                 data.extend([0xAB; 6]);
             }
@@ -362,7 +379,10 @@ mod tests {
 
     #[test]
     fn twist_carries_the_command_and_never_a_non_finite_value() {
-        let t = twist(Command { v: 0.3, omega: -0.1 });
+        let t = twist(Command {
+            v: 0.3,
+            omega: -0.1,
+        });
         assert_eq!((t.linear.x, t.angular.z), (0.3, -0.1));
         assert_eq!(
             twist(Command {

@@ -156,8 +156,8 @@ fn publisher<M: serde::Serialize>(
     kind: &str,
     depth: usize,
 ) -> Result<Publisher<M>, DdsError> {
-    let qos = QosProfile::publisher_default()
-        .history(ros2_client::qos::History::KeepLast { depth });
+    let qos =
+        QosProfile::publisher_default().history(ros2_client::qos::History::KeepLast { depth });
     let t = create(
         &format!("topic {topic}"),
         node.create_topic(&name(topic)?, MessageTypeName::new(package, kind), &qos),
@@ -181,16 +181,14 @@ pub fn run_node(
         "DDS participant",
         Context::with_options(ContextOptions::new().domain_id(options.domain_id)),
     )?;
-    let node_name = create(
-        "node name",
-        NodeName::new("/", &options.node_name),
-    )?;
+    let node_name = create("node name", NodeName::new("/", &options.node_name))?;
     let mut ros = create(
         "node",
         context.new_node(node_name, NodeOptions::new().enable_rosout(false)),
     )?;
     let topics = &options.topics;
-    let images: Subscription<Image> = subscription(&mut ros, &topics.image, "sensor_msgs", "Image")?;
+    let images: Subscription<Image> =
+        subscription(&mut ros, &topics.image, "sensor_msgs", "Image")?;
     let infos: Subscription<CameraInfo> =
         subscription(&mut ros, &topics.camera_info, "sensor_msgs", "CameraInfo")?;
     let out = Outputs {

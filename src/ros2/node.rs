@@ -28,6 +28,9 @@ use crate::vision::{FrontEndParams, GrayImage};
 use super::convert::{camera_from_info, gray_from_image, has_distortion, twist};
 use super::msg::{CameraInfo, Image, Twist};
 
+/// How often the watchdog repeats its zero twist while no image comes, s.
+pub const WATCHDOG_REPEAT: f64 = 0.1;
+
 /// How close to the goal's homography the last measurement must be for the robot to count as
 /// arrived. h33 − 1 is about −Δz nz/d: with the wall 10 m away, 0.02 is 20 cm of depth, the
 /// resolution of one image at that distance; h13 is in pixels (about αx Δφ).
@@ -188,8 +191,8 @@ pub struct HomingNode {
     last_good: Option<Measurement>,
     frames: u64,
     finished: Option<Status>,
-    /// Whether the watchdog has zeroed the command since the last image.
-    silent: bool,
+    /// When the watchdog last sent a zero twist since the last image (wall clock, s).
+    silent: Option<f64>,
     /// Warnings already given (each once).
     warned: BTreeSet<String>,
 }
@@ -219,7 +222,7 @@ impl HomingNode {
             last_good: None,
             frames: 0,
             finished: None,
-            silent: false,
+            silent: None,
             warned: BTreeSet::new(),
         }
     }
@@ -293,7 +296,7 @@ impl HomingNode {
             let mut s = self.scenario.clone();
             s.controller.camera = camera;
             let target = Target::from_image(image, &self.params);
-            let sensor = VisualSensor::new(target, camera, self.params.clone(), self.check);
+            let sensor = VisualSensor::new(target, camera, self.params, self.check);
             let control = ControlLoop::new(s.controller_config(), s.sim.hold_time);
             self.runtime = Some(HomingRuntime::from_parts(sensor, control));
         }
@@ -342,7 +345,7 @@ impl HomingNode {
             });
         }
         self.last_image = Some(now);
-        self.silent = false;
+        self.silent = None;
         if self.target.is_none() {
             self.target = Some(image);
             let mut reply = self.waiting(Phase::Homing, "goal image captured from this frame");
@@ -425,10 +428,13 @@ impl HomingNode {
     }
 
     /// A timer tick at wall time `now` (s): the watchdog. Once images have come, no image for
-    /// the timeout gives a zero twist (at every tick until an image comes).
+    /// the timeout gives a zero twist, repeated every [`WATCHDOG_REPEAT`] until an image comes.
     pub fn on_tick(&mut self, now: f64) -> Option<Reply> {
         let last = self.last_image?;
         if self.finished.is_some() || now - last <= self.settings.image_timeout {
+            return None;
+        }
+        if self.silent.is_some_and(|z| now - z < WATCHDOG_REPEAT) {
             return None;
         }
         let mut status = Status::new(self.phase(), self.frames);
@@ -437,7 +443,7 @@ impl HomingNode {
             now - last,
             self.settings.image_timeout
         ));
-        self.silent = true;
+        self.silent = Some(now);
         Some(Reply {
             twist: Some(Twist::default()),
             status,
@@ -447,7 +453,7 @@ impl HomingNode {
 
     /// Whether the watchdog holds the robot stopped.
     pub fn silent(&self) -> bool {
-        self.silent
+        self.silent.is_some()
     }
 }
 
