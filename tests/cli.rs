@@ -379,3 +379,46 @@ fn montecarlo_takes_the_trajectory_override() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--trajectory 'spline'"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn ros2_bad_input_is_named() {
+    let dir = common::temp_dir("ros2-args");
+    let goal = dir.join("goal.png");
+    homing::vision::GrayImage::filled(64, 48, 0.5)
+        .save_png(&goal)
+        .unwrap();
+    let g = goal.to_str().unwrap();
+    // Neither a goal image nor a capture; both; a missing image; a domain out of range; a
+    // capture that would overwrite a file; a timeout that is no time.
+    for (args, says) in [
+        (vec!["ros2"], "--target"),
+        (
+            vec!["ros2", "--target", g, "--capture-target", "x.png"],
+            "cannot be used with",
+        ),
+        (
+            vec!["ros2", "--target", "/nonexistent/goal.png"],
+            "/nonexistent/goal.png",
+        ),
+        (
+            vec!["ros2", "--target", g, "--domain-id", "300"],
+            "domain id 300",
+        ),
+        (vec!["ros2", "--capture-target", g], "not overwritten"),
+        (
+            vec!["ros2", "--target", g, "--image-timeout", "nan"],
+            "--image-timeout",
+        ),
+    ] {
+        let out = common::homing(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    // Without the feature the command says how to get it.
+    if !cfg!(feature = "ros2") {
+        let out = common::homing(&["ros2", "--target", g]);
+        assert_eq!(out.status.code(), Some(1));
+        assert!(String::from_utf8_lossy(&out.stderr).contains("--features ros2"));
+    }
+}

@@ -23,30 +23,12 @@ use ros2_client::{
     QosProfile, Subscription,
 };
 
-/// Whether DDS can discover peers here: lo up with the multicast flag, in this process's
-/// network namespace (asked of the kernel: /sys may show another namespace's).
+/// Whether DDS can discover peers here, and if not, why the test is skipped.
 fn loopback_multicast() -> bool {
-    // SAFETY: an ioctl on a socket of our own with an ifreq that names "lo".
-    let flags = unsafe {
-        let fd = libc::socket(libc::AF_INET, libc::SOCK_DGRAM, 0);
-        let mut req: libc::ifreq = std::mem::zeroed();
-        for (d, s) in req.ifr_name.iter_mut().zip(b"lo\0") {
-            *d = *s as libc::c_char;
-        }
-        let ok = fd >= 0 && libc::ioctl(fd, libc::SIOCGIFFLAGS, &mut req) == 0;
-        if fd >= 0 {
-            libc::close(fd);
-        }
-        if ok {
-            req.ifr_ifru.ifru_flags as i32
-        } else {
-            0
-        }
-    };
-    let ok = flags & libc::IFF_MULTICAST != 0 && flags & libc::IFF_UP != 0;
+    let ok = homing::ros2::dds::loopback_has_multicast();
     if !ok {
         eprintln!(
-            "skipped: the loopback interface is down or has no multicast (flags {flags:#x}); run as .ci/run does: \
+            "skipped: the loopback interface is down or has no multicast; run as .ci/run does: \
              unshare -n sh -c 'ip link set lo up multicast on && cargo test --release --features ros2 --test ros2'"
         );
     }

@@ -232,3 +232,28 @@ pub fn run_node(
     std::thread::sleep(Duration::from_millis(200));
     Ok(ending)
 }
+
+/// Whether the loopback interface is up with multicast, in this process's network namespace:
+/// DDS discovery between processes of one machine needs it (some containers turn it off;
+/// `ip link set lo multicast on` turns it on).
+pub fn loopback_has_multicast() -> bool {
+    // SAFETY: an ioctl on a socket of our own with an ifreq that names "lo"; the socket is
+    // closed on every path.
+    let flags = unsafe {
+        let fd = libc::socket(libc::AF_INET, libc::SOCK_DGRAM, 0);
+        if fd < 0 {
+            return false;
+        }
+        let mut req: libc::ifreq = std::mem::zeroed();
+        for (d, s) in req.ifr_name.iter_mut().zip(b"lo\0") {
+            *d = *s as libc::c_char;
+        }
+        let ok = libc::ioctl(fd, libc::SIOCGIFFLAGS, &mut req) == 0;
+        libc::close(fd);
+        if !ok {
+            return false;
+        }
+        i32::from(req.ifr_ifru.ifru_flags)
+    };
+    flags & libc::IFF_MULTICAST != 0 && flags & libc::IFF_UP != 0
+}

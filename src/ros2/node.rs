@@ -475,3 +475,204 @@ fn within_limits(cmd: Command, limits: &Option<Limits>) -> (Command, bool) {
     let omega = cmd.omega.clamp(-limits.omega_max, limits.omega_max);
     (Command { v, omega }, v != cmd.v || omega != cmd.omega)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pose::Pose;
+    use crate::render::{render, RenderOptions, World};
+    use crate::ros2::msg::{Header, Time};
+
+    fn scenario(duration: f64) -> Scenario {
+        let mut s = Scenario::from_toml_str(crate::scenario::SERVO_SMOOTH, "servo-smooth").unwrap();
+        s.sim.duration = duration;
+        s
+    }
+
+    fn view(s: &Scenario, pose: &Pose) -> GrayImage {
+        render(
+            &World::default_world(),
+            pose,
+            &s.camera,
+            &RenderOptions::default(),
+            &[],
+        )
+    }
+
+    fn message(img: &GrayImage, stamp: f64) -> Image {
+        Image {
+            header: Header {
+                stamp: Time::from_seconds(stamp),
+                frame_id: String::new(),
+            },
+            width: img.width as u32,
+            height: img.height as u32,
+            encoding: "mono8".into(),
+            is_bigendian: 0,
+            step: img.width as u32,
+            data: img.data.iter().map(|v| (v * 255.0).round() as u8).collect(),
+        }
+    }
+
+    fn info(s: &Scenario) -> CameraInfo {
+        let c = s.controller.camera;
+        CameraInfo {
+            width: c.width,
+            height: c.height,
+            k: [c.alpha_x, 0.0, c.x0, 0.0, c.alpha_y, c.y0, 0.0, 0.0, 1.0],
+            ..CameraInfo::default()
+        }
+    }
+
+    #[test]
+    fn waits_for_camera_info_then_drives_on_the_image_clock() {
+        let s = scenario(100.0);
+        let goal = view(&s, &s.target);
+        let start = message(&view(&s, &s.start), 50.0);
+        let mut node = HomingNode::new(s.clone(), Some(goal), NodeSettings::default());
+        let r = node.on_image(0.0, &start).unwrap();
+        assert_eq!(r.status.phase, Phase::WaitingForCameraInfo);
+        assert_eq!(r.twist, Some(Twist::default()));
+        assert!(node.on_camera_info(&info(&s)).is_none());
+        let r = node.on_image(0.1, &start).unwrap();
+        assert_eq!(r.status.phase, Phase::Homing);
+        assert_eq!(
+            r.status.t,
+            Some(0.0),
+            "the clock starts at the first good frame"
+        );
+        assert!(r.status.inliers > 20 && r.status.h13.is_some());
+        // The next frame, 0.2 s later by its stamp (the node's receive time does not matter).
+        let later = message(&view(&s, &s.start), 50.2);
+        let r = node.on_image(7.0, &later).unwrap();
+        assert!((r.status.t.unwrap() - 0.2).abs() < 1e-9, "{:?}", r.status.t);
+        let tw = r.twist.unwrap();
+        assert!(tw.linear.x.is_finite() && tw.angular.z.is_finite());
+        assert_eq!((tw.linear.x, tw.angular.z), (r.status.v, r.status.omega));
+        // The same stamp again (a frozen camera) is refused: the command is held.
+        let r = node.on_image(7.2, &later).unwrap();
+        assert!(
+            r.status.note.as_deref().unwrap_or("").starts_with("held"),
+            "{:?}",
+            r.status.note
+        );
+    }
+
+    #[test]
+    fn watchdog_zeroes_the_command_after_the_timeout_and_repeats_it() {
+        let s = scenario(100.0);
+        let settings = NodeSettings {
+            use_camera_info: false,
+            ..NodeSettings::default()
+        };
+        let mut node = HomingNode::new(s.clone(), Some(view(&s, &s.target)), settings);
+        assert!(node.on_tick(5.0).is_none(), "no image yet: nothing to stop");
+        node.on_image(10.0, &message(&view(&s, &s.start), 1.0))
+            .unwrap();
+        assert!(node.on_tick(10.45).is_none());
+        let r = node.on_tick(10.51).expect("zero after 0.5 s");
+        assert_eq!(r.twist, Some(Twist::default()));
+        assert!(node.silent());
+        assert!(
+            node.on_tick(10.55).is_none(),
+            "repeated at 10 Hz, not every tick"
+        );
+        assert!(node.on_tick(10.62).is_some());
+        node.on_image(10.7, &message(&view(&s, &s.start), 1.7))
+            .unwrap();
+        assert!(!node.silent());
+    }
+
+    #[test]
+    fn first_frame_becomes_the_goal_when_capturing() {
+        let s = scenario(100.0);
+        let settings = NodeSettings {
+            use_camera_info: false,
+            ..NodeSettings::default()
+        };
+        let mut node = HomingNode::new(s.clone(), None, settings);
+        let here = view(&s, &s.target);
+        let r = node.on_image(0.0, &message(&here, 0.0)).unwrap();
+        assert_eq!(r.twist, Some(Twist::default()));
+        assert_eq!(node.target().map(|t| (t.width, t.height)), Some((640, 480)));
+    }
+
+    #[test]
+    fn ends_at_the_duration_and_says_whether_it_arrived() {
+        let s = scenario(0.3);
+        let settings = NodeSettings {
+            use_camera_info: false,
+            ..NodeSettings::default()
+        };
+        for (pose, arrived) in [(s.target, true), (s.start, false)] {
+            let mut node = HomingNode::new(s.clone(), Some(view(&s, &s.target)), settings);
+            let img = view(&s, &pose);
+            let mut last = None;
+            for k in 0..3 {
+                let r = node
+                    .on_image(k as f64, &message(&img, 1.0 + 0.2 * k as f64))
+                    .unwrap();
+                last = Some(r);
+            }
+            let r = last.unwrap();
+            assert_eq!(r.status.phase, Phase::Finished);
+            assert_eq!(r.status.arrived, Some(arrived), "{pose:?}: {:?}", r.status);
+            assert_eq!(r.twist, Some(Twist::default()));
+            assert!(node.finished().is_some());
+        }
+    }
+
+    #[test]
+    fn a_bad_image_is_reported_once_and_sends_nothing() {
+        let s = scenario(100.0);
+        let mut node = HomingNode::new(
+            s.clone(),
+            Some(view(&s, &s.target)),
+            NodeSettings::default(),
+        );
+        let mut bad = message(&view(&s, &s.start), 1.0);
+        bad.encoding = "yuv422".into();
+        let r = node.on_image(0.0, &bad).unwrap();
+        assert!(r.warning.unwrap().contains("yuv422"));
+        assert_eq!(r.twist, None);
+        let r = node.on_image(0.1, &bad).unwrap();
+        assert_eq!(r.warning, None, "reported once");
+        assert!(r.status.note.unwrap().contains("yuv422"));
+    }
+
+    #[test]
+    fn a_goal_image_of_another_size_is_an_error() {
+        let s = scenario(100.0);
+        let small = GrayImage::filled(320, 240, 0.5);
+        let mut node = HomingNode::new(s.clone(), Some(small), NodeSettings::default());
+        node.on_camera_info(&info(&s));
+        let e = node
+            .on_image(0.0, &message(&view(&s, &s.start), 1.0))
+            .unwrap_err();
+        assert!(e.to_string().contains("320×240"), "{e}");
+    }
+
+    #[test]
+    fn commands_are_held_inside_the_limits_and_finite() {
+        let limits = Some(Limits::default());
+        let (c, cut) = within_limits(
+            Command {
+                v: 2.0,
+                omega: -3.0,
+            },
+            &limits,
+        );
+        assert!(cut);
+        assert_eq!((c.v, c.omega), (0.5, -30f64.to_radians()));
+        let (c, cut) = within_limits(Command { v: 0.1, omega: 0.1 }, &limits);
+        assert!(!cut && c == Command { v: 0.1, omega: 0.1 });
+        let (c, cut) = within_limits(
+            Command {
+                v: f64::INFINITY,
+                omega: 0.0,
+            },
+            &None,
+        );
+        assert!(cut && c == Command::STOP);
+    }
+}
