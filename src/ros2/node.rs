@@ -1,5 +1,5 @@
 //! The node's logic, without the transport: what it does with each image, camera-info message
-//! and timer tick, and what it publishes. The DDS side ([`super::dds`], feature `ros2`) only
+//! and timer tick, and what it publishes. The DDS side (`ros2::dds`, feature `ros2`) only
 //! moves messages in and out, so every rule here is tested without a network.
 //!
 //! - The goal image is given, or the first usable frame becomes it (captured at the goal).
