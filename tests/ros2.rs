@@ -23,13 +23,24 @@ use ros2_client::{
     QosProfile, Subscription,
 };
 
+/// Whether the test may skip what this environment lacks: not where `HOMING_REQUIRE_DDS` is
+/// set (`.ci/run` sets it where it made the namespace and the venv), so that CI cannot pass a
+/// test that did not run.
+fn skip(why: &str) {
+    assert!(
+        std::env::var_os("HOMING_REQUIRE_DDS").is_none(),
+        "HOMING_REQUIRE_DDS is set but {why}"
+    );
+    eprintln!("skipped: {why}");
+}
+
 /// Whether DDS can discover peers here, and if not, why the test is skipped.
 fn loopback_multicast() -> bool {
     let ok = homing::ros2::dds::loopback_has_multicast();
     if !ok {
-        eprintln!(
-            "skipped: the loopback interface is down or has no multicast; run as .ci/run does: \
-             unshare -n sh -c 'ip link set lo up multicast on && cargo test --release --features ros2 --test ros2'"
+        skip(
+            "the loopback interface is down or has no multicast; run as .ci/run does: \
+             unshare -n sh -c 'ip link set lo up multicast on && cargo test --release --features ros2 --test ros2'",
         );
     }
     ok
@@ -412,9 +423,9 @@ fn cyclone_python() -> Option<String> {
         .output()
         .is_ok_and(|o| o.status.success());
     if !ok {
-        eprintln!(
-            "skipped: '{python}' has no cyclonedds (pip install cyclonedds, or set HOMING_CYCLONE_PYTHON)"
-        );
+        skip(&format!(
+            "'{python}' has no cyclonedds (pip install cyclonedds, or set HOMING_CYCLONE_PYTHON)"
+        ));
     }
     ok.then_some(python)
 }
