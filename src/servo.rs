@@ -11,7 +11,7 @@ use crate::robot::Command;
 use crate::runtime::{ControlLoop, HomingRuntime, Target, VisualSensor};
 use crate::scenario::sections::FaultSettings;
 use crate::sim::{Course, Pilot, Run};
-use crate::vision::{FrontEndParams, GrayImage};
+use crate::vision::GrayImage;
 
 /// An occluding quad shown in the current images from `from` to `to` seconds.
 #[derive(Debug, Clone, PartialEq)]
@@ -330,9 +330,7 @@ pub fn image_sensor(
         }
         None => None,
     };
-    let mut params = FrontEndParams::default().with_seed(v.seed);
-    params.matching.ratio = v.ratio;
-    params.homography.threshold_px = v.threshold_px;
+    let params = v.front_end();
     let render_options = RenderOptions {
         supersampling: v.supersampling,
         gain: v.gain,
@@ -350,11 +348,7 @@ pub fn image_sensor(
     if let (true, [Some(a), Some(b), Some(c), Some(d)]) = (s.switching.is_some(), patch_px) {
         target = target.with_patch([a, b, c, d]);
     }
-    let check = crate::measurement::PlanarMotionCheck {
-        max_h21: v.max_h21,
-        max_h23_px: v.max_h23_px,
-    };
-    let sensor = VisualSensor::new(target, s.controller.camera, params, check);
+    let sensor = VisualSensor::new(target, s.controller.camera, params, v.planar_motion_check());
     Ok((camera, sensor))
 }
 

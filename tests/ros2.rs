@@ -495,16 +495,7 @@ fn interoperates_with_cyclone_dds() {
     // The same image through this library, at the trajectory times the node reported: the
     // node's measurement and commands, to the last bit (CDR carries f64 exactly).
     let gray = homing::ros2::convert::gray_from_image(&rgb).unwrap();
-    let params = {
-        let mut p = homing::vision::FrontEndParams::default().with_seed(s.servo.seed);
-        p.matching.ratio = s.servo.ratio;
-        p.homography.threshold_px = s.servo.threshold_px;
-        p
-    };
-    let check = homing::measurement::PlanarMotionCheck {
-        max_h21: s.servo.max_h21,
-        max_h23_px: s.servo.max_h23_px,
-    };
+    let (params, check) = (s.servo.front_end(), s.servo.planar_motion_check());
     let target = homing::runtime::Target::from_image(GrayImage::load(&goal).unwrap(), &params);
     let mut local = homing::runtime::HomingRuntime::new(
         target,

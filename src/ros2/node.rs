@@ -201,14 +201,8 @@ impl HomingNode {
     /// A node with the scenario's controller, front end and supervision settings, and the goal
     /// image (`None`: the first usable frame becomes the goal).
     pub fn new(scenario: Scenario, target: Option<GrayImage>, settings: NodeSettings) -> Self {
-        let v = &scenario.servo;
-        let mut params = FrontEndParams::default().with_seed(v.seed);
-        params.matching.ratio = v.ratio;
-        params.homography.threshold_px = v.threshold_px;
-        let check = PlanarMotionCheck {
-            max_h21: v.max_h21,
-            max_h23_px: v.max_h23_px,
-        };
+        let params = scenario.servo.front_end();
+        let check = scenario.servo.planar_motion_check();
         let camera = (!settings.use_camera_info).then_some(scenario.controller.camera);
         HomingNode {
             settings,

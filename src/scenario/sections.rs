@@ -800,6 +800,22 @@ impl Default for ServoSettings {
 }
 
 impl ServoSettings {
+    /// The front end's parameters these settings give (seed, Lowe's ratio, inlier threshold).
+    pub fn front_end(&self) -> crate::vision::FrontEndParams {
+        let mut params = crate::vision::FrontEndParams::default().with_seed(self.seed);
+        params.matching.ratio = self.ratio;
+        params.homography.threshold_px = self.threshold_px;
+        params
+    }
+
+    /// The planar-motion check of the measured homography.
+    pub fn planar_motion_check(&self) -> crate::measurement::PlanarMotionCheck {
+        crate::measurement::PlanarMotionCheck {
+            max_h21: self.max_h21,
+            max_h23_px: self.max_h23_px,
+        }
+    }
+
     /// The world path taken relative to the scenario file's folder.
     pub(crate) fn relative_to(mut self, source_name: &str) -> Self {
         let base = Path::new(source_name)
