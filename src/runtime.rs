@@ -269,6 +269,14 @@ impl ControlLoop {
         self.controller.is_some()
     }
 
+    /// Whether the controller's desired values have reached the goal for good
+    /// ([`Controller::reference_done`]).
+    pub fn reference_done(&self) -> bool {
+        self.controller
+            .as_ref()
+            .is_some_and(Controller::reference_done)
+    }
+
     /// The time (on the updates' clock) of the measurement that started the controller: the
     /// origin of the trajectory's clock.
     pub fn started_at(&self) -> Option<f64> {

@@ -14,10 +14,38 @@ use crate::pose::{Pose, TargetFrame};
 use crate::robot::{step_with_heading, Command, HEADING_RESYNC_STEPS};
 use crate::runtime::{ControlLoop, Decision, Outcome, StopReason};
 
-/// Distance to the target within which a run counts as arrived, m (with the heading bound).
-pub const ARRIVAL_POSITION_M: f64 = 0.01;
-/// Heading error within which a run counts as arrived, rad (0.1°).
-pub const ARRIVAL_HEADING_RAD: f64 = 0.1 * std::f64::consts::PI / 180.0;
+/// When a run has arrived: for `settle_s` seconds its desired trajectory has been at the goal
+/// for good ([`ControlLoop::reference_done`]) and the robot within `position_m` and
+/// `heading_rad` of the target. A run ends there; its `duration` is a cap.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Arrival {
+    /// Distance to the target, m.
+    pub position_m: f64,
+    /// Heading error, rad.
+    pub heading_rad: f64,
+    /// Time the robot has to stay within both, s.
+    pub settle_s: f64,
+}
+
+impl Default for Arrival {
+    /// 1 cm, 0.1°, 3 s.
+    fn default() -> Self {
+        Arrival {
+            position_m: 0.01,
+            heading_rad: 0.1f64.to_radians(),
+            settle_s: 3.0,
+        }
+    }
+}
+
+impl Arrival {
+    /// Whether the pose error `rel` is within the tolerance.
+    #[inline(always)]
+    pub fn within(&self, rel: &Pose) -> bool {
+        rel.x * rel.x + rel.z * rel.z <= self.position_m * self.position_m
+            && rel.phi.abs() <= self.heading_rad
+    }
+}
 
 /// Farthest the robot may get from the world origin, m, before the run is stopped as diverged
 /// (no start of a homing run is within orders of magnitude of it).
@@ -26,7 +54,8 @@ pub const MAX_EXCURSION_M: f64 = 1e4;
 /// Timing of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct SimParams {
-    /// Simulated time in seconds.
+    /// Longest simulated time in seconds: a run that has not arrived by then ends
+    /// [`Status::NotArrived`].
     pub duration: f64,
     /// Integration step in seconds.
     pub dt: f64,
@@ -40,17 +69,22 @@ pub struct SimParams {
     /// studies' behaviour), or the robot stands and resumes with the next usable frame, as on
     /// a robot.
     pub end_on_stop: bool,
+    /// When the run has arrived (and ends).
+    pub arrival: Arrival,
 }
 
 impl SimParams {
-    /// The seed's timing (method §9): 100 s at a 10 ms step, a command every step.
+    /// The seed's timing (method §9): a 10 ms step, a command every step; capped at 200 s (the
+    /// seed's runs lasted 100 s and arrive by about 85 s; the cap leaves room for a smooth
+    /// trajectory re-timed inside a robot's limits), arrival by [`Arrival::default`].
     pub fn seed() -> Self {
         SimParams {
-            duration: 100.0,
+            duration: 200.0,
             dt: 0.01,
             control_period: 0.01,
             hold_time: 1.0,
             end_on_stop: true,
+            arrival: Arrival::default(),
         }
     }
 
@@ -101,8 +135,17 @@ pub struct Sample {
 /// How a run ended.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Status {
-    /// Ran to the end of its duration.
+    /// Arrived ([`Arrival`]): the run ended there.
     Ok,
+    /// Ran to the end of its duration without arriving.
+    NotArrived {
+        /// The duration, s.
+        t: f64,
+        /// Distance left to the target, m.
+        distance_m: f64,
+        /// Heading error left, rad.
+        heading_rad: f64,
+    },
     /// Stopped early at time `t` for `reason`.
     Stopped {
         /// Time of the stop in s.
@@ -118,10 +161,18 @@ pub enum Status {
 }
 
 impl Status {
-    /// `"ok"` or `"stopped at t = … s: <reason>"`.
+    /// `"ok"`, `"not arrived: …"` or `"stopped at t = … s: <reason>"`.
     pub fn describe(&self) -> String {
         match self {
             Status::Ok => "ok".to_string(),
+            Status::NotArrived {
+                t,
+                distance_m,
+                heading_rad,
+            } => format!(
+                "not arrived: {distance_m:.4} m and {:.3}° from the goal at the end of the run (t = {t:.2} s)",
+                heading_rad.to_degrees()
+            ),
             Status::Stopped { t, reason } => format!("stopped at t = {t:.2} s: {reason}"),
             Status::Interrupted { t } => {
                 format!("interrupted at t = {t:.2} s: the run so far is kept")
@@ -129,9 +180,15 @@ impl Status {
         }
     }
 
-    /// Whether the run reached its end.
+    /// Whether the robot arrived.
     pub fn is_ok(&self) -> bool {
         matches!(self, Status::Ok)
+    }
+
+    /// Whether the run went on to its arrival or to its cap (was neither stopped nor
+    /// interrupted): its final error is the controller's result.
+    pub fn ran_to_end(&self) -> bool {
+        matches!(self, Status::Ok | Status::NotArrived { .. })
     }
 }
 
@@ -185,8 +242,8 @@ pub struct RunSummary {
     pub clipped_commands: usize,
     /// The slowest the trajectory's clock ran under re-timing (1: never re-timed).
     pub min_rate: f64,
-    /// Time from which the pose error stayed within [`ARRIVAL_POSITION_M`] and
-    /// [`ARRIVAL_HEADING_RAD`] to the end of the run, if it did.
+    /// Time from which the pose error stayed within the [`Arrival`] tolerance to the end of
+    /// the run, if it did.
     pub arrival_time: Option<f64>,
     /// Control updates at which the measurement was unusable and the last command was held.
     pub rejected_frames: usize,
@@ -342,8 +399,9 @@ pub struct Course {
 
 /// Runs the closed loop on `course`: every control period the pilot observes the true relative
 /// pose and decides (v, ω) from its measurement alone, and the unicycle moves under the held
-/// command by the exact arc of [`step`](crate::robot::step). Returns how the run ended, with
-/// the pilot and the observer (what the run did is the observer's).
+/// command by the exact arc of [`step`](crate::robot::step), until the robot has arrived
+/// ([`Arrival`]) or the duration is over. Returns how the run ended, with the pilot and the
+/// observer (what the run did is the observer's).
 pub fn run_closed_loop<P: Pilot, O: Observer>(
     course: &Course,
     mut pilot: P,
@@ -362,6 +420,9 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
     let mut status = Status::Ok;
     let mut never_started = None;
     let mut standing = None;
+    // Since when the robot has been within the arrival tolerance with the reference done.
+    let mut inside_since: Option<f64> = None;
+    let arrival = params.arrival;
     let mut t = 0.0;
     for k in 0..=steps {
         t = k as f64 * params.dt;
@@ -410,7 +471,21 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
             }
         }
         observer.sample(t, &q, &rel);
+        // Settled: within the tolerance, with the reference at the goal, for the settling time.
+        if arrival.within(&rel) && pilot.control().reference_done() {
+            let since = *inside_since.get_or_insert(t);
+            if t - since >= arrival.settle_s - 0.5 * params.dt {
+                break;
+            }
+        } else {
+            inside_since = None;
+        }
         if k == steps {
+            status = Status::NotArrived {
+                t,
+                distance_m: rel.x.hypot(rel.z),
+                heading_rad: rel.phi,
+            };
             break;
         }
         until_update -= 1;
@@ -443,7 +518,7 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
             t,
             reason: format!("the controller never started: {reason}"),
         };
-    } else if let (Some(reason), Status::Ok) = (standing, &status) {
+    } else if let (Some(reason), Status::NotArrived { .. }) = (standing, &status) {
         // A robot that stands stopped at the end has not finished its run.
         status = Status::Stopped {
             t,
@@ -462,6 +537,7 @@ pub struct RunRecorder {
     view_seen: bool,
     control_period: f64,
     duration: f64,
+    arrival: Arrival,
     t2: f64,
     samples: Option<Vec<Sample>>,
     /// What the samples carry between control updates.
@@ -509,6 +585,7 @@ impl RunRecorder {
             view_seen: false,
             control_period: course.params.control_period,
             duration: course.params.duration,
+            arrival: course.params.arrival,
             t2,
             samples: record.then(|| Vec::with_capacity(course.params.steps() + 1)),
             held: Held {
@@ -585,9 +662,7 @@ impl Observer for RunRecorder {
         let summary = &mut self.summary;
         summary.simulated = t;
         summary.final_error = *rel;
-        if rel.x * rel.x + rel.z * rel.z <= ARRIVAL_POSITION_M * ARRIVAL_POSITION_M
-            && rel.phi.abs() <= ARRIVAL_HEADING_RAD
-        {
+        if self.arrival.within(rel) {
             summary.arrival_time.get_or_insert(t);
         } else {
             summary.arrival_time = None;

@@ -51,7 +51,11 @@ fn simulate_writes_outputs_and_json_summary() {
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     assert_eq!(header.len(), 22);
     assert_eq!(header[21], "law");
-    assert_eq!(lines.count(), 10_001);
+    // The run ended at its arrival, before its cap: one row per step up to then.
+    let simulated = v["simulated_s"].as_f64().unwrap();
+    assert_eq!(v["arrived"], true);
+    assert!(simulated < v["duration_s"].as_f64().unwrap());
+    assert_eq!(lines.count(), (simulated / 0.01).round() as usize + 1);
     for f in ["state", "homography", "error"] {
         for ext in ["png", "svg"] {
             let meta = std::fs::metadata(out.join(format!("{f}.{ext}"))).unwrap();

@@ -12,7 +12,7 @@ use homing::vision::GrayImage;
 /// The short run near the goal of the servo tests, which stands and resumes after a stop.
 fn short_run_with(extra: &str) -> homing::sim::Run {
     let text = common::short_servo_text()
-        .replace("duration = 15.0", "duration = 15.0\nend_on_stop = false")
+        .replace("duration = 30.0", "duration = 30.0\nend_on_stop = false")
         + extra;
     let s = Scenario::from_toml_str(&text, "faults.toml").unwrap();
     assert!(!s.sim.end_on_stop);

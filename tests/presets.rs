@@ -19,16 +19,30 @@ fn all_finite(r: &Run) -> bool {
     })
 }
 
+/// Every preset runs with finite values until it arrives; the seed's configuration i never does
+/// (its 3.1 cm residual, method §12): it runs to its cap and says so.
 #[test]
-fn all_presets_run_to_the_end_with_finite_values() {
+fn all_presets_run_to_their_end_with_finite_values() {
     for (name, _) in PRESETS {
         let (s, r) = run(name);
-        assert!(
-            r.summary.status.is_ok(),
-            "{name}: {}",
-            r.summary.status.describe()
-        );
-        assert_eq!(r.samples.len(), s.sim.steps() + 1, "{name}");
+        let status = &r.summary.status;
+        let last_t = r.samples.last().unwrap().t;
+        if *name == "thesis-i" {
+            let homing::sim::Status::NotArrived { distance_m, .. } = *status else {
+                panic!("{name}: {}", status.describe());
+            };
+            assert!((distance_m - 0.031).abs() < 0.001, "{}", status.describe());
+            assert_eq!(r.samples.len(), s.sim.steps() + 1, "{name}");
+        } else {
+            assert!(status.is_ok(), "{name}: {}", status.describe());
+            // It ended at arrival, before its cap: the settling time after T2, within the
+            // tolerance throughout.
+            let at = r.summary.arrival_time.unwrap();
+            let settle = s.sim.arrival.settle_s;
+            assert!(last_t < s.sim.duration, "{name}");
+            assert!(last_t >= s.trajectory.t2 + settle - s.sim.dt, "{name}");
+            assert!(at <= last_t - settle + 0.5 * s.sim.dt, "{name}");
+        }
         assert!(all_finite(&r), "{name}: non-finite sample");
         let e = r.summary.final_error;
         // Every seed configuration ends near the goal; i keeps a few centimetres (below).
@@ -247,9 +261,10 @@ fn path_length_and_arrival_time() {
     assert!((sum - r.summary.path_length).abs() < 1e-6);
     let at = r.summary.arrival_time.expect("arrives");
     assert!(at > 0.0 && at <= s.sim.duration);
+    assert!(r.summary.status.is_ok());
     let after = r.samples.iter().filter(|x| x.t >= at);
     for x in after {
-        assert!(x.error.x.hypot(x.error.z) <= homing::sim::ARRIVAL_POSITION_M);
+        assert!(x.error.x.hypot(x.error.z) <= s.sim.arrival.position_m);
     }
     let (_, r1) = run("thesis-i");
     assert!(r1.summary.arrival_time.is_none());

@@ -170,7 +170,13 @@ fn outputs_are_one_runs_and_nothing_of_the_users_is_touched() {
     );
     // A second run into the same folder replaces the first whole.
     let run = dir.join("run");
-    let o = homing(&["simulate", "--out", run.to_str().unwrap()]);
+    let o = homing(&[
+        "simulate",
+        "--preset",
+        "thesis-ii",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     std::fs::write(run.join("stale.txt"), "from before").unwrap();
     let o = homing(&[
@@ -208,7 +214,8 @@ fn a_scenario_name_is_a_folder_name_under_out() {
         .current_dir(&dir)
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
+    // A 1 s run does not arrive (exit 3), and writes its outputs all the same.
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
     assert!(dir
         .join("out")
         .join("_.._.._escape")

@@ -184,7 +184,11 @@ fn short_servo_run_reaches_the_goal() {
     let (run, _, _) = homing::servo::run_servo(&s, s.recorder(true)).unwrap();
     common::assert_short_run_arrived(&run);
     let frames = run.samples.iter().filter(|x| x.frame.is_some()).count();
-    assert_eq!(frames, (15.0f64 / 0.2).round() as usize + 1);
+    // One per control period up to the end (which may fall between two).
+    assert_eq!(
+        frames,
+        (run.summary.simulated / 0.2 + 1e-9).floor() as usize + 1
+    );
 }
 
 /// With switching on, the image sensor reports the plane patch's margin in the current image,
@@ -237,8 +241,9 @@ fn on_images_the_epipole_law_turns_towards_the_goal() {
         .replace("supersampling = 2", "supersampling = 1");
     let s = Scenario::from_toml_str(&text, "servo-switching.toml").unwrap();
     let (run, _, _) = homing::servo::run_servo(&s, s.recorder(true)).unwrap();
+    // 4 s of it: not arrived, but neither stopped.
     assert!(
-        run.summary.status.is_ok(),
+        matches!(run.summary.status, homing::sim::Status::NotArrived { .. }),
         "{}",
         run.summary.status.describe()
     );
@@ -325,7 +330,11 @@ fn a_servo_run_written_as_a_bag_reads_back_in_python() {
     let note: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("mcap.json")).unwrap()).unwrap();
     common::assert_counts_match(&read, &note);
-    let frames = (15.0f64 / 0.2).round() as u64 + 1;
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let simulated = summary["simulated_s"].as_f64().unwrap();
+    assert!(simulated < 29.0, "ends at arrival: {simulated} s");
+    let frames = (simulated / 0.2 + 1e-9).floor() as u64 + 1;
     for topic in ["/camera/image", "/cmd_vel", "/tf", "/homing/true/h13"] {
         assert_eq!(read["topics"][topic]["count"], frames, "{topic}");
     }

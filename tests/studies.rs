@@ -131,10 +131,10 @@ fn invalid_values_are_reported_not_dropped() {
     };
     let p = sweep(&base, &spec, &|| ());
     assert_eq!(p.len(), 3);
-    assert_eq!(p[0].ok_runs, 0);
+    assert_eq!(p[0].ended_runs, 0);
     assert!(p[0].x_m.is_none());
     assert!(p[0].runs[0].status.contains("controller.d"));
-    assert_eq!(p[2].ok_runs, 1);
+    assert_eq!(p[2].ended_runs, 1);
 }
 
 fn homing(args: &[&str]) -> std::process::Output {

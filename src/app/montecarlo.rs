@@ -105,12 +105,18 @@ pub struct McRun {
     pub index: usize,
     /// Start pose relative to the target.
     pub start: PoseReport,
-    /// `"ok"`, or why the run could not start or stopped early.
+    /// `"ok"` (arrived), `"not arrived: …"`, or why the run could not start or stopped early.
     pub status: String,
-    /// Final pose error where the run reached its end.
+    /// Whether the robot arrived.
+    pub arrived: bool,
+    /// Final pose error where the run went on to its arrival or its cap.
     pub final_error: Option<PoseReport>,
-    /// Final distance to the target, m, where the run reached its end.
+    /// Final distance to the target, m, where the run went on to its arrival or its cap.
     pub final_distance_m: Option<f64>,
+    /// Time from which the robot stayed within the arrival tolerance, s, if it did.
+    pub arrival_time_s: Option<f64>,
+    /// The lower bound on that time inside the limits ([`Scenario::time_lower_bound`]), s.
+    pub time_lower_bound_s: f64,
     /// `"two-step"` / `"three-step"`.
     pub case: Option<&'static str>,
     /// Largest |v|, m/s.
@@ -157,8 +163,11 @@ pub fn montecarlo(
                 index: i,
                 start: rel.into(),
                 status: String::new(),
+                arrived: false,
                 final_error: None,
                 final_distance_m: None,
+                arrival_time_s: None,
+                time_lower_bound_s: s.time_lower_bound(),
                 case: None,
                 max_abs_v_mps: 0.0,
                 max_abs_omega_dps: 0.0,
@@ -170,11 +179,13 @@ pub fn montecarlo(
                 Ok(()) => {
                     let r = s.run(false).summary;
                     out.status = r.status.describe();
+                    out.arrived = r.status.is_ok();
+                    out.arrival_time_s = r.status.is_ok().then_some(r.arrival_time).flatten();
                     out.case = r.case.map(|c| c.name());
                     out.max_abs_v_mps = r.max_abs_v;
                     out.max_abs_omega_dps = r.max_abs_omega.to_degrees();
                     out.plane_left_view = r.left_view_at.is_some();
-                    if r.status.is_ok() {
+                    if r.status.ran_to_end() {
                         out.final_error = Some(r.final_error.into());
                         out.final_distance_m = Some(r.final_error.x.hypot(r.final_error.z));
                     }
@@ -219,8 +230,15 @@ pub struct McSummary {
     pub convergence: Vec<Convergence>,
     /// Runs that could not start (the plane behind the camera, h33 ≤ 0, ψ(0) = 0, …).
     pub cannot_start: usize,
+    /// Runs in which the robot arrived.
+    pub arrived: usize,
+    /// Runs that went on to the end of their duration without arriving.
+    pub not_arrived: usize,
     /// Runs that started but stopped before their end.
     pub stopped_early: usize,
+    /// Median (the upper one of an even count) over the arrived runs of the arrival time / its
+    /// lower bound inside the limits.
+    pub median_time_ratio: Option<f64>,
     /// Runs whose plane patch was in view at the start.
     pub visible_at_start: usize,
     /// Runs in which part of the plane patch left the field of view at some time.
@@ -254,6 +272,17 @@ pub fn summarise(scenario: &Scenario, seed: u64, region: Region, runs: &[McRun])
         .collect();
     // The case is set exactly when the controller started.
     let cannot_start = runs.iter().filter(|r| r.case.is_none()).count();
+    let arrived = runs.iter().filter(|r| r.arrived).count();
+    let not_arrived = runs
+        .iter()
+        .filter(|r| !r.arrived && r.final_error.is_some())
+        .count();
+    let mut ratios: Vec<f64> = runs
+        .iter()
+        .filter_map(|r| Some(r.arrival_time_s? / r.time_lower_bound_s))
+        .filter(|q| q.is_finite())
+        .collect();
+    ratios.sort_by(f64::total_cmp);
     McSummary {
         scenario: scenario.name.clone(),
         runs: n,
@@ -261,7 +290,10 @@ pub fn summarise(scenario: &Scenario, seed: u64, region: Region, runs: &[McRun])
         region,
         convergence,
         cannot_start,
-        stopped_early: runs.iter().filter(|r| r.status != "ok").count() - cannot_start,
+        arrived,
+        not_arrived,
+        stopped_early: n - arrived - not_arrived - cannot_start,
+        median_time_ratio: ratios.get(ratios.len() / 2).copied(),
         visible_at_start: visible.len(),
         plane_left_view: runs.iter().filter(|r| r.plane_left_view).count(),
         three_step: runs.iter().filter(|r| r.case == Some("three-step")).count(),

@@ -14,8 +14,10 @@ use crate::sim::{Run, Sample};
 pub struct Summary {
     /// Scenario name.
     pub scenario: String,
-    /// `"ok"` or why the run stopped early.
+    /// `"ok"` (arrived), `"not arrived: …"` with the distance left, or why the run stopped early.
     pub status: String,
+    /// Whether the robot arrived (the run then ended there).
+    pub arrived: bool,
     /// `"two-step"` or `"three-step"` (method §9), null if the controller could not start.
     pub case: Option<&'static str>,
     /// Final pose relative to the target.
@@ -38,7 +40,7 @@ pub struct Summary {
     pub max_omega_step_dps: f64,
     /// When that change happened, s.
     pub max_omega_step_t_s: f64,
-    /// Configured duration, s.
+    /// Configured duration: the cap of the run, s.
     pub duration_s: f64,
     /// Integration step, s.
     pub dt_s: f64,
@@ -79,8 +81,12 @@ pub struct Summary {
     pub limits_clipped: usize,
     /// Slowest rate of the trajectory's clock under re-timing (1: never slowed).
     pub min_trajectory_rate: f64,
-    /// Time from which the robot stayed within 1 cm and 0.1° of the target, s (null: never).
+    /// Time from which the robot stayed within the arrival tolerance of the target to the end,
+    /// s (null: never).
     pub arrival_time_s: Option<f64>,
+    /// A lower bound on the arrival time inside the robot's limits (the scenario's, else a
+    /// Pioneer's): straight distance / v_max + the turn onto the line of sight / ω_max, s.
+    pub time_lower_bound_s: f64,
     /// Start pose (world).
     pub start: PoseReport,
     /// Target pose (world).
@@ -94,6 +100,7 @@ impl Summary {
         Summary {
             scenario: scenario.name.clone(),
             status: s.status.describe(),
+            arrived: s.status.is_ok(),
             case: s.case.map(|c| c.name()),
             final_error: s.final_error.into(),
             final_distance_m: s.final_error.x.hypot(s.final_error.z),
@@ -125,6 +132,7 @@ impl Summary {
             limits_clipped: s.clipped_commands,
             min_trajectory_rate: s.min_rate,
             arrival_time_s: s.arrival_time,
+            time_lower_bound_s: scenario.time_lower_bound(),
             start: scenario.start.into(),
             target: scenario.target.into(),
         }
@@ -160,11 +168,12 @@ impl Summary {
         let _ = writeln!(o, "ψ(T2)         {}", fmt_deg(self.psi_t2_deg));
         let _ = writeln!(
             o,
-            "path          {:.2} m, arrived (1 cm, 0.1°) {}",
+            "path          {:.2} m, within the arrival tolerance {} (lower bound {:.1} s)",
             self.path_length_m,
             self.arrival_time_s
-                .map(|t| format!("at t = {t:.2} s"))
-                .unwrap_or_else(|| "never".into())
+                .map(|t| format!("from t = {t:.2} s"))
+                .unwrap_or_else(|| "never".into()),
+            self.time_lower_bound_s
         );
         let _ = writeln!(
             o,
@@ -356,7 +365,7 @@ pub fn write_sweep_outputs(
         points,
         failed_values: points
             .iter()
-            .filter(|p| p.ok_runs < p.runs.len())
+            .filter(|p| p.ended_runs < p.runs.len())
             .map(|p| p.value)
             .collect(),
     };
@@ -378,7 +387,7 @@ pub fn write_montecarlo_outputs(
     runs: &[crate::app::montecarlo::McRun],
 ) -> anyhow::Result<String> {
     let mut csv = String::from(
-        "run,x0_m,z0_m,phi0_deg,status,case,x_m,z_m,phi_deg,distance_m,max_abs_v_mps,max_abs_omega_dps,visible_at_start,plane_left_view\n",
+        "run,x0_m,z0_m,phi0_deg,status,case,x_m,z_m,phi_deg,distance_m,arrival_time_s,time_lower_bound_s,max_abs_v_mps,max_abs_omega_dps,visible_at_start,plane_left_view\n",
     );
     for r in runs {
         let (x, z, phi) = r
@@ -387,7 +396,7 @@ pub fn write_montecarlo_outputs(
             .unwrap_or_default();
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{x},{z},{phi},{},{},{},{},{}",
+            "{},{},{},{},{},{},{x},{z},{phi},{},{},{},{},{},{},{}",
             r.index,
             r.start.x_m,
             r.start.z_m,
@@ -397,6 +406,8 @@ pub fn write_montecarlo_outputs(
             r.final_distance_m
                 .map(|d| d.to_string())
                 .unwrap_or_default(),
+            r.arrival_time_s.map(|d| d.to_string()).unwrap_or_default(),
+            r.time_lower_bound_s,
             r.max_abs_v_mps,
             r.max_abs_omega_dps,
             r.visible_at_start,

@@ -202,26 +202,32 @@ impl SweepSpec {
 /// The outcome of one closed-loop run of a study.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RunOutcome {
-    /// `"ok"`, or why the run could not start (invalid scenario) or stopped early.
+    /// `"ok"` (arrived), `"not arrived: …"`, or why the run could not start (invalid
+    /// scenario) or stopped early.
     pub status: String,
+    /// Whether the robot arrived.
+    pub arrived: bool,
     /// Final pose error; `None` where the run could not start or stopped early.
     pub final_error: Option<PoseReport>,
 }
 
 impl RunOutcome {
-    /// Runs `scenario` (validated first) and keeps the final error only if it reached its end.
+    /// Runs `scenario` (validated first) and keeps the final error only if it went on to its
+    /// arrival or its cap.
     pub fn of(scenario: &Scenario) -> RunOutcome {
         if let Err(e) = scenario.validate() {
             return RunOutcome {
                 status: format!("cannot start: {e}"),
+                arrived: false,
                 final_error: None,
             };
         }
         let run = scenario.run(false);
-        let ok = run.summary.status.is_ok();
+        let status = &run.summary.status;
         RunOutcome {
-            status: run.summary.status.describe(),
-            final_error: ok.then(|| run.summary.final_error.into()),
+            status: status.describe(),
+            arrived: status.is_ok(),
+            final_error: status.ran_to_end().then(|| run.summary.final_error.into()),
         }
     }
 }
@@ -255,9 +261,11 @@ pub struct SweepPoint {
     pub value: f64,
     /// Each run, in run order.
     pub runs: Vec<RunOutcome>,
-    /// How many reached their end.
-    pub ok_runs: usize,
-    /// Final x error over the runs that reached their end, m.
+    /// How many went on to their arrival or their cap (neither failed to start nor stopped).
+    pub ended_runs: usize,
+    /// How many arrived.
+    pub arrived_runs: usize,
+    /// Final x error over the runs that went on to their arrival or cap, m.
     pub x_m: Option<Stat>,
     /// Final z error, m.
     pub z_m: Option<Stat>,
@@ -294,7 +302,8 @@ pub fn sweep(base: &Scenario, spec: &SweepSpec, progress: &(dyn Fn() + Sync)) ->
                 |f: fn(&PoseReport) -> f64| stat(&ok.iter().map(|p| f(p)).collect::<Vec<_>>());
             SweepPoint {
                 value,
-                ok_runs: ok.len(),
+                ended_runs: ok.len(),
+                arrived_runs: runs.iter().filter(|r| r.arrived).count(),
                 x_m: col(|p| p.x_m),
                 z_m: col(|p| p.z_m),
                 phi_deg: col(|p| p.phi_deg),

@@ -72,11 +72,15 @@ pub(crate) fn run_montecarlo(args: MontecarloArgs) -> Result<ExitCode, Failure> 
             );
         }
         println!(
-            "cannot start {}, stopped early {}, plane patch in view at start {}, left view {}",
-            summary.cannot_start,
-            summary.stopped_early,
-            summary.visible_at_start,
-            summary.plane_left_view
+            "arrived {}, not arrived {}, cannot start {}, stopped early {}",
+            summary.arrived, summary.not_arrived, summary.cannot_start, summary.stopped_early
+        );
+        if let Some(q) = summary.median_time_ratio {
+            println!("arrival time / lower bound: median {q:.2}");
+        }
+        println!(
+            "plane patch in view at start {}, left view {}",
+            summary.visible_at_start, summary.plane_left_view
         );
         println!(
             "peaks over all runs: |v| = {:.3} m/s, |ω| = {:.2}°/s",

@@ -208,6 +208,8 @@ pub(crate) fn run_servo(args: ServoArgs) -> Result<ExitCode, Failure> {
     Ok(match run.summary.status {
         homing::sim::Status::Ok => ExitCode::SUCCESS,
         homing::sim::Status::Interrupted { .. } => ExitCode::from(EXIT_INTERRUPTED),
-        homing::sim::Status::Stopped { .. } => ExitCode::from(EXIT_STOPPED),
+        homing::sim::Status::Stopped { .. } | homing::sim::Status::NotArrived { .. } => {
+            ExitCode::from(EXIT_STOPPED)
+        }
     })
 }

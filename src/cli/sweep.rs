@@ -75,8 +75,8 @@ pub(crate) fn run_sweep(args: SweepArgs) -> Result<ExitCode, Failure> {
             spec.runs
         );
         println!(
-            "{:>10}  {:>6}  {:>12}  {:>12}  {:>12}",
-            "value", "ok", "x [m]", "z [m]", "φ [deg]"
+            "{:>10}  {:>7}  {:>12}  {:>12}  {:>12}",
+            "value", "arrived", "x [m]", "z [m]", "φ [deg]"
         );
         for p in &points {
             let f = |s: Option<homing::app::sweep::Stat>| {
@@ -84,17 +84,17 @@ pub(crate) fn run_sweep(args: SweepArgs) -> Result<ExitCode, Failure> {
                     .unwrap_or_else(|| "-".into())
             };
             println!(
-                "{:>10.4}  {:>3}/{:<2}  {:>12}  {:>12}  {:>12}",
+                "{:>10.4}  {:>4}/{:<2}  {:>12}  {:>12}  {:>12}",
                 p.value,
-                p.ok_runs,
+                p.arrived_runs,
                 p.runs.len(),
                 f(p.x_m),
                 f(p.z_m),
                 f(p.phi_deg)
             );
         }
-        for p in points.iter().filter(|p| p.ok_runs < p.runs.len()) {
-            if let Some(r) = p.runs.iter().find(|r| r.final_error.is_none()) {
+        for p in points.iter().filter(|p| p.arrived_runs < p.runs.len()) {
+            if let Some(r) = p.runs.iter().find(|r| !r.arrived) {
                 println!("value {}: {}", p.value, r.status);
             }
         }

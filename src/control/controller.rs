@@ -4,7 +4,7 @@
 use serde::Serialize;
 
 use super::law::{control_law, Gains, LawError, LawModel};
-use super::smooth::{SmoothParams, SmoothTrajectory, ViewKeep};
+use super::smooth::{Pace, SmoothParams, SmoothTrajectory, ViewKeep};
 use super::switching::{epipole_law, goal_bearing, Law, SwitchConfig, SwitchRule, BEARING_GO};
 use super::trajectory::{
     Case, Desired, DesiredTrajectory, PsiTracker, SeedTrajectory, TrajectoryError,
@@ -34,6 +34,8 @@ pub struct ControllerConfig {
     pub psi_hold_time: f64,
     /// Which desired trajectory.
     pub trajectory: TrajectoryKind,
+    /// How the smooth trajectory's phase times are chosen.
+    pub timing: Timing,
     /// The robot's limits, if they are enforced.
     pub limits: Option<Limits>,
     /// The plane patch to keep in view (used by the smooth trajectory), if any.
@@ -67,15 +69,41 @@ impl Default for Limits {
     }
 }
 
+impl Limits {
+    /// A lower bound on the time to reach the target from `start` (the pose relative to the
+    /// target) inside these limits: the straight distance at v_max plus the turn onto the line
+    /// of sight at ω_max (the accelerations and the final turn left out). On the line of sight
+    /// the robot faces ψ = atan2(x, −z) (its forward direction is (−sin φ, cos φ)).
+    pub fn time_lower_bound(&self, start: &crate::pose::Pose) -> f64 {
+        let distance = start.x.hypot(start.z);
+        let turn = if distance > 0.0 {
+            crate::pose::wrap_angle(start.x.atan2(-start.z) - start.phi).abs()
+        } else {
+            0.0
+        };
+        distance / self.v_max + turn / self.omega_max
+    }
+}
+
 /// Re-timing: when the command comes within this fraction of a speed limit the trajectory's
 /// clock is slowed in proportion; below [`RATE_RECOVER_BELOW`] it speeds up again.
-const RATE_SLOW_ABOVE: f64 = 0.8;
+const RATE_SLOW_ABOVE: f64 = 0.9;
 /// See [`RATE_SLOW_ABOVE`].
-const RATE_RECOVER_BELOW: f64 = 0.6;
+const RATE_RECOVER_BELOW: f64 = 0.7;
 /// Largest increase of the clock rate per second.
 const RATE_RECOVERY_PER_S: f64 = 0.1;
 /// Time constant of the low-pass filter on the command that the re-timing watches, s.
 const RATE_FILTER_S: f64 = 0.5;
+
+/// How the smooth trajectory's phase times are chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Timing {
+    /// T1 and T2 as configured.
+    Fixed,
+    /// From the start measurement and the limits: the turn at the turn-rate limit, the
+    /// approach at the speed limit ([`Pace`]); needs the limits (without them, as `Fixed`).
+    Limits,
+}
 
 /// The family of desired trajectories.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -171,6 +199,15 @@ fn build_trajectory(
                 gamma,
                 alpha_x: config.model.alpha_x,
                 view: config.view,
+                pace: match (config.timing, config.limits) {
+                    (Timing::Limits, Some(limits)) => Some(Pace {
+                        limits,
+                        plane_distance: 1.0 / config.model.nz_over_d.abs(),
+                        settle: super::smooth::SETTLE_TIME_CONSTANTS
+                            / config.gains.k13.min(config.gains.k33),
+                    }),
+                    _ => None,
+                },
             },
             m,
             tracker,
@@ -434,6 +471,12 @@ impl Controller {
         self.trajectory.as_ref().and_then(|t| t.gamma())
     }
 
+    /// Whether the desired values have reached the goal for good (on the homography law): from
+    /// then on a robot within the arrival tolerance has arrived.
+    pub fn reference_done(&self) -> bool {
+        self.law() == Law::Homography && self.trajectory.as_ref().is_some_and(|t| t.finished())
+    }
+
     /// The law in force (the homography law without switching).
     pub fn law(&self) -> Law {
         self.rule.as_ref().map_or(Law::Homography, |r| r.law())
@@ -452,5 +495,23 @@ impl Controller {
     /// The configuration.
     pub fn config(&self) -> &ControllerConfig {
         &self.config
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lower bound: the straight distance at v_max plus the turn onto the line of sight at
+    /// ω_max, against a hand computation.
+    #[test]
+    fn time_lower_bound_by_hand() {
+        let l = Limits::default();
+        // 3-4-5: 5 m at 0.5 m/s; the line of sight from (−3, −4) is at ψ = atan2(−3, 4)
+        // = −36.87°, the robot heads +10°: a 46.87° turn at 30°/s.
+        let start = crate::pose::Pose::from_degrees(-3.0, -4.0, 10.0);
+        let expected = 10.0 + 46.869_897_645_844_02 / 30.0;
+        assert!((l.time_lower_bound(&start) - expected).abs() < 1e-9);
+        assert_eq!(l.time_lower_bound(&crate::pose::Pose::ORIGIN), 0.0);
     }
 }

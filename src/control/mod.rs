@@ -10,9 +10,9 @@ pub mod smooth;
 pub mod switching;
 pub mod trajectory;
 
-pub use controller::{ControlError, Controller, ControllerConfig, Limits, TrajectoryKind};
+pub use controller::{ControlError, Controller, ControllerConfig, Limits, Timing, TrajectoryKind};
 pub use law::{control_law, decoupling_matrix, Gains, LawError, LawModel};
-pub use smooth::{SmoothParams, SmoothTrajectory, ViewKeep};
+pub use smooth::{Pace, SmoothParams, SmoothTrajectory, ViewKeep};
 pub use switching::{epipole_law, Law, SwitchConfig, SwitchRule};
 pub use trajectory::{
     Case, Desired, DesiredTrajectory, PsiTracker, SeedTrajectory, TrajectoryError,

@@ -28,6 +28,7 @@
 //! continuous derivatives everywhere, including T, after which h33ᵈ = 1 and the same formula
 //! holds.
 
+use super::controller::Limits;
 use super::trajectory::{Case, Desired, DesiredTrajectory, PsiTracker, TrajectoryError};
 use crate::measurement::Measurement;
 
@@ -164,14 +165,160 @@ pub fn choose_gamma(
     })
 }
 
+/// After T, h13ᵈ decays to 0 over this fraction of T.
+const FINAL_DECAY: f64 = 0.1;
+
+/// The fraction of each limit a paced trajectory plans for (the feedback and the re-timing,
+/// which acts above 0.8 of a limit, keep the rest).
+pub const PACE_FRACTION: f64 = 0.85;
+
+/// Shortest turn a paced trajectory plans, s.
+const PACE_MIN_TURN_S: f64 = 1.0;
+
+/// What a paced smooth trajectory times its phases against: the robot's limits, the plane's
+/// distance D = d/|nz| that turns the measured normalised distance into metres, and the time
+/// the feedback needs to settle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pace {
+    /// The limits.
+    pub limits: Limits,
+    /// D = d/|nz| (the controller's estimate), m.
+    pub plane_distance: f64,
+    /// The shortest fall of the approach speed to 0, s: [`SETTLE_TIME_CONSTANTS`] / the
+    /// smaller gain.
+    pub settle: f64,
+}
+
+/// The approach's speed falls to 0 over at least this many time constants of the feedback.
+pub const SETTLE_TIME_CONSTANTS: f64 = 10.0;
+
+/// The approach's progress σ(t) ∈ [0, 1] along the manifold with a smooth trapezoidal speed:
+/// σ̇ rises from 0 to its cruise value by a quintic over `ramp_up` seconds, cruises, and falls
+/// back to 0 by the mirrored quintic over the last `ramp_down` seconds (so that ρ ∝ (T − t)⁴ at
+/// the end, and ω stays bounded for γ ≥ 1/4).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Cruise {
+    /// Duration of the approach, s.
+    span: f64,
+    /// Duration of the speed's rise, s.
+    ramp_up: f64,
+    /// Duration of its fall, s.
+    ramp_down: f64,
+}
+
+impl Cruise {
+    /// The plan for a normalised distance `rho` (ρ/D) from ψ = `psi` with γ = `gamma` under
+    /// `pace`: the cruise speed at [`PACE_FRACTION`] of v_max (and of the ω the start of the
+    /// approach asks for), the rise at that fraction of a_max, the fall over at least
+    /// [`Pace::settle`] (the feedback has to bring the robot onto the manifold's end before T:
+    /// after T the output h = (0, 1) no longer fixes the pose). A short approach never reaches
+    /// the cruise speed.
+    fn plan(pace: &Pace, rho: f64, psi: f64, gamma: f64) -> Option<Cruise> {
+        let l = &pace.limits;
+        let f = PACE_FRACTION;
+        // Metres per unit of σ, and the speed factor of the curved path (v = |ρ̇| √(1 + γ²ψ²),
+        // largest at the start, where |ψ| is).
+        let length = rho * pace.plane_distance * (1.0 + (gamma * psi).powi(2)).sqrt();
+        // φ̇ at the start of the approach: φ = ψ + atan(γψ), ψ̇ = −γ ψ σ̇ there.
+        let turn = (1.0 + gamma / (1.0 + (gamma * psi).powi(2))) * gamma * psi.abs();
+        let mut rate = f * l.v_max / length;
+        if turn > 0.0 {
+            rate = rate.min(f * l.omega_max / turn);
+        }
+        // The quintic ramp's peak acceleration is 15/8 × the speed change / its duration:
+        // ramp_up = c × rate.
+        let c = 1.875 * length / (f * l.a_max);
+        let settle = pace.settle;
+        if rate * (c * rate + (c * rate).max(settle)) > 2.0 {
+            // Too short to cruise: the ramps alone cover σ = rate (ramp_up + ramp_down) / 2.
+            rate = (-settle + (settle * settle + 8.0 * c).sqrt()) / (2.0 * c);
+            if c * rate > settle {
+                rate = (1.0 / c).sqrt();
+            }
+        }
+        let ramp_up = c * rate;
+        let ramp_down = ramp_up.max(settle);
+        let span = 1.0 / rate + 0.5 * (ramp_up + ramp_down);
+        (span.is_finite() && span > 0.0).then_some(Cruise {
+            span,
+            ramp_up,
+            ramp_down,
+        })
+    }
+
+    /// σ and σ̇ at time `t` into the approach.
+    fn progress(&self, t: f64) -> (f64, f64) {
+        let Cruise {
+            span,
+            ramp_up,
+            ramp_down,
+        } = *self;
+        let rate = 1.0 / (span - 0.5 * (ramp_up + ramp_down));
+        // ∫ s(τ) dτ of the quintic smoothstep, from 0 to τ.
+        let integral = |tau: f64| {
+            let tau = tau.clamp(0.0, 1.0);
+            tau.powi(4) * (2.5 - 3.0 * tau + tau * tau)
+        };
+        if t <= 0.0 {
+            return (0.0, 0.0);
+        }
+        if t >= span {
+            return (1.0, 0.0);
+        }
+        let left = span - t;
+        if left < ramp_down {
+            let (s, _) = smoothstep5(left / ramp_down);
+            return (
+                1.0 - rate * ramp_down * integral(left / ramp_down),
+                rate * s,
+            );
+        }
+        if t < ramp_up {
+            let (s, _) = smoothstep5(t / ramp_up);
+            return (rate * ramp_up * integral(t / ramp_up), rate * s);
+        }
+        (rate * (t - 0.5 * ramp_up), rate)
+    }
+}
+
+/// The turn's duration under `pace` for a rotation of the circle's point by `angle` (the
+/// robot's own turn, method §4): the quintic's peak rate 15/8 × angle / T1 and peak
+/// acceleration 10/√3 × angle / T1² at [`PACE_FRACTION`] of ω_max and α_max.
+fn paced_turn(pace: &Pace, angle: f64) -> f64 {
+    let (l, f, a) = (&pace.limits, PACE_FRACTION, angle.abs());
+    (1.875 * a / (f * l.omega_max))
+        .max((10.0 / 3f64.sqrt() * a / (f * l.alpha_max)).sqrt())
+        .max(PACE_MIN_TURN_S)
+}
+
+/// h33 on the manifold at the normalised distance ρ̃ = ρ̃* u, with ψ = ψ* u^γ (method §4:
+/// h33 = cos φ + ρ̃ cos δ, φ = ψ + δ, δ = arctan γψ), and its derivative with respect to u.
+fn manifold_h33(rho_star: f64, psi_star: f64, gamma: f64, u: f64) -> (f64, f64) {
+    let psi = psi_star * u.powf(gamma);
+    let dpsi = if u > 0.0 { gamma * psi / u } else { 0.0 };
+    let delta = (gamma * psi).atan();
+    let ddelta = gamma / (1.0 + (gamma * psi).powi(2)) * dpsi;
+    let phi = psi + delta;
+    let rho = rho_star * u;
+    (
+        phi.cos() + rho * delta.cos(),
+        -phi.sin() * (dpsi + ddelta) + rho_star * delta.cos() - rho * delta.sin() * ddelta,
+    )
+}
+
 /// Parameters of the smooth trajectory.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SmoothParams {
     /// Time over which h13ᵈ blends from h13(0) onto the manifold value (a quintic, so that
-    /// h13ᵈ starts at the measured value with zero slope), s.
+    /// h13ᵈ starts at the measured value with zero slope), s. Chosen from the start with a
+    /// [`Pace`].
     pub t_blend: f64,
-    /// Time T at which h33ᵈ reaches 1, s.
+    /// Time T at which h33ᵈ reaches 1, s. Chosen from the start with a [`Pace`].
     pub t_end: f64,
+    /// Time the phases against the robot's limits: the turn at their turn rate, the approach
+    /// at their speed ([`PACE_FRACTION`] of each), h33ᵈ following the predicted manifold path
+    /// at a cruise speed, instead of `t_blend`, `t_end` and a quintic h33ᵈ.
+    pub pace: Option<Pace>,
     /// γ > 0: ψ decays as (ρ/ρ0)^γ. With `view`, the largest γ up to this one that keeps the
     /// patch in view ([`choose_gamma`]).
     pub gamma: f64,
@@ -196,6 +343,9 @@ pub struct SmoothTrajectory {
     theta_star: f64,
     /// h33 on reaching the manifold (start of the approach).
     h33_star: f64,
+    /// The paced approach: its progress plan, ρ̃* and ψ* at its start, and h33* minus the
+    /// predicted manifold h33 there (decays with the progress, so h33ᵈ starts at h33*).
+    cruise: Option<(Cruise, f64, f64, f64)>,
     /// h13ᵈ of the turn minus the manifold value at the first sample of the approach; decays
     /// to 0 over the first quarter of the approach (keeps h13ᵈ continuous at T1).
     approach_offset: Option<f64>,
@@ -303,14 +453,26 @@ impl SmoothTrajectory {
         };
         let theta_star =
             manifold_angle(radius, theta_0, psi0, gamma).ok_or(TrajectoryError::NoManifold)?;
+        let h33_star = radius * theta_star.cos();
+        let mut p = p;
+        let cruise = match (p.pace, rho0) {
+            (Some(pace), Some(rho0)) => Cruise::plan(&pace, rho0, psi0, gamma).map(|c| {
+                p.t_blend = paced_turn(&pace, theta_star - theta_0);
+                p.t_end = p.t_blend + c.span;
+                let (h33_m, _) = manifold_h33(rho0, psi0, gamma, 1.0);
+                (c, rho0, psi0, h33_star - h33_m)
+            }),
+            _ => None,
+        };
         Ok(SmoothTrajectory {
             p,
+            cruise,
             gamma,
             predicted_margin,
             radius,
             theta_0,
             theta_star,
-            h33_star: radius * theta_star.cos(),
+            h33_star,
             approach_offset: None,
             final_offset: None,
             last_h13d: 0.0,
@@ -350,9 +512,23 @@ impl DesiredTrajectory for SmoothTrajectory {
     fn gamma(&self) -> Option<(f64, Option<f64>)> {
         Some((self.gamma, self.predicted_margin))
     }
+
+    fn finished(&self) -> bool {
+        self.clock > self.p.t_end + self.final_decay()
+    }
 }
 
 impl SmoothTrajectory {
+    /// How long h13ᵈ takes after T to decay to 0, s: [`FINAL_DECAY`] × T, or with a pace (whose
+    /// h13ᵈ at T is nearly 0 already) at most a fifth of its settling fall.
+    fn final_decay(&self) -> f64 {
+        let fixed = FINAL_DECAY * self.p.t_end;
+        match &self.p.pace {
+            Some(pace) if self.cruise.is_some() => fixed.min(0.2 * pace.settle),
+            _ => fixed,
+        }
+    }
+
     /// The desired values at clock time `t` (derivatives with respect to the clock).
     fn evaluate_at(
         &mut self,
@@ -382,7 +558,7 @@ impl SmoothTrajectory {
         if t > self.p.t_end {
             // At the goal ψ is undetermined: h13ᵈ goes smoothly to 0 from its value at T.
             let start = *self.final_offset.get_or_insert(self.last_h13d);
-            let tau = 0.1 * self.p.t_end;
+            let tau = self.final_decay();
             let (s, ds) = smoothstep5((t - self.p.t_end) / tau);
             return Ok(Desired {
                 h13: start * (1.0 - s),
@@ -394,10 +570,34 @@ impl SmoothTrajectory {
         // Approach along the manifold: h33ᵈ a quintic from h33* to 1 at T, h13ᵈ its value on
         // the manifold from the measured ψ and h33, plus the decaying offset from the turn.
         let (psi, _psi_dot) = psi.ok_or(TrajectoryError::PsiUndefined { t: real_t })?;
-        let (s, ds) = smoothstep5((t - self.p.t_blend) / span);
-        let h33 = self.h33_star + (1.0 - self.h33_star) * s;
-        let h33_dot = (1.0 - self.h33_star) * ds / span;
-        let (f, _df_dpsi, df_dh33) = manifold_output(psi, m.h33(), self.gamma);
+        let (h33, h33_dot, planned_psi_dot) = match self.cruise {
+            None => {
+                let (s, ds) = smoothstep5((t - self.p.t_blend) / span);
+                (
+                    self.h33_star + (1.0 - self.h33_star) * s,
+                    (1.0 - self.h33_star) * ds / span,
+                    0.0,
+                )
+            }
+            Some((plan, rho_star, psi_star, offset)) => {
+                // Along the predicted manifold path at the planned progress σ (u = 1 − σ);
+                // ψ̇ of the plan, ψ = ψ* u^γ, for the feed-forward.
+                let (sigma, dsigma) = plan.progress(t - self.p.t_blend);
+                let u = 1.0 - sigma;
+                let (h, dh_du) = manifold_h33(rho_star, psi_star, self.gamma, u);
+                let psi_dot = if u > 0.0 {
+                    -self.gamma * psi_star * u.powf(self.gamma - 1.0) * dsigma
+                } else {
+                    0.0
+                };
+                (
+                    h + offset * (1.0 - sigma),
+                    -(dh_du + offset) * dsigma,
+                    psi_dot,
+                )
+            }
+        };
+        let (f, df_dpsi, df_dh33) = manifold_output(psi, m.h33(), self.gamma);
         let on = self.p.alpha_x * f;
         let turn_end = self.p.alpha_x * self.radius * self.theta_star.sin();
         let offset = *self.approach_offset.get_or_insert(turn_end - on);
@@ -407,11 +607,12 @@ impl SmoothTrajectory {
         self.last_h13d = h13;
         Ok(Desired {
             h13,
-            // The ψ̇ part of the feed-forward, αx ∂f/∂ψ ψ̇, is left out on purpose: with ψ̇ from
-            // differences of measurements it closes a fast loop whose gain grows like 1/ρ, which
-            // went unstable at a 10 ms step near the goal (preset vi); the feedback k13 e13
-            // absorbs the omission.
-            h13_dot: self.p.alpha_x * df_dh33 * h33_dot - offset * db / tau,
+            // The ψ̇ part of the feed-forward, αx ∂f/∂ψ ψ̇, takes ψ̇ from the plan (paced) or
+            // leaves it out: with ψ̇ from differences of measurements it closes a fast loop
+            // whose gain grows like 1/ρ, which went unstable at a 10 ms step near the goal
+            // (preset vi); the feedback k13 e13 absorbs what is left out.
+            h13_dot: self.p.alpha_x * (df_dh33 * h33_dot + df_dpsi * planned_psi_dot)
+                - offset * db / tau,
             h33,
             h33_dot,
         })
@@ -423,6 +624,109 @@ mod tests {
     use super::*;
     use crate::geometry::{homography_entries, psi_from_pose, Plane};
     use crate::pose::Pose;
+
+    fn pace() -> Pace {
+        Pace {
+            limits: Limits::default(),
+            plane_distance: 10.0,
+            settle: 10.0,
+        }
+    }
+
+    /// The paced approach's progress: 0 → 1 over its span, σ̇ its derivative (by central
+    /// differences), inside the planned fraction of the speed and acceleration limits, for a
+    /// long approach that cruises and a short one that does not.
+    #[test]
+    fn cruise_progress_is_smooth_and_inside_the_limits() {
+        let p = pace();
+        let l = p.limits;
+        for (rho, psi, gamma) in [(2.0, 0.3, 1.0), (0.05, 0.1, 0.5), (0.3, -0.6, 2.0)] {
+            let c = Cruise::plan(&p, rho, psi, gamma).unwrap();
+            let length = rho * p.plane_distance * (1.0 + (gamma * psi).powi(2)).sqrt();
+            assert_eq!(c.progress(0.0), (0.0, 0.0));
+            assert_eq!(c.progress(c.span), (1.0, 0.0));
+            assert!(c.ramp_down >= p.settle - 1e-9, "{c:?}");
+            let h = 1e-5;
+            let n = 2000;
+            let mut last_rate = 0.0;
+            for k in 1..n {
+                let t = c.span * k as f64 / n as f64;
+                let (s, ds) = c.progress(t);
+                let numeric = (c.progress(t + h).0 - c.progress(t - h).0) / (2.0 * h);
+                assert!((numeric - ds).abs() < 1e-6 * (1.0 + ds), "{c:?} at {t}");
+                assert!((0.0..=1.0).contains(&s));
+                let v = ds * length;
+                assert!(v <= PACE_FRACTION * l.v_max + 1e-9, "{c:?}: v = {v} at {t}");
+                let dt = c.span / n as f64;
+                if k > 1 {
+                    let a = (ds - last_rate) * length / dt;
+                    assert!(
+                        a.abs() <= PACE_FRACTION * l.a_max * 1.01,
+                        "{c:?}: a = {a} at {t}"
+                    );
+                }
+                last_rate = ds;
+            }
+        }
+        // A long approach cruises at the planned speed.
+        let c = Cruise::plan(&p, 2.0, 0.0, 1.0).unwrap();
+        let (_, ds) = c.progress(0.5 * c.span);
+        assert!((ds * 20.0 - PACE_FRACTION * p.limits.v_max).abs() < 1e-9);
+    }
+
+    /// h33 along the predicted manifold: its derivative with respect to u by central
+    /// differences, 1 at the goal, and the value predict_path's formula gives at the start.
+    #[test]
+    fn manifold_h33_and_its_derivative() {
+        for (rho, psi, gamma) in [(1.5, 0.4, 1.0), (0.8, -0.3, 0.5), (3.0, 0.2, 2.0)] {
+            assert!((manifold_h33(rho, psi, gamma, 0.0).0 - 1.0).abs() < 1e-15);
+            let delta = (gamma * psi).atan();
+            let start = (psi + delta).cos() + rho * delta.cos();
+            assert!((manifold_h33(rho, psi, gamma, 1.0).0 - start).abs() < 1e-12);
+            for u in [0.05, 0.3, 0.7, 0.99] {
+                let h = 1e-6;
+                let numeric = (manifold_h33(rho, psi, gamma, u + h).0
+                    - manifold_h33(rho, psi, gamma, u - h).0)
+                    / (2.0 * h);
+                let d = manifold_h33(rho, psi, gamma, u).1;
+                assert!(
+                    (numeric - d).abs() < 1e-6,
+                    "{rho} {psi} {gamma} {u}: {numeric} {d}"
+                );
+            }
+        }
+    }
+
+    /// The paced turn takes the quintic's peak rate and acceleration to the planned fraction of
+    /// the limits (whichever binds), and at least the shortest turn.
+    #[test]
+    fn paced_turn_meets_the_limits() {
+        let p = pace();
+        for angle in [0.0, 0.05, 0.5, 1.5, -2.0] {
+            let t1 = paced_turn(&p, angle);
+            let mut peak_rate = 0.0f64;
+            let mut peak_acc = 0.0f64;
+            let n = 4000;
+            for k in 0..=n {
+                let tau = k as f64 / n as f64;
+                let (_, ds) = smoothstep5(tau);
+                peak_rate = peak_rate.max(angle.abs() * ds / t1);
+                let acc = 60.0 * tau * (1.0 - 3.0 * tau + 2.0 * tau * tau);
+                peak_acc = peak_acc.max(angle.abs() * acc.abs() / (t1 * t1));
+            }
+            let (w, a) = (
+                PACE_FRACTION * p.limits.omega_max,
+                PACE_FRACTION * p.limits.alpha_max,
+            );
+            assert!(peak_rate <= w * (1.0 + 1e-6) && peak_acc <= a * (1.0 + 1e-4));
+            assert!(
+                t1 == PACE_MIN_TURN_S
+                    || (peak_rate - w).abs() < 1e-3 * w
+                    || (peak_acc - a).abs() < 1e-3 * a,
+                "{angle}: T1 = {t1}"
+            );
+        }
+    }
 
     #[test]
     fn predicted_margin_is_the_patch_margin_along_the_manifold() {
@@ -505,6 +809,7 @@ mod tests {
             gamma: 1.0,
             alpha_x: cam.alpha_x,
             view: None,
+            pace: None,
         };
         let fresh = || SmoothTrajectory::new(p, &m0, PsiTracker::new(1.0, 2.0)).unwrap();
         let goal = sensor.exact(&Pose::ORIGIN).unwrap();

@@ -127,6 +127,10 @@ pub trait DesiredTrajectory: Send {
     fn gamma(&self) -> Option<(f64, Option<f64>)> {
         None
     }
+
+    /// Whether the desired values have reached the goal's (h13ᵈ = 0, h33ᵈ = 1) and stay there:
+    /// from then on only the feedback acts, and a robot within the arrival tolerance has arrived.
+    fn finished(&self) -> bool;
 }
 
 /// The seed's desired trajectories (method §9):
@@ -145,6 +149,8 @@ pub struct SeedTrajectory {
     /// first sample after T1 in case 2.
     anchor: Option<(f64, f64)>,
     psi: PsiTracker,
+    /// The time of the last evaluation.
+    last_t: f64,
 }
 
 /// ψ and its rate from the stream of measurements: ψ̇ by the seed's backward difference or a
@@ -275,6 +281,7 @@ impl SeedTrajectory {
             case,
             anchor,
             psi: PsiTracker::default(),
+            last_t: 0.0,
         })
     }
 
@@ -307,6 +314,7 @@ impl SeedTrajectory {
 impl DesiredTrajectory for SeedTrajectory {
     fn evaluate(&mut self, t: f64, m: &Measurement) -> Result<Desired, TrajectoryError> {
         let tracked = self.psi.update(t, m.psi);
+        self.last_t = t;
         let (h33, h33_dot) = self.h33(t);
         let (h13, h13_dot) = if t > self.t2 {
             (0.0, 0.0)
@@ -338,6 +346,10 @@ impl DesiredTrajectory for SeedTrajectory {
 
     fn case(&self) -> Case {
         self.case
+    }
+
+    fn finished(&self) -> bool {
+        self.last_t > self.t2
     }
 }
 

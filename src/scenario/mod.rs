@@ -15,7 +15,7 @@ use serde::Deserialize;
 
 use crate::camera::Camera;
 use crate::control::{
-    ControllerConfig, Gains, LawModel, Limits, SwitchConfig, TrajectoryKind, ViewKeep,
+    ControllerConfig, Gains, LawModel, Limits, SwitchConfig, Timing, TrajectoryKind, ViewKeep,
 };
 use crate::geometry::{homography_centred, PlanePatch};
 use crate::measurement::{AnalyticSensor, OutputNoise};
@@ -288,6 +288,12 @@ impl Scenario {
         if let Some(l) = &self.limits {
             sections::check_limits(&c, l)?;
         }
+        if self.trajectory.timing == Some(Timing::Limits) && self.limits.is_none() {
+            return Err(c.invalid(
+                "trajectory.timing",
+                "\"limits\" needs the robot's limits ([limits] enabled = true)",
+            ));
+        }
         if let Some(w) = &self.switching {
             sections::check_switching(&c, w, &self.trajectory.kind)?;
         }
@@ -337,6 +343,11 @@ impl Scenario {
             psi_rate_window: k.psi_rate_window,
             psi_hold_time: k.psi_hold_time,
             trajectory: self.trajectory.kind,
+            timing: self.trajectory.timing.unwrap_or(if self.limits.is_some() {
+                Timing::Limits
+            } else {
+                Timing::Fixed
+            }),
             limits: self.limits,
             view: if self.trajectory.keep_view {
                 self.view_keep()
@@ -351,6 +362,14 @@ impl Scenario {
     pub fn use_seed_trajectory(&mut self) {
         self.trajectory.kind = TrajectoryKind::Seed;
         self.switching = None;
+    }
+
+    /// A lower bound on the time to reach the target inside the limits (the scenario's, else
+    /// a Pioneer's, [`Limits::default`]), [`Limits::time_lower_bound`].
+    pub fn time_lower_bound(&self) -> f64 {
+        self.limits
+            .unwrap_or_default()
+            .time_lower_bound(&self.start.relative_to(&self.target))
     }
 
     /// The smooth trajectory (γ = 1 unless it is smooth already) with the limits and switching
@@ -537,6 +556,32 @@ mod tests {
             (
                 &format!("{START}[simulation]\ndt = 0.0\n"),
                 &["simulation.dt", "> 0"],
+            ),
+            (
+                &format!("{START}[simulation]\narrival_position_m = 0.0\n"),
+                &["simulation.arrival_position_m", "> 0"],
+            ),
+            (
+                &format!("{START}[simulation]\narrival_heading_deg = -1.0\n"),
+                &["simulation.arrival_heading_deg", "-1"],
+            ),
+            (
+                &format!("{START}[simulation]\nsettle_time = -2.0\n"),
+                &["simulation.settle_time", "-2"],
+            ),
+            (
+                &format!("{START}[trajectory]\ntiming = \"limits\"\n"),
+                &["trajectory.timing", "smooth"],
+            ),
+            (
+                &format!("{START}[trajectory]\nkind = \"smooth\"\ntiming = \"quick\"\n"),
+                &["trajectory.timing", "quick"],
+            ),
+            (
+                &format!(
+                    "{START}[trajectory]\nkind = \"smooth\"\ntiming = \"limits\"\n[limits]\nenabled = false\n"
+                ),
+                &["trajectory.timing", "[limits]"],
             ),
             (
                 &format!("{START}[simulation]\nduration = -5.0\n"),

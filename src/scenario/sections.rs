@@ -9,7 +9,7 @@ use serde::Deserialize;
 
 use super::Check;
 use crate::camera::Camera;
-use crate::control::{Gains, Limits, SwitchConfig, TrajectoryKind};
+use crate::control::{Gains, Limits, SwitchConfig, Timing, TrajectoryKind};
 use crate::distortion::Distortion;
 use crate::geometry::Plane;
 use crate::pose::Pose;
@@ -419,6 +419,7 @@ pub struct TrajectorySection {
     kind: Option<String>,
     gamma: Option<f64>,
     keep_view: Option<bool>,
+    timing: Option<String>,
     t1: Option<f64>,
     t2: Option<f64>,
 }
@@ -430,6 +431,9 @@ pub struct TrajectorySettings {
     pub kind: TrajectoryKind,
     /// Whether the smooth trajectory chooses γ to keep the plane patch in view.
     pub keep_view: bool,
+    /// How the smooth trajectory is timed (`timing`: "limits" or "fixed"); `None`: from the
+    /// limits where they are enforced, else fixed.
+    pub timing: Option<Timing>,
     /// T1, s.
     pub t1: f64,
     /// T2, s.
@@ -459,9 +463,24 @@ impl TrajectorySection {
                 ))
             }
         };
+        let timing = match self.timing.as_deref() {
+            None => None,
+            Some(_) if kind == TrajectoryKind::Seed => {
+                return Err(c.invalid("trajectory.timing", "applies to kind = \"smooth\" only"))
+            }
+            Some("limits") => Some(Timing::Limits),
+            Some("fixed") => Some(Timing::Fixed),
+            Some(other) => {
+                return Err(c.invalid(
+                    "trajectory.timing",
+                    format!("unknown timing '{other}' (\"limits\" or \"fixed\")"),
+                ))
+            }
+        };
         Ok(TrajectorySettings {
             kind,
             keep_view: self.keep_view.unwrap_or(true),
+            timing,
             t1: self.t1.unwrap_or(40.0),
             t2: self.t2.unwrap_or(80.0),
         })
@@ -622,7 +641,8 @@ pub(crate) fn check_switching(
     Ok(())
 }
 
-/// `[simulation]` in its TOML form: the seed's timing, the control period defaulting to dt.
+/// `[simulation]` in its TOML form: the seed's timing, the control period defaulting to dt,
+/// the arrival tolerance (1 cm, 0.1°, held for 3 s).
 #[derive(Debug, Clone, Copy, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimulationSection {
@@ -631,6 +651,9 @@ pub struct SimulationSection {
     control_period: Option<f64>,
     hold_time: f64,
     end_on_stop: bool,
+    arrival_position_m: f64,
+    arrival_heading_deg: f64,
+    settle_time: f64,
 }
 
 impl Default for SimulationSection {
@@ -642,6 +665,9 @@ impl Default for SimulationSection {
             control_period: None,
             hold_time: s.hold_time,
             end_on_stop: s.end_on_stop,
+            arrival_position_m: s.arrival.position_m,
+            arrival_heading_deg: s.arrival.heading_rad.to_degrees(),
+            settle_time: s.arrival.settle_s,
         }
     }
 }
@@ -655,6 +681,11 @@ impl From<SimulationSection> for SimParams {
             control_period: f.control_period.or(f.dt).unwrap_or(s.control_period),
             hold_time: f.hold_time,
             end_on_stop: f.end_on_stop,
+            arrival: crate::sim::Arrival {
+                position_m: f.arrival_position_m,
+                heading_rad: f.arrival_heading_deg.to_radians(),
+                settle_s: f.settle_time,
+            },
         }
     }
 }
@@ -668,6 +699,13 @@ pub(crate) fn check_simulation(c: &Check, s: &SimParams) -> Result<(), super::Sc
     c.finite("simulation.dt", s.dt)?;
     c.finite("simulation.control_period", s.control_period)?;
     c.at_least("simulation.hold_time", s.hold_time, 0.0)?;
+    c.positive_finite("simulation.arrival_position_m", s.arrival.position_m)?;
+    c.positive_finite(
+        "simulation.arrival_heading_deg",
+        s.arrival.heading_rad.to_degrees(),
+    )?;
+    c.finite("simulation.settle_time", s.arrival.settle_s)?;
+    c.at_least("simulation.settle_time", s.arrival.settle_s, 0.0)?;
     c.positive("simulation.duration", s.duration)?;
     c.positive("simulation.dt", s.dt)?;
     c.positive("simulation.control_period", s.control_period)?;

@@ -29,7 +29,7 @@ pub fn short_servo_text() -> String {
         .replace("phi_deg = -9.0\n", "phi_deg = -8.0\n")
         .replace("t1 = 20.0", "t1 = 6.0")
         .replace("t2 = 40.0", "t2 = 12.0")
-        .replace("duration = 50.0", "duration = 15.0")
+        .replace("duration = 50.0", "duration = 30.0")
         .replace("supersampling = 2", "supersampling = 1")
 }
 
@@ -96,6 +96,12 @@ pub fn assert_short_run_arrived(run: &homing::sim::Run) {
         run.summary.status.is_ok(),
         "{}",
         run.summary.status.describe()
+    );
+    // It ended at its arrival, before the cap.
+    assert!(
+        run.summary.simulated < 30.0 - 1.0,
+        "{}",
+        run.summary.simulated
     );
     let e = run.summary.final_error;
     assert!(e.x.hypot(e.z) < 0.05, "final distance {}", e.x.hypot(e.z));
