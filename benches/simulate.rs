@@ -1,5 +1,6 @@
-//! One 100 s closed-loop run at a 10 ms step (10 001 control updates), analytic measurement.
-//! Goal (issue 2): under 1 ms per run. `cargo bench --bench simulate`.
+//! One 100 s closed-loop run at a 10 ms step (10 001 control updates), analytic measurement:
+//! preset thesis-i, which never arrives, with its cap set to 100 s. Goal: under 1 ms per run.
+//! `cargo bench --bench simulate`.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use homing::runtime::ControlLoop;
@@ -18,7 +19,8 @@ fn direct(s: &Scenario, view: Option<ViewCheck>) -> homing::Pose {
 }
 
 fn bench(c: &mut Criterion) {
-    let s = Scenario::preset("thesis-i").expect("preset");
+    let mut s = Scenario::preset("thesis-i").expect("preset");
+    s.sim.duration = 100.0;
     c.bench_function("simulate thesis-i 100 s @ 10 ms, summary only", |b| {
         b.iter(|| black_box(s.run(false)).summary.final_error)
     });

@@ -168,11 +168,11 @@ impl Summary {
         let _ = writeln!(o, "ψ(T2)         {}", fmt_deg(self.psi_t2_deg));
         let _ = writeln!(
             o,
-            "path          {:.2} m, within the arrival tolerance {} (lower bound {:.1} s)",
+            "path          {:.2} m; {}; lower bound on the time {:.1} s",
             self.path_length_m,
             self.arrival_time_s
-                .map(|t| format!("from t = {t:.2} s"))
-                .unwrap_or_else(|| "never".into()),
+                .map(|t| format!("within the arrival tolerance from t = {t:.2} s"))
+                .unwrap_or_else(|| "never within the arrival tolerance".into()),
             self.time_lower_bound_s
         );
         let _ = writeln!(
