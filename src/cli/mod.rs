@@ -117,8 +117,9 @@ enum Command {
     /// List the built-in presets, one per line.
     Presets(presets::PresetsArgs),
     /// Run as a ROS 2 node (cargo feature `ros2`): camera images and camera_info in, Twist on
-    /// /cmd_vel and a JSON status line out; ends when the trajectory's time is over (exit 0
-    /// if the robot arrived, 3 if not), or captures the goal image with --capture-target.
+    /// /cmd_vel and a JSON status line out; ends on arrival (exit 0) or when the scenario's
+    /// duration is over (exit 0 if the robot is at the goal then, 3 if not), or captures the
+    /// goal image with --capture-target.
     Ros2(ros2::Ros2Args),
     /// Replay recorded frames (a folder of images or a ROS 2 bag in MCAP) through the runtime,
     /// open loop: per frame h13, h33, ψ, the epipoles, the inliers and the command it would

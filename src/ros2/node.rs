@@ -10,8 +10,10 @@
 //! - Zero twist: no image for the timeout (wall clock), the estimate lost beyond the hold time
 //!   (the runtime stops), at the end, on shutdown. Commands are held inside the scenario's
 //!   |v| and |ω| limits and are never non-finite.
-//! - The end: the trajectory's clock reaches the scenario's `duration`; the robot has arrived
-//!   if the last measurement is within [`GoalTolerance`] of the goal's (h13 = 0, h33 = 1).
+//! - The end: on arrival — the trajectory at the goal for good and every measurement within
+//!   [`GoalTolerance`] of the goal's (h13 = 0, h33 = 1) for the scenario's `settle_time` — or
+//!   when the trajectory's clock reaches the scenario's `duration` (arrived if the last
+//!   measurement is within the tolerance).
 
 use std::collections::BTreeSet;
 
@@ -189,6 +191,8 @@ pub struct HomingNode {
     last_good: Option<Measurement>,
     frames: u64,
     finished: Option<Status>,
+    /// Since when (image time) the reference has been done and the measurements at the goal.
+    at_goal_since: Option<f64>,
     /// When the watchdog last sent a zero twist since the last image (wall clock, s).
     silent: Option<f64>,
     /// Warnings already given (each once).
@@ -214,6 +218,7 @@ impl HomingNode {
             last_good: None,
             frames: 0,
             finished: None,
+            at_goal_since: None,
             silent: None,
             warned: BTreeSet::new(),
         }
@@ -367,12 +372,26 @@ impl HomingNode {
             Outcome::Held(why) => Some(format!("held: {why}")),
             Outcome::Stopped(why) => Some(format!("stopped: {why}")),
         };
-        if clock.is_some_and(|c| c >= duration) {
+        let at_goal_now = control.reference_done()
+            && self
+                .last_good
+                .as_ref()
+                .is_some_and(|m| at_goal(m, &tolerance));
+        let settled = if at_goal_now {
+            let since = *self.at_goal_since.get_or_insert(t);
+            t - since >= self.scenario.sim.arrival.settle_s
+        } else {
+            self.at_goal_since = None;
+            false
+        };
+        if settled || clock.is_some_and(|c| c >= duration) {
             status.phase = Phase::Finished;
             status.arrived = Some(
-                self.last_good
-                    .as_ref()
-                    .is_some_and(|m| at_goal(m, &tolerance)),
+                settled
+                    || self
+                        .last_good
+                        .as_ref()
+                        .is_some_and(|m| at_goal(m, &tolerance)),
             );
             self.finished = Some(status.clone());
             return Ok(Reply {
@@ -592,6 +611,53 @@ mod tests {
             assert_eq!(r.status.arrived, Some(arrived), "{pose:?}: {:?}", r.status);
             assert_eq!(r.twist, Some(Twist::default()));
             assert!(node.finished().is_some());
+        }
+    }
+
+    /// Driving the robot by its twists from near the goal, the node ends on arrival — its
+    /// trajectory done and the measurements at the goal for the settling time — well before its
+    /// duration, and the robot is there; watching the start without moving, it does not end.
+    #[test]
+    fn ends_on_arrival_before_the_duration() {
+        let mut s = scenario(100.0);
+        s.sim.arrival.settle_s = 1.0;
+        let settings = NodeSettings {
+            use_camera_info: false,
+            ..NodeSettings::default()
+        };
+        let mut node = HomingNode::new(s.clone(), Some(view(&s, &s.target)), settings);
+        let start = Pose::from_degrees(-0.1, -0.8, 4.0).compose_from(&s.target);
+        let mut pose = start;
+        let mut end = None;
+        for k in 0..300 {
+            let t = 1.0 + 0.2 * k as f64;
+            let r = node.on_image(t, &message(&view(&s, &pose), t)).unwrap();
+            if r.status.phase == Phase::Finished {
+                end = Some((t, r));
+                break;
+            }
+            let cmd = crate::robot::Command {
+                v: r.status.v,
+                omega: r.status.omega,
+            };
+            pose = crate::robot::step(&pose, &cmd, 0.2);
+        }
+        let (t, r) = end.expect("arrives within 60 s of images");
+        assert_eq!(r.status.arrived, Some(true));
+        assert_eq!(r.twist, Some(Twist::default()));
+        assert!(node.runtime.as_ref().unwrap().control().reference_done());
+        let e = pose.relative_to(&s.target);
+        assert!(
+            e.x.hypot(e.z) < 0.02 && e.phi.to_degrees().abs() < 0.5,
+            "{e:?}"
+        );
+        // As many frames of the start, standing: still homing.
+        let mut node = HomingNode::new(s.clone(), Some(view(&s, &s.target)), settings);
+        let img = view(&s, &start);
+        for k in 0..=((t - 1.0) / 0.2).round() as usize {
+            let t = 1.0 + 0.2 * k as f64;
+            let r = node.on_image(t, &message(&img, t)).unwrap();
+            assert_eq!(r.status.phase, Phase::Homing, "{t}");
         }
     }
 
