@@ -18,7 +18,9 @@ use std::time::Instant;
 use nalgebra::Vector2;
 
 use crate::camera::Camera;
-use crate::control::{Case, ControlError, Controller, ControllerConfig, Desired, Law, Limits};
+use crate::control::{
+    Case, ControlError, Controller, ControllerConfig, Desired, Estimator, Law, Limits,
+};
 use crate::geometry::transferred_margin;
 use crate::measurement::{FrameStats, MeasureError, Measurement, PlanarMotionCheck};
 use crate::robot::Command;
@@ -234,6 +236,8 @@ pub struct Decision {
 pub struct ControlLoop {
     config: ControllerConfig,
     hold_time: f64,
+    /// What the controller is given: the measurement predicted over the latency, filtered.
+    estimator: Estimator,
     controller: Option<Controller>,
     /// Time of the first measurement (the controller's clock starts there).
     t0: f64,
@@ -251,6 +255,7 @@ impl ControlLoop {
         ControlLoop {
             config,
             hold_time,
+            estimator: Estimator::new(config.estimator, config.model),
             controller: None,
             t0: 0.0,
             last_good: 0.0,
@@ -319,6 +324,32 @@ impl ControlLoop {
     /// in registers, so that a tight loop does not wait on it through memory.)
     #[inline(always)]
     pub fn update(&mut self, t: f64, reading: Result<&Measurement, &MeasureError>) -> Command {
+        self.update_stamped(t, t, reading)
+    }
+
+    /// The update at time `now` with the reading of an image taken at `stamp` (s, the same
+    /// clock): the estimator ([`Estimator`], method §19) predicts it to `now` with the commands
+    /// sent since, and filters it if configured, before the controller sees it.
+    #[inline(always)]
+    pub fn update_stamped(
+        &mut self,
+        now: f64,
+        stamp: f64,
+        reading: Result<&Measurement, &MeasureError>,
+    ) -> Command {
+        let cmd = match reading {
+            Ok(m) if self.estimator.acts(now, stamp) => {
+                let estimated = self.estimator.estimate(now, stamp, m);
+                self.update_now(now, Ok(&estimated))
+            }
+            _ => self.update_now(now, reading),
+        };
+        self.estimator.commanded(now, cmd);
+        cmd
+    }
+
+    #[inline(always)]
+    fn update_now(&mut self, t: f64, reading: Result<&Measurement, &MeasureError>) -> Command {
         let Some(ctl) = self.controller.as_mut() else {
             return self.start(t, reading);
         };
@@ -492,7 +523,8 @@ impl HomingRuntime {
                 self.sensor.measure(image)
             }
         };
-        self.control.update(now, frame.measurement.as_ref());
+        self.control
+            .update_stamped(now, stamp, frame.measurement.as_ref());
         Step {
             decision: self.control.decision(),
             frame,

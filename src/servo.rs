@@ -271,11 +271,14 @@ impl<C: PoseCamera> Pilot for CameraPilot<C> {
     fn decide(
         &mut self,
         t: f64,
+        seen_at: f64,
         rel: &Pose,
         _heading: Option<(f64, f64)>,
     ) -> (Command, FrameStats) {
         let t0 = Instant::now();
-        let Some((stamp, img)) = self.camera.capture(t, &rel.compose_from(&self.target_pose))
+        let Some((stamp, img)) = self
+            .camera
+            .capture(seen_at, &rel.compose_from(&self.target_pose))
         else {
             let cmd = self.runtime.missed(t);
             let stats = FrameStats {

@@ -71,6 +71,10 @@ pub struct SimParams {
     pub end_on_stop: bool,
     /// When the run has arrived (and ends).
     pub arrival: Arrival,
+    /// The vision latency in seconds, a whole multiple of the control period: each control
+    /// update measures the pose of `latency` seconds before (the robot stood at the start
+    /// before t = 0).
+    pub latency: f64,
 }
 
 impl SimParams {
@@ -85,12 +89,18 @@ impl SimParams {
             hold_time: 1.0,
             end_on_stop: true,
             arrival: Arrival::default(),
+            latency: 0.0,
         }
     }
 
     /// Number of integration steps, round(duration / dt).
     pub fn steps(&self) -> usize {
         (self.duration / self.dt).round() as usize
+    }
+
+    /// Control periods of latency, round(latency / control_period).
+    pub fn latency_periods(&self) -> usize {
+        (self.latency / self.control_period).round() as usize
     }
 
     /// Integration steps per control period, round(control_period / dt), at least 1.
@@ -272,11 +282,17 @@ pub trait Pilot {
     /// analytic one.
     type Frame: FrameReport;
 
-    /// The command at control time `t` with the robot at `rel` (the rest of the decision is
-    /// the control loop's, [`ControlLoop::decision`]); `heading` is (sin φ, cos φ) of `rel`
-    /// where the integrator has them. The frame's figures come with it.
-    fn decide(&mut self, t: f64, rel: &Pose, heading: Option<(f64, f64)>)
-        -> (Command, Self::Frame);
+    /// The command at control time `t` from what the robot saw at `stamp` ≤ `t` (the vision
+    /// latency before): the pose `rel` then (the rest of the decision is the control loop's,
+    /// [`ControlLoop::decision`]); `heading` is (sin φ, cos φ) of `rel` where the integrator
+    /// has them. The frame's figures come with it.
+    fn decide(
+        &mut self,
+        t: f64,
+        stamp: f64,
+        rel: &Pose,
+        heading: Option<(f64, f64)>,
+    ) -> (Command, Self::Frame);
 
     /// The control loop (for the controller's figures).
     fn control(&self) -> &ControlLoop;
@@ -327,12 +343,18 @@ impl<S: Sensor> Pilot for SensorPilot<S> {
     type Frame = ();
 
     #[inline(always)]
-    fn decide(&mut self, t: f64, rel: &Pose, heading: Option<(f64, f64)>) -> (Command, ()) {
+    fn decide(
+        &mut self,
+        t: f64,
+        stamp: f64,
+        rel: &Pose,
+        heading: Option<(f64, f64)>,
+    ) -> (Command, ()) {
         let reading = match heading {
-            Some((s, c)) => self.sensor.measure_with_heading(t, rel, s, c),
-            None => self.sensor.measure(t, rel),
+            Some((s, c)) => self.sensor.measure_with_heading(stamp, rel, s, c),
+            None => self.sensor.measure(stamp, rel),
         };
-        let cmd = self.control.update(t, reading.as_ref());
+        let cmd = self.control.update_stamped(t, stamp, reading.as_ref());
         if let Ok(m) = reading {
             self.last = Some(m);
         }
@@ -397,6 +419,10 @@ pub struct Course {
     pub params: SimParams,
 }
 
+/// A pose seen by the camera and not yet measured: its time, the pose relative to the target
+/// and (sin φ, cos φ) where the integrator had them.
+type Seen = (f64, Pose, Option<(f64, f64)>);
+
 /// Runs the closed loop on `course`: every control period the pilot observes the true relative
 /// pose and decides (v, ω) from its measurement alone, and the unicycle moves under the held
 /// command by the exact arc of [`step`](crate::robot::step), until the robot has arrived
@@ -423,6 +449,10 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
     // Since when the robot has been within the arrival tolerance with the reference done.
     let mut inside_since: Option<f64> = None;
     let arrival = params.arrival;
+    // The poses seen but not yet measured (the vision latency), oldest first.
+    let delay = params.latency_periods();
+    let mut seen: std::collections::VecDeque<Seen> =
+        std::collections::VecDeque::with_capacity(delay + 1);
     let mut t = 0.0;
     for k in 0..=steps {
         t = k as f64 * params.dt;
@@ -438,7 +468,20 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
             // The first measurement is taken of the pose itself (sin φ, cos φ from φ).
             let heading = (k > 0).then_some(sin_cos);
             let frame_stats;
-            (cmd, frame_stats) = pilot.decide(t, &rel, heading);
+            (cmd, frame_stats) = if delay == 0 {
+                pilot.decide(t, t, &rel, heading)
+            } else {
+                // What the camera saw `delay` control periods ago; before t = 0 the robot stood
+                // at the start.
+                if seen.is_empty() {
+                    for j in (1..=delay).rev() {
+                        seen.push_back((t - j as f64 * params.control_period, rel, None));
+                    }
+                }
+                seen.push_back((t, rel, heading));
+                let (stamp, then, heading) = seen.pop_front().expect("the delay line is full");
+                pilot.decide(t, stamp, &then, heading)
+            };
             let decision = &pilot.control().decision();
             let stop = match &decision.outcome {
                 Outcome::Stopped(r) => Some(r.clone()),

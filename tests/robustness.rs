@@ -127,6 +127,7 @@ fn a_wrong_plane_sign_is_refused_and_a_diverging_run_is_not_ok() {
         fn decide(
             &mut self,
             _t: f64,
+            _stamp: f64,
             _rel: &homing::Pose,
             _h: Option<(f64, f64)>,
         ) -> (homing::robot::Command, ()) {

@@ -42,6 +42,8 @@ pub struct ControllerConfig {
     pub view: Option<ViewKeep>,
     /// Switch to the epipole law when the homography cannot serve (smooth trajectory only).
     pub switching: Option<SwitchConfig>,
+    /// What the controller is given: the measurement predicted over the latency, filtered.
+    pub estimator: super::estimator::EstimatorConfig,
 }
 
 /// Speed and acceleration limits of the robot (defaults: a Pioneer-class robot).

@@ -5,12 +5,14 @@
 //! ψ and the epipoles — never the robot's true pose.
 
 pub mod controller;
+pub mod estimator;
 pub mod law;
 pub mod smooth;
 pub mod switching;
 pub mod trajectory;
 
 pub use controller::{ControlError, Controller, ControllerConfig, Limits, Timing, TrajectoryKind};
+pub use estimator::{Estimator, EstimatorConfig, FilterNoise};
 pub use law::{control_law, decoupling_matrix, Gains, LawError, LawModel};
 pub use smooth::{Pace, SmoothParams, SmoothTrajectory, ViewKeep};
 pub use switching::{epipole_law, Law, SwitchConfig, SwitchRule};

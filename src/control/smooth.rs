@@ -173,7 +173,7 @@ const FINAL_DECAY: f64 = 0.1;
 pub const PACE_FRACTION: f64 = 0.85;
 
 /// Shortest turn a paced trajectory plans, s.
-const PACE_MIN_TURN_S: f64 = 1.0;
+const PACE_MIN_TURN_S: f64 = 2.0;
 
 /// What a paced smooth trajectory times its phases against: the robot's limits, the plane's
 /// distance D = d/|nz| that turns the measured normalised distance into metres, and the time

@@ -15,7 +15,8 @@ use serde::Deserialize;
 
 use crate::camera::Camera;
 use crate::control::{
-    ControllerConfig, Gains, LawModel, Limits, SwitchConfig, Timing, TrajectoryKind, ViewKeep,
+    ControllerConfig, EstimatorConfig, Gains, LawModel, Limits, SwitchConfig, Timing,
+    TrajectoryKind, ViewKeep,
 };
 use crate::geometry::{homography_centred, PlanePatch};
 use crate::measurement::{AnalyticSensor, OutputNoise};
@@ -164,6 +165,8 @@ pub struct Scenario {
     /// Switching to the epipole law when the homography cannot serve (`[switching]`, on by
     /// default with the smooth trajectory only).
     pub switching: Option<SwitchConfig>,
+    /// What the controller is given: prediction over the latency, filter (`[filter]`).
+    pub estimator: EstimatorConfig,
     /// Timing (`[simulation]`).
     pub sim: SimParams,
     /// Noise on h13 and h33 of the analytic measurement (`[noise]`).
@@ -200,6 +203,8 @@ struct ScenarioFile {
     limits: sections::LimitsSection,
     #[serde(default)]
     switching: sections::SwitchingSection,
+    #[serde(default)]
+    filter: sections::FilterSection,
 }
 
 impl ScenarioFile {
@@ -213,6 +218,20 @@ impl ScenarioFile {
             self.controller
                 .resolve(&c, &camera, pixel_pitch_um, &self.plane.plane())?;
         let smooth = self.trajectory.is_smooth();
+        let limits = self.limits.resolve(smooth);
+        let trajectory = self.trajectory.resolve(&c)?;
+        if let (Some(key), true, Some(_)) = (
+            self.trajectory.set_time(),
+            smooth && trajectory.timing != Some(Timing::Fixed),
+            limits,
+        ) {
+            // Paced, the smooth trajectory takes its times from the start and the limits.
+            return Err(c.invalid(
+                key,
+                "is not used by the smooth trajectory paced by the limits (its times come from \
+                 the start and the limits); set trajectory.timing = \"fixed\" to use it",
+            ));
+        }
         Ok(Scenario {
             name: self.name.unwrap_or_else(|| default_name(source_name)),
             description: self.description.unwrap_or_default(),
@@ -224,9 +243,10 @@ impl ScenarioFile {
             plane: self.plane,
             controller,
             gains: self.gains.into(),
-            trajectory: self.trajectory.resolve(&c)?,
-            limits: self.limits.resolve(smooth),
+            trajectory,
+            limits,
             switching: self.switching.resolve(&c, smooth)?,
+            estimator: self.filter.resolve(&c)?,
             sim: self.simulation.into(),
             noise: self.noise,
             servo: self.servo.relative_to(source_name),
@@ -355,6 +375,7 @@ impl Scenario {
                 None
             },
             switching: self.switching,
+            estimator: self.estimator,
         }
     }
 
@@ -572,6 +593,26 @@ mod tests {
             (
                 &format!("{START}[trajectory]\ntiming = \"limits\"\n"),
                 &["trajectory.timing", "smooth"],
+            ),
+            (
+                &format!("{START}[trajectory]\nkind = \"smooth\"\nt2 = 50.0\n"),
+                &["trajectory.t2", "timing = \"fixed\""],
+            ),
+            (
+                &format!("{START}[filter]\nh33 = 0.0\n"),
+                &["filter.h33", "> 0"],
+            ),
+            (
+                &format!("{START}[filter]\ndrift_psi_deg = -1.0\n"),
+                &["filter.drift_psi_deg", "-1"],
+            ),
+            (
+                &format!("{START}[simulation]\nlatency = 0.015\n"),
+                &["simulation.latency", "whole multiple"],
+            ),
+            (
+                &format!("{START}[simulation]\nlatency = 9.0\n"),
+                &["simulation.latency", "at most"],
             ),
             (
                 &format!("{START}[trajectory]\nkind = \"smooth\"\ntiming = \"quick\"\n"),

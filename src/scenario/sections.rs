@@ -9,7 +9,9 @@ use serde::Deserialize;
 
 use super::Check;
 use crate::camera::Camera;
-use crate::control::{Gains, Limits, SwitchConfig, Timing, TrajectoryKind};
+use crate::control::{
+    EstimatorConfig, FilterNoise, Gains, Limits, SwitchConfig, Timing, TrajectoryKind,
+};
 use crate::distortion::Distortion;
 use crate::geometry::Plane;
 use crate::pose::Pose;
@@ -447,6 +449,15 @@ impl TrajectorySection {
         self.kind.as_deref() == Some("smooth")
     }
 
+    /// The first of `t1`, `t2` the file sets, if any.
+    pub(crate) fn set_time(&self) -> Option<&'static str> {
+        match (self.t1, self.t2) {
+            (Some(_), _) => Some("trajectory.t1"),
+            (None, Some(_)) => Some("trajectory.t2"),
+            (None, None) => None,
+        }
+    }
+
     pub(crate) fn resolve(&self, c: &Check) -> Result<TrajectorySettings, super::ScenarioError> {
         let kind = match (self.kind.as_deref(), self.gamma) {
             (None | Some("seed"), None) => TrajectoryKind::Seed,
@@ -654,6 +665,7 @@ pub struct SimulationSection {
     arrival_position_m: f64,
     arrival_heading_deg: f64,
     settle_time: f64,
+    latency: f64,
 }
 
 impl Default for SimulationSection {
@@ -668,6 +680,7 @@ impl Default for SimulationSection {
             arrival_position_m: s.arrival.position_m,
             arrival_heading_deg: s.arrival.heading_rad.to_degrees(),
             settle_time: s.arrival.settle_s,
+            latency: s.latency,
         }
     }
 }
@@ -686,9 +699,13 @@ impl From<SimulationSection> for SimParams {
                 heading_rad: f.arrival_heading_deg.to_radians(),
                 settle_s: f.settle_time,
             },
+            latency: f.latency,
         }
     }
 }
+
+/// Longest vision latency a run may have, s.
+pub const MAX_LATENCY_S: f64 = 5.0;
 
 /// Most integration steps a run may have (guards memory and time against a mistyped step).
 pub const MAX_STEPS: f64 = 1e7;
@@ -706,6 +723,14 @@ pub(crate) fn check_simulation(c: &Check, s: &SimParams) -> Result<(), super::Sc
     )?;
     c.finite("simulation.settle_time", s.arrival.settle_s)?;
     c.at_least("simulation.settle_time", s.arrival.settle_s, 0.0)?;
+    c.finite("simulation.latency", s.latency)?;
+    c.at_least("simulation.latency", s.latency, 0.0)?;
+    if s.latency > MAX_LATENCY_S {
+        return Err(c.invalid(
+            "simulation.latency",
+            format!("at most {MAX_LATENCY_S} s, got {} s", s.latency),
+        ));
+    }
     c.positive("simulation.duration", s.duration)?;
     c.positive("simulation.dt", s.dt)?;
     c.positive("simulation.control_period", s.control_period)?;
@@ -724,6 +749,16 @@ pub(crate) fn check_simulation(c: &Check, s: &SimParams) -> Result<(), super::Sc
             ),
         ));
     }
+    let periods = s.latency / s.control_period;
+    if (periods - periods.round()).abs() > 1e-6 * periods.max(1.0) {
+        return Err(c.invalid(
+            "simulation.latency",
+            format!(
+                "must be a whole multiple of simulation.control_period = {} s, got {} s",
+                s.control_period, s.latency
+            ),
+        ));
+    }
     let ratio = s.control_period / s.dt;
     if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-6 * ratio {
         return Err(c.invalid(
@@ -735,6 +770,69 @@ pub(crate) fn check_simulation(c: &Check, s: &SimParams) -> Result<(), super::Sc
         ));
     }
     Ok(())
+}
+
+/// `[filter]` in its TOML form (degrees): what the controller is given (method §19).
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FilterSection {
+    enabled: bool,
+    predict: bool,
+    h13_px: f64,
+    h33: f64,
+    psi_deg: f64,
+    drift_h13_px: f64,
+    drift_h33: f64,
+    drift_psi_deg: f64,
+}
+
+impl Default for FilterSection {
+    fn default() -> Self {
+        let e = EstimatorConfig::default();
+        let n = FilterNoise::default();
+        FilterSection {
+            enabled: e.filter.is_some(),
+            predict: e.predict,
+            h13_px: n.h13_px,
+            h33: n.h33,
+            psi_deg: n.psi.to_degrees(),
+            drift_h13_px: n.drift_h13_px,
+            drift_h33: n.drift_h33,
+            drift_psi_deg: n.drift_psi.to_degrees(),
+        }
+    }
+}
+
+impl FilterSection {
+    /// The estimator's configuration, its values checked.
+    pub(crate) fn resolve(&self, c: &Check) -> Result<EstimatorConfig, super::ScenarioError> {
+        for (key, v) in [
+            ("filter.h13_px", self.h13_px),
+            ("filter.h33", self.h33),
+            ("filter.psi_deg", self.psi_deg),
+        ] {
+            c.positive_finite(key, v)?;
+        }
+        for (key, v) in [
+            ("filter.drift_h13_px", self.drift_h13_px),
+            ("filter.drift_h33", self.drift_h33),
+            ("filter.drift_psi_deg", self.drift_psi_deg),
+        ] {
+            c.finite(key, v)?;
+            c.at_least(key, v, 0.0)?;
+        }
+        Ok(EstimatorConfig {
+            predict: self.predict,
+            filter: self.enabled.then(|| FilterNoise {
+                h13_px: self.h13_px,
+                h33: self.h33,
+                psi: self.psi_deg.to_radians(),
+                drift_h13_px: self.drift_h13_px,
+                drift_h33: self.drift_h33,
+                drift_psi: self.drift_psi_deg.to_radians(),
+            }),
+        })
+    }
 }
 
 /// `[noise]`: white Gaussian noise on h13 and h33 (σ = 0: none; seed 1).

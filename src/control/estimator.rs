@@ -1,0 +1,519 @@
+//! What the controller is given instead of the raw measurement (method §19): the measurement
+//! predicted over the vision latency with the commands sent since the image was taken, and, if
+//! asked, filtered by a Kalman filter on h13, h33 and ψ that uses the robot's model.
+//!
+//! **The output model.** With u = h13/αx, a unicycle under (v, ω) moves the outputs by
+//! u̇ = ω h33 and ḣ33 = (nz/d) v − ω u (method §4 differentiated with ẋ = −v sin φ,
+//! ż = v cos φ, φ̇ = ω: the decoupling of method §7), linear in (u, h33) for a known command.
+//! Over Δ at a constant command, with θ = ωΔ, exactly:
+//! u' = u cos θ + h33 sin θ + k v (1 − cos θ)/ω, h33' = −u sin θ + h33 cos θ + k v sin θ/ω
+//! (k = nz/d). ψ, the direction of the line of sight, moves by ψ̇ = −v sin(φ − ψ)/ρ; φ − ψ and
+//! ρ follow from (u, h33), ψ and k (see [`psi_rate`]).
+
+use std::collections::VecDeque;
+
+use serde::Serialize;
+
+use super::law::LawModel;
+use crate::measurement::Measurement;
+use crate::robot::Command;
+
+/// How the controller's input is estimated from the measurements.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EstimatorConfig {
+    /// Predict the measurement from the image's time to the command's with the commands sent.
+    pub predict: bool,
+    /// The Kalman filter's noise model, if the measurements are filtered.
+    pub filter: Option<FilterNoise>,
+}
+
+impl Default for EstimatorConfig {
+    /// Prediction on, no filter.
+    fn default() -> Self {
+        EstimatorConfig {
+            predict: true,
+            filter: None,
+        }
+    }
+}
+
+/// The Kalman filter's noise: standard deviations of a measurement and of the model's drift
+/// per √s (what the model leaves out: a wrong nz/d, wheel slip).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FilterNoise {
+    /// σ of a measured h13, px.
+    pub h13_px: f64,
+    /// σ of a measured h33.
+    pub h33: f64,
+    /// σ of a measured ψ, rad.
+    pub psi: f64,
+    /// Drift of h13 per √s, px.
+    pub drift_h13_px: f64,
+    /// Drift of h33 per √s.
+    pub drift_h33: f64,
+    /// Drift of ψ per √s, rad.
+    pub drift_psi: f64,
+}
+
+impl Default for FilterNoise {
+    /// What the image loop measures (RMS against the truth, BENCHMARKS.md: about 0.15 px,
+    /// 0.007, 0.3°), with drifts of 1 px, 0.002 and 0.1° per √s.
+    fn default() -> Self {
+        FilterNoise {
+            h13_px: 0.5,
+            h33: 0.01,
+            psi: 0.3f64.to_radians(),
+            drift_h13_px: 1.0,
+            drift_h33: 0.002,
+            drift_psi: 0.1f64.to_radians(),
+        }
+    }
+}
+
+/// The outputs the model moves: u = h13/αx, h33, and ψ where known.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outputs {
+    /// h13/αx.
+    pub u: f64,
+    /// h33.
+    pub h33: f64,
+    /// ψ, rad.
+    pub psi: Option<f64>,
+}
+
+/// Closest to the target, m, at which ψ is still moved by the model (nearer, the line of
+/// sight turns as fast as the robot passes it and ψ is left as measured).
+const PSI_MODEL_MIN_DISTANCE_M: f64 = 0.05;
+
+/// Longest step of ψ's integration, s.
+const PSI_STEP_S: f64 = 0.01;
+
+/// ψ̇ = −v sin(φ − ψ)/ρ from the outputs: with (u, h33) = r (sin θ, cos θ) the line of sight's
+/// condition x/(−z) = tan ψ reads r sin(θ − (φ − ψ)) = sin ψ, which gives φ − ψ; then
+/// A = u sin φ + h33 cos φ = 1 + k z and B = u cos φ − h33 sin φ = k x give ρ. `None` where ρ
+/// is below [`PSI_MODEL_MIN_DISTANCE_M`] or the outputs admit no line of sight.
+pub fn psi_rate(o: &Outputs, v: f64, k: f64) -> Option<f64> {
+    let psi = o.psi?;
+    let r = o.u.hypot(o.h33);
+    let ratio = psi.sin() / r;
+    if !(r > 0.0 && ratio.abs() <= 1.0) {
+        return None;
+    }
+    let beta = o.u.atan2(o.h33) - ratio.asin();
+    let phi = psi + beta;
+    let (s, c) = phi.sin_cos();
+    let a = o.u * s + o.h33 * c;
+    let b = o.u * c - o.h33 * s;
+    let rho = b.hypot(a - 1.0) / k.abs();
+    (rho >= PSI_MODEL_MIN_DISTANCE_M && rho.is_finite()).then(|| -v * beta.sin() / rho)
+}
+
+/// The outputs after `dt` seconds under the constant command `cmd` (the exact solution for u and
+/// h33, ψ by steps of at most [`PSI_STEP_S`]).
+pub fn propagate(o: &Outputs, cmd: &Command, dt: f64, k: f64) -> Outputs {
+    if dt <= 0.0 {
+        return *o;
+    }
+    let steps = (dt / PSI_STEP_S).ceil().max(1.0) as usize;
+    let h = dt / steps as f64;
+    let mut x = *o;
+    for _ in 0..steps {
+        let rate = psi_rate(&x, cmd.v, k);
+        let th = cmd.omega * h;
+        let (s, c) = th.sin_cos();
+        // (1 − cos θ)/ω and sin θ/ω, without dividing by a small ω.
+        let (one_minus_cos, sin_over) = if th.abs() < 1e-4 {
+            (cmd.omega * h * h / 2.0, h * (1.0 - th * th / 6.0))
+        } else {
+            ((1.0 - c) / cmd.omega, s / cmd.omega)
+        };
+        let kv = k * cmd.v;
+        let u = x.u * c + x.h33 * s + kv * one_minus_cos;
+        let h33 = -x.u * s + x.h33 * c + kv * sin_over;
+        x = Outputs {
+            u,
+            h33,
+            psi: x.psi.map(|p| p + rate.unwrap_or(0.0) * h),
+        };
+    }
+    x
+}
+
+/// The commands in force, each from its time on, kept as far back as the oldest image that
+/// may still come.
+#[derive(Debug, Clone, Default)]
+struct CommandLog {
+    entries: VecDeque<(f64, Command)>,
+}
+
+impl CommandLog {
+    fn push(&mut self, t: f64, cmd: Command) {
+        if let Some(&(_, last)) = self.entries.back() {
+            if last == cmd {
+                return;
+            }
+        }
+        self.entries.push_back((t, cmd));
+    }
+
+    /// Only the command in force now (nothing older is needed).
+    fn keep_last(&mut self, t: f64, cmd: Command) {
+        match self.entries.len() {
+            1 => self.entries[0] = (t, cmd),
+            _ => {
+                self.entries.clear();
+                self.entries.push_back((t, cmd));
+            }
+        }
+    }
+
+    /// Forgets what was in force only before `t`.
+    fn forget_before(&mut self, t: f64) {
+        while self.entries.len() > 1 && self.entries[1].0 <= t {
+            self.entries.pop_front();
+        }
+    }
+
+    /// The outputs moved from time `from` to `to` under the commands in force then (before the
+    /// first, the robot stood).
+    fn propagate(&self, o: &Outputs, from: f64, to: f64, k: f64) -> Outputs {
+        let mut x = *o;
+        let mut t = from;
+        let mut cmd = Command::STOP;
+        for &(since, c) in &self.entries {
+            if since > t {
+                let end = since.min(to);
+                x = propagate(&x, &cmd, end - t, k);
+                t = end;
+                if t >= to {
+                    return x;
+                }
+            }
+            cmd = c;
+        }
+        propagate(&x, &cmd, to - t, k)
+    }
+}
+
+/// The Kalman filter's state: the outputs at `t` and their variances (u and h33 jointly, ψ on
+/// its own).
+#[derive(Debug, Clone, Copy)]
+struct FilterState {
+    t: f64,
+    x: Outputs,
+    /// Covariance of (u, h33).
+    p: [[f64; 2]; 2],
+    /// Variance of ψ.
+    p_psi: f64,
+}
+
+/// The estimator: the command log, and the filter's state if filtering.
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    config: EstimatorConfig,
+    model: LawModel,
+    log: CommandLog,
+    state: Option<FilterState>,
+    /// The largest latency (now − stamp) seen, s: how far back the log must reach.
+    latency: f64,
+}
+
+impl Estimator {
+    /// An estimator for `config` with the controller's model (αx, nz/d).
+    pub fn new(config: EstimatorConfig, model: LawModel) -> Self {
+        Estimator {
+            config,
+            model,
+            log: CommandLog::default(),
+            state: None,
+            latency: 0.0,
+        }
+    }
+
+    /// Whether it changes anything: a filter, or a prediction over a latency.
+    #[inline(always)]
+    pub fn acts(&self, now: f64, stamp: f64) -> bool {
+        self.config.filter.is_some() || (self.config.predict && now > stamp)
+    }
+
+    /// The command in force from `t` on.
+    #[inline(always)]
+    pub fn commanded(&mut self, t: f64, cmd: Command) {
+        if self.config.filter.is_none() && self.latency == 0.0 {
+            // Nothing is predicted: the log needs no past.
+            self.log.keep_last(t, cmd);
+        } else {
+            self.log.push(t, cmd);
+            let oldest = self
+                .state
+                .map_or(t - self.latency, |s| s.t.min(t - self.latency));
+            self.log.forget_before(oldest - self.latency);
+        }
+    }
+
+    /// The measurement `m` of an image taken at `stamp`, filtered (if asked) and predicted to
+    /// `now` (if asked).
+    pub fn estimate(&mut self, now: f64, stamp: f64, m: &Measurement) -> Measurement {
+        let ax = self.model.alpha_x;
+        let k = self.model.nz_over_d;
+        let measured = Outputs {
+            u: m.h[(0, 2)] / ax,
+            h33: m.h[(2, 2)],
+            psi: m.psi,
+        };
+        let at_stamp = match self.config.filter {
+            None => measured,
+            Some(noise) => self.filter(stamp, &measured, &noise),
+        };
+        let out = if self.config.predict && now > stamp {
+            self.latency = self.latency.max(now - stamp);
+            self.log.propagate(&at_stamp, stamp, now, k)
+        } else {
+            at_stamp
+        };
+        let mut m = m.clone();
+        m.h[(0, 2)] = out.u * ax;
+        m.h[(2, 2)] = out.h33;
+        m.psi = out.psi;
+        m
+    }
+
+    /// One predict–correct step of the filter to the measurement at `t`.
+    fn filter(&mut self, t: f64, z: &Outputs, noise: &FilterNoise) -> Outputs {
+        let ax = self.model.alpha_x;
+        let r_u = (noise.h13_px / ax).powi(2);
+        let r_h = noise.h33.powi(2);
+        let r_psi = noise.psi.powi(2);
+        let Some(mut s) = self.state.filter(|s| t >= s.t) else {
+            let s = FilterState {
+                t,
+                x: *z,
+                p: [[r_u, 0.0], [0.0, r_h]],
+                p_psi: r_psi,
+            };
+            self.state = Some(s);
+            return *z;
+        };
+        // Predict: the outputs by the model; the covariance rotated with them (the map of
+        // (u, h33) over a step is a rotation plus the command's part), plus the drift.
+        let dt = t - s.t;
+        let predicted = self.log.propagate(&s.x, s.t, t, self.model.nz_over_d);
+        let th = self.log_turn(s.t, t);
+        let (sn, cs) = th.sin_cos();
+        let f = [[cs, sn], [-sn, cs]];
+        let mut p = [[0.0; 2]; 2];
+        for (i, row) in p.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = (0..2)
+                    .map(|a| (0..2).map(|b| f[i][a] * s.p[a][b] * f[j][b]).sum::<f64>())
+                    .sum();
+            }
+        }
+        p[0][0] += (noise.drift_h13_px / ax).powi(2) * dt;
+        p[1][1] += noise.drift_h33.powi(2) * dt;
+        let mut p_psi = s.p_psi + noise.drift_psi.powi(2) * dt;
+        // Correct with the measurement (H = I): K = P (P + R)⁻¹.
+        let (a, b, c, d) = (p[0][0] + r_u, p[0][1], p[1][0], p[1][1] + r_h);
+        let det = a * d - b * c;
+        let inv = [[d / det, -b / det], [-c / det, a / det]];
+        let mut gain = [[0.0; 2]; 2];
+        for (i, row) in gain.iter_mut().enumerate() {
+            for (j, g) in row.iter_mut().enumerate() {
+                *g = p[i][0] * inv[0][j] + p[i][1] * inv[1][j];
+            }
+        }
+        let innovation = [z.u - predicted.u, z.h33 - predicted.h33];
+        let x_u = predicted.u + gain[0][0] * innovation[0] + gain[0][1] * innovation[1];
+        let x_h = predicted.h33 + gain[1][0] * innovation[0] + gain[1][1] * innovation[1];
+        let mut p_new = [[0.0; 2]; 2];
+        for (i, row) in p_new.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                let i_minus_k = |r: usize, q: usize| (if r == q { 1.0 } else { 0.0 }) - gain[r][q];
+                *v = i_minus_k(i, 0) * p[0][j] + i_minus_k(i, 1) * p[1][j];
+            }
+        }
+        let psi = match (predicted.psi, z.psi) {
+            (Some(pp), Some(zp)) => {
+                let g = p_psi / (p_psi + r_psi);
+                p_psi *= 1.0 - g;
+                Some(pp + g * (zp - pp))
+            }
+            (None, Some(zp)) => {
+                p_psi = r_psi;
+                Some(zp)
+            }
+            // ψ undetermined in this image: the model's, as the hold of the trajectories would.
+            (pp, None) => pp,
+        };
+        s = FilterState {
+            t,
+            x: Outputs {
+                u: x_u,
+                h33: x_h,
+                psi,
+            },
+            p: p_new,
+            p_psi,
+        };
+        self.state = Some(s);
+        s.x
+    }
+
+    /// The angle the robot turned between `from` and `to` by the commands in force.
+    fn log_turn(&self, from: f64, to: f64) -> f64 {
+        let mut turn = 0.0;
+        let mut t = from;
+        let mut omega = 0.0;
+        for &(since, c) in &self.log.entries {
+            if since > t {
+                let end = since.min(to);
+                turn += omega * (end - t);
+                t = end;
+            }
+            omega = c.omega;
+        }
+        turn + omega * (to - t).max(0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Camera;
+    use crate::geometry::Plane;
+    use crate::measurement::AnalyticSensor;
+    use crate::pose::Pose;
+    use crate::robot::step;
+
+    fn outputs(m: &Measurement, ax: f64) -> Outputs {
+        Outputs {
+            u: m.h[(0, 2)] / ax,
+            h33: m.h[(2, 2)],
+            psi: m.psi,
+        }
+    }
+
+    /// The model against an independent computation: the analytic measurement at the pose the
+    /// unicycle reaches under the command, for turns, drives and arcs.
+    #[test]
+    fn propagation_is_the_measurement_of_the_moved_robot() {
+        let cam = Camera::seed();
+        let sensor = AnalyticSensor::new(cam, Plane::seed(), cam, None);
+        let k = Plane::seed().nz_over_d();
+        for (start, cmd) in [
+            (
+                Pose::from_degrees(-2.0, -8.0, 5.0),
+                Command { v: 0.4, omega: 0.0 },
+            ),
+            (
+                Pose::from_degrees(1.5, -6.0, -10.0),
+                Command { v: 0.0, omega: 0.3 },
+            ),
+            (
+                Pose::from_degrees(3.0, -12.0, 20.0),
+                Command {
+                    v: 0.5,
+                    omega: -0.2,
+                },
+            ),
+            (
+                Pose::from_degrees(-0.5, -2.0, 2.0),
+                Command {
+                    v: 0.3,
+                    omega: 1e-6,
+                },
+            ),
+        ] {
+            let m0 = sensor.exact(&start).unwrap();
+            for dt in [0.01, 0.1, 0.5] {
+                let moved = step(&start, &cmd, dt);
+                let truth = outputs(&sensor.exact(&moved).unwrap(), cam.alpha_x);
+                let p = propagate(&outputs(&m0, cam.alpha_x), &cmd, dt, k);
+                assert!((p.u - truth.u).abs() < 1e-9, "{start:?} {cmd:?} {dt}: u");
+                assert!(
+                    (p.h33 - truth.h33).abs() < 1e-9,
+                    "{start:?} {cmd:?} {dt}: h33"
+                );
+                let dpsi = (p.psi.unwrap() - truth.psi.unwrap()).abs();
+                assert!(
+                    dpsi < 1e-4 * dt.max(0.01),
+                    "{start:?} {cmd:?} {dt}: ψ off by {dpsi}"
+                );
+            }
+        }
+    }
+
+    /// The command log moves the outputs through a change of command as two propagations do.
+    #[test]
+    fn the_log_propagates_piecewise() {
+        let k = -0.1;
+        let o = Outputs {
+            u: 0.2,
+            h33: 1.5,
+            psi: Some(0.1),
+        };
+        let (a, b) = (
+            Command { v: 0.3, omega: 0.1 },
+            Command {
+                v: 0.1,
+                omega: -0.2,
+            },
+        );
+        let mut log = CommandLog::default();
+        log.push(0.0, a);
+        log.push(1.0, b);
+        let direct = propagate(&propagate(&o, &a, 0.4, k), &b, 0.3, k);
+        let via = log.propagate(&o, 0.6, 1.3, k);
+        assert!((direct.u - via.u).abs() < 1e-12 && (direct.h33 - via.h33).abs() < 1e-12);
+        // Before the first command the robot stood.
+        let still = log.propagate(&o, -1.0, 0.0, k);
+        assert_eq!((still.u, still.h33), (o.u, o.h33));
+    }
+
+    /// Filtering a standing robot's noisy measurements: the estimate's error is well below the
+    /// measurement's (σ/√n for a model without drift).
+    #[test]
+    fn the_filter_averages_noise_out() {
+        let model = LawModel {
+            alpha_x: 800.0,
+            nz_over_d: -0.1,
+        };
+        let noise = FilterNoise {
+            h13_px: 2.0,
+            h33: 0.05,
+            psi: 0.01,
+            drift_h13_px: 0.0,
+            drift_h33: 0.0,
+            drift_psi: 0.0,
+        };
+        let mut e = Estimator::new(
+            EstimatorConfig {
+                predict: true,
+                filter: Some(noise),
+            },
+            model,
+        );
+        e.commanded(0.0, Command::STOP);
+        let mut rng = crate::rng::Rng::new(5);
+        let truth = (40.0, 1.3, 0.2);
+        let mut last = None;
+        for i in 0..400 {
+            let t = 0.1 * i as f64;
+            let mut h = nalgebra::Matrix3::identity();
+            h[(0, 2)] = truth.0 + noise.h13_px * rng.gaussian();
+            h[(2, 2)] = truth.1 + noise.h33 * rng.gaussian();
+            let m = Measurement {
+                h,
+                e_target: None,
+                e_current: None,
+                psi: Some(truth.2 + noise.psi * rng.gaussian()),
+                plane_margin: None,
+            };
+            last = Some(e.estimate(t, t, &m));
+        }
+        let m = last.unwrap();
+        assert!((m.h[(0, 2)] - truth.0).abs() < 0.5, "{}", m.h[(0, 2)]);
+        assert!((m.h[(2, 2)] - truth.1).abs() < 0.0125, "{}", m.h[(2, 2)]);
+        assert!((m.psi.unwrap() - truth.2).abs() < 0.0025);
+    }
+}
