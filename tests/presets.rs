@@ -245,6 +245,32 @@ fn smooth_trajectory_arrives_without_jumps() {
     assert!(r.summary.final_error.x.hypot(r.summary.final_error.z) < 1e-3);
 }
 
+/// As `homing simulate --preset X --trajectory smooth` runs them (paced by a Pioneer's limits,
+/// view keeping and switching, each preset's own cap): every preset arrives within 1 mm and
+/// 0.01° and the run ends there, before its cap.
+#[test]
+fn smooth_presets_arrive_and_end_there() {
+    for (name, _) in PRESETS {
+        let mut s = Scenario::preset(name).unwrap();
+        s.use_smooth_trajectory();
+        s.validate().unwrap();
+        let r = s.run(false);
+        assert!(
+            r.summary.status.is_ok(),
+            "{name}: {}",
+            r.summary.status.describe()
+        );
+        assert!(r.summary.simulated < s.sim.duration - 1.0, "{name}");
+        let e = r.summary.final_error;
+        assert!(e.x.hypot(e.z) < 1e-3, "{name}: {} m", e.x.hypot(e.z));
+        assert!(
+            e.phi.to_degrees().abs() < 0.01,
+            "{name}: {}°",
+            e.phi.to_degrees()
+        );
+    }
+}
+
 /// Path length and arrival time: the path is at least the straight distance, and a run that ends
 /// at the goal has arrived by then; the seed's configuration i never arrives (its residual).
 #[test]
