@@ -10,7 +10,7 @@ pub(crate) struct CompareArgs {
     input: ScenarioArgs,
     #[command(flatten)]
     output: OutputArgs,
-    /// Simulated time of the smooth, re-timed run in s.
+    /// The longest the smooth run may take, s (it ends on arrival).
     #[arg(long, default_value_t = 400.0)]
     smooth_duration: f64,
 }

@@ -53,7 +53,7 @@ struct RunArgs {
     /// Desired trajectories: seed (method §9) or smooth (method §14, with the robot's limits).
     #[arg(long)]
     trajectory: Option<String>,
-    /// Simulated time in s (overrides simulation.duration; re-timed runs need longer).
+    /// The longest a run may take, s (overrides simulation.duration; a run ends on arrival).
     #[arg(long)]
     duration: Option<f64>,
 }
