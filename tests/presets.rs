@@ -179,6 +179,12 @@ fn smooth_run(
         s.sim.duration = d;
     }
     let r = s.run(true);
+    assert_arrived_at_the_goal_pose(name, &r);
+    (s, r)
+}
+
+/// The run arrived, within 1 mm and 0.01° of the goal.
+fn assert_arrived_at_the_goal_pose(name: &str, r: &Run) {
     assert!(
         r.summary.status.is_ok(),
         "{name}: {}",
@@ -191,7 +197,6 @@ fn smooth_run(
         "{name}: {}°",
         e.phi.to_degrees()
     );
-    (s, r)
 }
 
 /// The smooth trajectory without limits: from every seed configuration it reaches
@@ -255,19 +260,8 @@ fn smooth_presets_arrive_and_end_there() {
         s.use_smooth_trajectory();
         s.validate().unwrap();
         let r = s.run(false);
-        assert!(
-            r.summary.status.is_ok(),
-            "{name}: {}",
-            r.summary.status.describe()
-        );
+        assert_arrived_at_the_goal_pose(name, &r);
         assert!(r.summary.simulated < s.sim.duration - 1.0, "{name}");
-        let e = r.summary.final_error;
-        assert!(e.x.hypot(e.z) < 1e-3, "{name}: {} m", e.x.hypot(e.z));
-        assert!(
-            e.phi.to_degrees().abs() < 0.01,
-            "{name}: {}°",
-            e.phi.to_degrees()
-        );
     }
 }
 

@@ -83,10 +83,10 @@ pub struct Outputs {
 
 /// Closest to the target, m, at which ψ is still moved by the model (nearer, the line of
 /// sight turns as fast as the robot passes it and ψ is left as measured).
-const PSI_MODEL_MIN_DISTANCE_M: f64 = 0.05;
+pub const PSI_MODEL_MIN_DISTANCE_M: f64 = 0.05;
 
 /// Longest step of ψ's integration, s.
-const PSI_STEP_S: f64 = 0.01;
+pub const PSI_STEP_S: f64 = 0.01;
 
 /// ψ̇ = −v sin(φ − ψ)/ρ from the outputs: with (u, h33) = r (sin θ, cos θ) the line of sight's
 /// condition x/(−z) = tan ψ reads r sin(θ − (φ − ψ)) = sin ψ, which gives φ − ψ; then
