@@ -426,3 +426,63 @@ fn ros2_bad_input_is_named() {
         assert!(String::from_utf8_lossy(&out.stderr).contains("--features ros2"));
     }
 }
+
+/// The README's command table is one table (no row split off by a blank line or a stray `|`),
+/// and every command it names runs with `--help` (the `ros2` command only where built in).
+#[test]
+fn every_readme_command_row_is_a_table_row_whose_command_has_help() {
+    let readme = include_str!("../README.md");
+    let section = readme
+        .split("\n## Commands\n")
+        .nth(1)
+        .expect("a Commands section")
+        .split("\n## ")
+        .next()
+        .unwrap();
+    let lines: Vec<&str> = section.trim().lines().collect();
+    let table: Vec<&str> = lines
+        .iter()
+        .copied()
+        .take_while(|l| l.starts_with('|'))
+        .collect();
+    assert!(table.len() > 10, "the table: {table:?}");
+    assert!(
+        lines[table.len()..].iter().all(|l| !l.starts_with('|')),
+        "a row outside the table"
+    );
+    assert_eq!(table[1], "|---|---|");
+    let mut commands = std::collections::BTreeSet::new();
+    for row in &table[2..] {
+        // Two cells: `| command | what it does |` (a `\|` inside a cell is not a border).
+        let cells = row.replace("\\|", "").matches('|').count();
+        assert_eq!(cells, 3, "{row}");
+        if let Some(rest) = row.strip_prefix("| `homing ") {
+            let name: String = rest
+                .chars()
+                .take_while(|c| c.is_ascii_alphanumeric())
+                .collect();
+            commands.insert(name);
+        }
+    }
+    assert!(commands.len() >= 10, "{commands:?}");
+    for name in &commands {
+        let o = homing(&[name, "--help"]);
+        if name == "ros2" && !o.status.success() {
+            // Without the `ros2` feature the command says so.
+            assert!(
+                String::from_utf8_lossy(&o.stderr).contains("ros2"),
+                "{name}"
+            );
+            continue;
+        }
+        assert!(
+            o.status.success(),
+            "{name} --help: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(
+            String::from_utf8_lossy(&o.stdout).contains("Usage"),
+            "{name}"
+        );
+    }
+}

@@ -5,19 +5,10 @@ use crate::app::plot::{colors, Figure, Panel, Series};
 use crate::scenario::Scenario;
 use crate::sim::Sample;
 
-/// Most points drawn per series; longer logs are thinned by a regular stride (the last sample
-/// is always kept).
-pub const MAX_PLOT_POINTS: usize = 2500;
-
-fn thinned(samples: &[Sample]) -> Vec<&Sample> {
-    let stride = samples.len().div_ceil(MAX_PLOT_POINTS).max(1);
-    let mut out: Vec<&Sample> = samples.iter().step_by(stride).collect();
-    if let Some(last) = samples.last() {
-        if !std::ptr::eq(*out.last().unwrap_or(&last), last) {
-            out.push(last);
-        }
-    }
-    out
+/// Every sample of the log: the chart draws lines decimated by the extremes of each pixel column
+/// ([`decimate`](crate::app::plot::decimate)), so peaks stay.
+fn logged(samples: &[Sample]) -> Vec<&Sample> {
+    samples.iter().collect()
 }
 
 fn panel(title: &str, y_label: &str, series: Vec<Series>) -> Panel {
@@ -37,7 +28,7 @@ fn over_time(s: &[&Sample], f: impl Fn(&Sample) -> f64) -> Vec<(f64, f64)> {
 /// Figure 6.2 of the seed: x, z, φ against time, the path in the x–z plane with the start and
 /// the target marked, v and ω against time.
 pub fn state_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
-    let s = thinned(samples);
+    let s = logged(samples);
     let path: Vec<(f64, f64)> = s.iter().map(|x| (x.pose.x, x.pose.z)).collect();
     let panels = vec![
         panel(
@@ -100,7 +91,7 @@ pub fn state_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
 
 /// Figure 6.3 of the seed: the nine homography entries against time, with h13ᵈ and h33ᵈ.
 pub fn homography_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
-    let s = thinned(samples);
+    let s = logged(samples);
     let mut panels = Vec::with_capacity(9);
     for r in 0..3 {
         for c in 0..3 {
@@ -147,7 +138,7 @@ pub fn homography_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
 
 /// Figure 6.4 of the seed: the pose error (pose relative to the target) against time.
 pub fn error_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
-    let s = thinned(samples);
+    let s = logged(samples);
     let panels = vec![
         panel(
             "error in lateral position x",
@@ -375,7 +366,7 @@ fn path_panel(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Panel {
         .iter()
         .zip(PALETTE.iter().cycle())
         .map(|((name, s), c)| {
-            let t = thinned(s);
+            let t = logged(s);
             Series::line(name, t.iter().map(|x| (x.pose.x, x.pose.z)).collect(), *c)
         })
         .collect();
@@ -415,7 +406,7 @@ pub fn comparison_figure(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Fig
     let over = |f: fn(&Sample) -> f64| -> Vec<Series> {
         runs.iter()
             .zip(PALETTE.iter().cycle())
-            .map(|((name, s), c)| Series::line(name, over_time(&thinned(s), f), *c))
+            .map(|((name, s), c)| Series::line(name, over_time(&logged(s), f), *c))
             .collect()
     };
     Figure {

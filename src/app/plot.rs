@@ -171,6 +171,57 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> anyh
 const PLOT_LIMIT: f64 = 1e12;
 
 /// Whether a value can be drawn.
+/// The points of a line as a chart `columns` pixels wide draws them: for a series whose x never
+/// decreases (a time series), per pixel column the first, the lowest, the highest and the last
+/// point, in their order (so every peak and the line's shape are kept); any other series (a
+/// path) thinned by a regular stride to 4 points a column, its last point kept.
+pub fn decimate(points: &[(f64, f64)], x0: f64, x1: f64, columns: usize) -> Vec<(f64, f64)> {
+    let columns = columns.max(1);
+    if points.len() <= 4 * columns {
+        return points.to_vec();
+    }
+    if !points.windows(2).all(|w| w[1].0 >= w[0].0) || x1 <= x0 {
+        let stride = points.len().div_ceil(4 * columns);
+        let mut out: Vec<(f64, f64)> = points.iter().copied().step_by(stride).collect();
+        let last = points[points.len() - 1];
+        if out.last() != Some(&last) {
+            out.push(last);
+        }
+        return out;
+    }
+    let column = |x: f64| (((x - x0) / (x1 - x0) * columns as f64) as usize).min(columns - 1);
+    let mut out = Vec::with_capacity(4 * columns);
+    let mut start = 0;
+    while start < points.len() {
+        let c = column(points[start].0);
+        let mut end = start;
+        while end < points.len() && column(points[end].0) == c {
+            end += 1;
+        }
+        let bucket = &points[start..end];
+        let (mut lo, mut hi) = (0, 0);
+        for (i, p) in bucket.iter().enumerate() {
+            if p.1 < bucket[lo].1 {
+                lo = i;
+            }
+            if p.1 > bucket[hi].1 {
+                hi = i;
+            }
+        }
+        let mut keep = [0, lo.min(hi), lo.max(hi), bucket.len() - 1];
+        keep.sort_unstable();
+        let mut last = None;
+        for i in keep {
+            if last != Some(i) {
+                out.push(bucket[i]);
+                last = Some(i);
+            }
+        }
+        start = end;
+    }
+    out
+}
+
 fn plottable(v: f64) -> bool {
     v.is_finite() && v.abs() <= PLOT_LIMIT
 }
@@ -226,6 +277,7 @@ fn draw_panel<DB: DrawingBackend>(
         .light_line_style(RGBColor(235, 235, 235))
         .draw()?;
     let mut any_label = false;
+    let columns = area.dim_in_pixel().0 as usize;
     for s in &panel.series {
         let pts: Vec<(f64, f64)> = s
             .points
@@ -233,6 +285,10 @@ fn draw_panel<DB: DrawingBackend>(
             .copied()
             .filter(|p| plottable(p.0) && plottable(p.1))
             .collect();
+        let pts = match s.style {
+            Style::Line | Style::Dashed => decimate(&pts, x0, x1, columns),
+            _ => pts,
+        };
         let color = s.color;
         let ann = match s.style {
             // Width 1: plotters joins wider polylines with mitres, which spike on noisy zig-zags.
@@ -275,6 +331,45 @@ fn draw_panel<DB: DrawingBackend>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The decimated line keeps every column's extremes (so the global peak and trough), its
+    /// first and last points, the order of x, and at most 4 points a column.
+    #[test]
+    fn decimation_keeps_peaks_and_order() {
+        let n = 20_001;
+        let mut pts: Vec<(f64, f64)> = (0..n)
+            .map(|i| {
+                let t = i as f64 * 0.01;
+                (t, (t * 3.0).sin() + 0.1 * ((i * 7919) % 13) as f64)
+            })
+            .collect();
+        pts[12_345].1 = 9.5; // a one-sample spike
+        pts[777].1 = -4.0;
+        let out = decimate(&pts, 0.0, 200.0, 500);
+        assert!(out.len() <= 4 * 500, "{}", out.len());
+        assert_eq!(out.first(), pts.first());
+        assert_eq!(out.last(), pts.last());
+        assert!(out.windows(2).all(|w| w[1].0 >= w[0].0));
+        let max = out.iter().map(|p| p.1).fold(f64::MIN, f64::max);
+        let min = out.iter().map(|p| p.1).fold(f64::MAX, f64::min);
+        assert_eq!((max, min), (9.5, -4.0));
+        // Per column, the extremes of the original points are there.
+        let column = |x: f64| ((x / 200.0 * 500.0) as usize).min(499);
+        for c in [0usize, 123, 499] {
+            let orig = pts.iter().filter(|p| column(p.0) == c);
+            let kept: Vec<_> = out.iter().filter(|p| column(p.0) == c).collect();
+            let hi = orig.clone().map(|p| p.1).fold(f64::MIN, f64::max);
+            assert!(kept.iter().any(|p| p.1 == hi), "column {c}");
+        }
+        // A path (x going back and forth) is thinned by stride, its last point kept.
+        let path: Vec<(f64, f64)> = (0..10_000)
+            .map(|i| (((i as f64) * 0.01).sin(), i as f64))
+            .collect();
+        let thin = decimate(&path, -1.0, 1.0, 100);
+        assert!(thin.len() <= 401 && thin.last() == path.last());
+        // Short lines are left alone.
+        assert_eq!(decimate(&pts[..100], 0.0, 1.0, 500), pts[..100].to_vec());
+    }
 
     #[test]
     fn ranges_are_padded_and_safe() {

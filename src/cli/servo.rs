@@ -16,10 +16,12 @@ pub(crate) struct ServoArgs {
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     json: bool,
-    /// Sensor noise σ in the current images (overrides servo.noise_sigma).
+    /// Sensor noise σ in the current images, a fraction of the full gray range (0.03: about 8
+    /// of 255 levels; overrides servo.noise_sigma).
     #[arg(long)]
     noise: Option<f32>,
-    /// Photometric gain of the current images against the target (overrides servo.gain).
+    /// Photometric gain of the current images against the target, a factor (1: none;
+    /// overrides servo.gain).
     #[arg(long)]
     gain: Option<f32>,
     /// Show a gray occluder over the left half of the wall from 10 s to 14 s.
