@@ -65,13 +65,14 @@
 //!   (method §4, §6).
 //! - [`measurement`]: what the controller is given ([`measurement::Measurement`]), made from a
 //!   front-end estimate or analytically from a pose.
-//! - [`control`]: decoupling matrix, law, desired trajectories, limits, switching
-//!   (method §7–§9, §14–§17).
+//! - [`control`]: decoupling matrix, law, desired trajectories (paced by the limits), limits,
+//!   switching, and the estimator that predicts the measurement over the latency and filters
+//!   it (method §7–§9, §14–§19).
 //! - [`runtime`]: image in, command out — the visual sensor and the supervised control loop
 //!   (method §11).
 //! - [`robot`]: unicycle kinematics, exact-arc integration.
 //! - [`sim`]: the simulated closed loop: a pilot (sensor and control loop), the robot, an
-//!   observer that records the run.
+//!   observer that records the run; runs end on arrival (method §18).
 //! - [`render`]: camera images of worlds of textured quads; [`servo`]: the renderer as the
 //!   camera of the image-based loop.
 //! - [`replay`]: recorded frames (folders, ROS 2 bags in MCAP) through the runtime, open loop;
