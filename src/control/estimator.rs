@@ -12,6 +12,7 @@
 
 use std::collections::VecDeque;
 
+use nalgebra::{Matrix2, Vector2};
 use serde::Serialize;
 
 use super::law::LawModel;
@@ -202,7 +203,7 @@ struct FilterState {
     t: f64,
     x: Outputs,
     /// Covariance of (u, h33).
-    p: [[f64; 2]; 2],
+    p: Matrix2<f64>,
     /// Variance of ψ.
     p_psi: f64,
 }
@@ -281,82 +282,58 @@ impl Estimator {
     /// One predict–correct step of the filter to the measurement at `t`.
     fn filter(&mut self, t: f64, z: &Outputs, noise: &FilterNoise) -> Outputs {
         let ax = self.model.alpha_x;
-        let r_u = (noise.h13_px / ax).powi(2);
-        let r_h = noise.h33.powi(2);
+        let r = Matrix2::from_diagonal(&Vector2::new(
+            (noise.h13_px / ax).powi(2),
+            noise.h33.powi(2),
+        ));
         let r_psi = noise.psi.powi(2);
-        let Some(mut s) = self.state.filter(|s| t >= s.t) else {
-            let s = FilterState {
+        let Some(s) = self.state.filter(|s| t >= s.t) else {
+            self.state = Some(FilterState {
                 t,
                 x: *z,
-                p: [[r_u, 0.0], [0.0, r_h]],
+                p: r,
                 p_psi: r_psi,
-            };
-            self.state = Some(s);
+            });
             return *z;
         };
-        // Predict: the outputs by the model; the covariance rotated with them (the map of
-        // (u, h33) over a step is a rotation plus the command's part), plus the drift.
+        // Predict: the outputs by the model; the covariance turned with them (over a step the
+        // map of (u, h33) is a rotation by the robot's turn plus the command's part), plus the
+        // drift.
         let dt = t - s.t;
         let predicted = self.log.propagate(&s.x, s.t, t, self.model.nz_over_d);
-        let th = self.log_turn(s.t, t);
-        let (sn, cs) = th.sin_cos();
-        let f = [[cs, sn], [-sn, cs]];
-        let mut p = [[0.0; 2]; 2];
-        for (i, row) in p.iter_mut().enumerate() {
-            for (j, v) in row.iter_mut().enumerate() {
-                *v = (0..2)
-                    .map(|a| (0..2).map(|b| f[i][a] * s.p[a][b] * f[j][b]).sum::<f64>())
-                    .sum();
-            }
-        }
-        p[0][0] += (noise.drift_h13_px / ax).powi(2) * dt;
-        p[1][1] += noise.drift_h33.powi(2) * dt;
-        let mut p_psi = s.p_psi + noise.drift_psi.powi(2) * dt;
-        // Correct with the measurement (H = I): K = P (P + R)⁻¹.
-        let (a, b, c, d) = (p[0][0] + r_u, p[0][1], p[1][0], p[1][1] + r_h);
-        let det = a * d - b * c;
-        let inv = [[d / det, -b / det], [-c / det, a / det]];
-        let mut gain = [[0.0; 2]; 2];
-        for (i, row) in gain.iter_mut().enumerate() {
-            for (j, g) in row.iter_mut().enumerate() {
-                *g = p[i][0] * inv[0][j] + p[i][1] * inv[1][j];
-            }
-        }
-        let innovation = [z.u - predicted.u, z.h33 - predicted.h33];
-        let x_u = predicted.u + gain[0][0] * innovation[0] + gain[0][1] * innovation[1];
-        let x_h = predicted.h33 + gain[1][0] * innovation[0] + gain[1][1] * innovation[1];
-        let mut p_new = [[0.0; 2]; 2];
-        for (i, row) in p_new.iter_mut().enumerate() {
-            for (j, v) in row.iter_mut().enumerate() {
-                let i_minus_k = |r: usize, q: usize| (if r == q { 1.0 } else { 0.0 }) - gain[r][q];
-                *v = i_minus_k(i, 0) * p[0][j] + i_minus_k(i, 1) * p[1][j];
-            }
-        }
-        let psi = match (predicted.psi, z.psi) {
+        let (sn, cs) = self.log_turn(s.t, t).sin_cos();
+        let f = Matrix2::new(cs, sn, -sn, cs);
+        let q = Matrix2::from_diagonal(&Vector2::new(
+            (noise.drift_h13_px / ax).powi(2),
+            noise.drift_h33.powi(2),
+        ));
+        let p = f * s.p * f.transpose() + q * dt;
+        let p_psi = s.p_psi + noise.drift_psi.powi(2) * dt;
+        // Correct with the measurement (H = I): K = P (P + R)⁻¹, x += K (z − x), P = (I − K) P.
+        let gain = p * (p + r).try_inverse().unwrap_or_else(Matrix2::zeros);
+        let x = Vector2::new(predicted.u, predicted.h33)
+            + gain * Vector2::new(z.u - predicted.u, z.h33 - predicted.h33);
+        let (psi, p_psi) = match (predicted.psi, z.psi) {
             (Some(pp), Some(zp)) => {
                 let g = p_psi / (p_psi + r_psi);
-                p_psi *= 1.0 - g;
-                Some(pp + g * (zp - pp))
+                (Some(pp + g * (zp - pp)), p_psi * (1.0 - g))
             }
-            (None, Some(zp)) => {
-                p_psi = r_psi;
-                Some(zp)
-            }
+            (None, Some(zp)) => (Some(zp), r_psi),
             // ψ undetermined in this image: the model's, as the hold of the trajectories would.
-            (pp, None) => pp,
+            (pp, None) => (pp, p_psi),
         };
-        s = FilterState {
+        let state = FilterState {
             t,
             x: Outputs {
-                u: x_u,
-                h33: x_h,
+                u: x.x,
+                h33: x.y,
                 psi,
             },
-            p: p_new,
+            p: (Matrix2::identity() - gain) * p,
             p_psi,
         };
-        self.state = Some(s);
-        s.x
+        self.state = Some(state);
+        state.x
     }
 
     /// The angle the robot turned between `from` and `to` by the commands in force.
