@@ -159,13 +159,35 @@ pub fn error_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
                 colors::BLUE,
             )],
         ),
+        panel(
+            "distance to the goal, log scale (dashed: the arrival tolerance)",
+            "log₁₀ distance [m]",
+            vec![
+                Series::line(
+                    "",
+                    over_time(&s, |x| x.error.x.hypot(x.error.z).max(1e-9).log10()),
+                    colors::BLUE,
+                ),
+                Series::dashed(
+                    "",
+                    s.first()
+                        .zip(s.last())
+                        .map(|(a, b)| {
+                            let tol = scenario.sim.arrival.position_m.log10();
+                            vec![(a.t, tol), (b.t, tol)]
+                        })
+                        .unwrap_or_default(),
+                    colors::GREY,
+                ),
+            ],
+        ),
     ];
     Figure {
         title: format!("{}: pose error relative to the target", scenario.name),
         rows: 1,
-        cols: 3,
+        cols: 4,
         panels,
-        size: (1500, 450),
+        size: (1900, 450),
     }
 }
 
