@@ -598,7 +598,7 @@ type ProgressReport = Box<dyn FnMut(&Progress)>;
 pub struct Progress {
     /// Time, s.
     pub t: f64,
-    /// Planned duration, s.
+    /// The run's cap on its duration, s (it ends earlier on arrival).
     pub duration: f64,
     /// Distance to the goal, m.
     pub distance: f64,
