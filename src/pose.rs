@@ -126,7 +126,7 @@ pub fn wrap_angle(a: f64) -> f64 {
 }
 
 /// A planar pose error in report units.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PoseReport {
     /// Lateral, m.
     pub x_m: f64,

@@ -29,8 +29,8 @@ fn montecarlo_is_the_same_for_any_thread_count() {
     assert_eq!(one, two);
     assert_eq!(one, three);
     assert_eq!(
-        summarise(&base, 7, region, &one),
-        summarise(&base, 7, region, &two)
+        summarise(&base.name, 7, region, &one),
+        summarise(&base.name, 7, region, &two)
     );
     // A different seed draws different starts.
     let other = in_pool(2, || montecarlo(&base, 64, 8, &region, &|| ()));
@@ -231,5 +231,99 @@ fn cli_studies_write_their_outputs() {
     let csv = std::fs::read_to_string(m.join("runs.csv")).unwrap();
     assert_eq!(csv.lines().count(), 21);
     assert!(m.join("map.png").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A Monte Carlo study run as three shards in separate processes and merged is, file for file
+/// and byte for byte, the unsharded run; the merge refuses an incomplete, doubled or mixed set.
+#[test]
+fn shards_merge_into_the_unsharded_study_byte_for_byte() {
+    let dir = std::env::temp_dir().join(format!("homing-shards-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let study = [
+        "montecarlo",
+        "--runs",
+        "40",
+        "--seed",
+        "3",
+        "--preset",
+        "thesis-i",
+    ];
+    let run = |extra: &[&str]| {
+        let o = homing(&[&study[..], extra].concat());
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    run(&["--out", &path("whole")]);
+    for k in 1..=3 {
+        run(&[
+            "--shard",
+            &format!("{k}/3"),
+            "--out",
+            &path(&format!("s{k}")),
+        ]);
+    }
+    // Another study's shard: another seed.
+    let o = homing(&[
+        "montecarlo",
+        "--runs",
+        "40",
+        "--seed",
+        "4",
+        "--preset",
+        "thesis-i",
+        "--shard",
+        "2/3",
+        "--out",
+        &path("other"),
+    ]);
+    assert!(o.status.success());
+    let o = homing(&[
+        "merge",
+        &path("s3"),
+        &path("s1"),
+        &path("s2"),
+        "--out",
+        &path("merged"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let files = |d: &str| {
+        let mut names: Vec<String> = std::fs::read_dir(dir.join(d))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    };
+    assert_eq!(files("whole"), files("merged"));
+    assert!(files("whole").contains(&"map.png".to_string()));
+    for f in files("whole") {
+        let a = std::fs::read(dir.join("whole").join(&f)).unwrap();
+        let b = std::fs::read(dir.join("merged").join(&f)).unwrap();
+        assert!(a == b, "{f} differs");
+    }
+    for (args, expect) in [
+        (vec![path("s1"), path("s2")], "shards missing: [3] of 3"),
+        (
+            vec![path("s1"), path("s2"), path("s2"), path("s3")],
+            "given twice",
+        ),
+        (
+            vec![path("s1"), path("other"), path("s3")],
+            "the seed differs",
+        ),
+        (vec![path("whole")], "shard.json"),
+    ] {
+        let mut a = vec!["merge".to_string()];
+        a.extend(args);
+        a.extend(["--out".to_string(), path("bad")]);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        let o = homing(&a);
+        assert_eq!(o.status.code(), Some(2), "{a:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(expect), "{a:?}: {err}");
+        assert!(!dir.join("bad").exists());
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -264,7 +264,7 @@ const MAP_CLASSES: [(f64, &str, plotters::style::RGBColor); 4] = [
 
 /// The convergence map: each start in the x–z plane (target frame) coloured by its final
 /// distance to the target, runs that could not start or stopped early in grey; the target marked.
-pub fn montecarlo_figure(scenario: &Scenario, runs: &[crate::app::montecarlo::McRun]) -> Figure {
+pub fn montecarlo_figure(scenario: &str, runs: &[crate::app::montecarlo::McRun]) -> Figure {
     let mut series = Vec::new();
     let mut lower = f64::NEG_INFINITY;
     for (upper, label, color) in MAP_CLASSES {
@@ -300,7 +300,7 @@ pub fn montecarlo_figure(scenario: &Scenario, runs: &[crate::app::montecarlo::Mc
     Figure {
         title: format!(
             "{}: final distance to the target by start position ({} runs)",
-            scenario.name,
+            scenario,
             runs.len()
         ),
         rows: 1,

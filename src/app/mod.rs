@@ -7,4 +7,5 @@ pub mod montecarlo;
 pub mod plot;
 pub mod replay;
 pub mod report;
+pub mod shard;
 pub mod sweep;

@@ -2,7 +2,7 @@
 //! each, and where in the workspace the method converges.
 
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::pose::Pose;
 use crate::pose::PoseReport;
@@ -11,7 +11,7 @@ use crate::rng::Rng;
 use crate::scenario::Scenario;
 
 /// A box of start poses in the target frame: x, z in metres, φ in degrees.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Region {
     /// x range, m.
     pub x: (f64, f64),
@@ -99,7 +99,7 @@ impl Region {
 }
 
 /// One Monte Carlo run.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct McRun {
     /// Run index.
     pub index: usize,
@@ -117,8 +117,8 @@ pub struct McRun {
     pub arrival_time_s: Option<f64>,
     /// The lower bound on that time inside the limits ([`Scenario::time_lower_bound`]), s.
     pub time_lower_bound_s: f64,
-    /// `"two-step"` / `"three-step"`.
-    pub case: Option<&'static str>,
+    /// `"two-step"`, `"three-step"` or `"smooth"`.
+    pub case: Option<String>,
     /// Largest |v|, m/s.
     pub max_abs_v_mps: f64,
     /// Largest |ω|, deg/s.
@@ -149,8 +149,20 @@ pub fn montecarlo(
     region: &Region,
     progress: &(dyn Fn() + Sync),
 ) -> Vec<McRun> {
+    montecarlo_runs(base, 0..n, seed, region, progress)
+}
+
+/// The runs `indices` of [`montecarlo`]'s draw (each run depends on (seed, its index) alone, so
+/// any slice gives the same runs as the whole).
+pub fn montecarlo_runs(
+    base: &Scenario,
+    indices: std::ops::Range<usize>,
+    seed: u64,
+    region: &Region,
+    progress: &(dyn Fn() + Sync),
+) -> Vec<McRun> {
     let view = base.view_check();
-    (0..n)
+    indices
         .into_par_iter()
         .map(|i| {
             let mut rng = Rng::new(run_seed(seed, 0, i));
@@ -181,7 +193,7 @@ pub fn montecarlo(
                     out.status = r.status.describe();
                     out.arrived = r.status.is_ok();
                     out.arrival_time_s = r.status.is_ok().then_some(r.arrival_time).flatten();
-                    out.case = r.case.map(|c| c.name());
+                    out.case = r.case.map(|c| c.name().to_string());
                     out.max_abs_v_mps = r.max_abs_v;
                     out.max_abs_omega_dps = r.max_abs_omega.to_degrees();
                     out.plane_left_view = r.left_view_at.is_some();
@@ -251,8 +263,8 @@ pub struct McSummary {
     pub max_abs_omega_dps: f64,
 }
 
-/// Summarises the runs.
-pub fn summarise(scenario: &Scenario, seed: u64, region: Region, runs: &[McRun]) -> McSummary {
+/// Summarises the runs of the study of scenario `name`.
+pub fn summarise(name: &str, seed: u64, region: Region, runs: &[McRun]) -> McSummary {
     let n = runs.len();
     let visible: Vec<&McRun> = runs.iter().filter(|r| r.visible_at_start).collect();
     let convergence = THRESHOLDS
@@ -284,7 +296,7 @@ pub fn summarise(scenario: &Scenario, seed: u64, region: Region, runs: &[McRun])
         .collect();
     ratios.sort_by(f64::total_cmp);
     McSummary {
-        scenario: scenario.name.clone(),
+        scenario: name.to_string(),
         runs: n,
         seed,
         region,
@@ -296,7 +308,10 @@ pub fn summarise(scenario: &Scenario, seed: u64, region: Region, runs: &[McRun])
         median_time_ratio: ratios.get(ratios.len() / 2).copied(),
         visible_at_start: visible.len(),
         plane_left_view: runs.iter().filter(|r| r.plane_left_view).count(),
-        three_step: runs.iter().filter(|r| r.case == Some("three-step")).count(),
+        three_step: runs
+            .iter()
+            .filter(|r| r.case.as_deref() == Some("three-step"))
+            .count(),
         max_abs_v_mps: runs.iter().map(|r| r.max_abs_v_mps).fold(0.0, f64::max),
         max_abs_omega_dps: runs.iter().map(|r| r.max_abs_omega_dps).fold(0.0, f64::max),
     }

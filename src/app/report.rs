@@ -379,10 +379,10 @@ pub fn write_sweep_outputs(
     Ok(json)
 }
 
-/// Writes a Monte Carlo study's `runs.csv`, `summary.json` and `map.{png,svg}`.
+/// Writes a Monte Carlo study's `runs.csv`, `summary.json` and `map.{png,svg}` (from the runs
+/// and their summary alone, so that merged shards write what one run writes).
 pub fn write_montecarlo_outputs(
     dir: &Path,
-    scenario: &Scenario,
     summary: &crate::app::montecarlo::McSummary,
     runs: &[crate::app::montecarlo::McRun],
 ) -> anyhow::Result<String> {
@@ -402,7 +402,7 @@ pub fn write_montecarlo_outputs(
             r.start.z_m,
             r.start.phi_deg,
             csv_field(&r.status),
-            r.case.unwrap_or(""),
+            r.case.as_deref().unwrap_or(""),
             r.final_distance_m
                 .map(|d| d.to_string())
                 .unwrap_or_default(),
@@ -418,7 +418,7 @@ pub fn write_montecarlo_outputs(
     let json = serde_json::to_string_pretty(summary)?;
     write_file(dir, "summary.json", &format!("{json}\n"))?;
     crate::app::plot::save(
-        &crate::app::figures::montecarlo_figure(scenario, runs),
+        &crate::app::figures::montecarlo_figure(&summary.scenario, runs),
         dir,
         "map",
     )?;

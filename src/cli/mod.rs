@@ -10,7 +10,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use homing::app::montecarlo::{montecarlo, summarise, Region};
+use homing::app::montecarlo::{summarise, Region};
 use homing::app::report::{write_montecarlo_outputs, write_run_outputs, write_sweep_outputs};
 use homing::app::sweep::{sweep, SweepParam, SweepSpec};
 use homing::scenario::{Scenario, PRESETS};
@@ -101,6 +101,9 @@ enum Command {
     /// Monte Carlo convergence map: N start poses drawn in a region (target frame), the closed
     /// loop from each (runs.csv, summary.json, map.png/svg).
     Montecarlo(montecarlo::MontecarloArgs),
+    /// Join the outputs of `homing montecarlo --shard K/N` (all N shards of one study) into what
+    /// one unsharded run writes: runs.csv, summary.json, map.png/svg.
+    Merge(montecarlo::MergeArgs),
     /// Estimate the homography (A → B, pixels, H[2][2] = 1) and the fundamental matrix
     /// (x_Bᵀ F x_A = 0) between two images with this project's SIFT front end.
     Match(vision::MatchArgs),
@@ -287,6 +290,7 @@ fn run(cli: Cli) -> Result<ExitCode, Failure> {
         Command::Simulate(a) => simulate::run_simulate(a),
         Command::Sweep(a) => sweep::run_sweep(a),
         Command::Montecarlo(a) => montecarlo::run_montecarlo(a),
+        Command::Merge(a) => montecarlo::run_merge(a),
         Command::Match(a) => vision::run_match(a),
         Command::Features(a) => vision::run_features(a),
         Command::Servo(a) => servo::run_servo(a),
