@@ -303,7 +303,18 @@ fn shards_merge_into_the_unsharded_study_byte_for_byte() {
         let b = std::fs::read(dir.join("merged").join(&f)).unwrap();
         assert!(a == b, "{f} differs");
     }
+    // A hand-edited shard number is refused, not indexed with.
+    let forged = dir.join("forged");
+    std::fs::create_dir_all(&forged).unwrap();
+    let text = std::fs::read_to_string(dir.join("s1").join("shard.json")).unwrap();
+    let text = text.replacen("\"k\":1,", "\"k\":0,", 1);
+    assert!(text.contains("\"k\":0,"));
+    std::fs::write(forged.join("shard.json"), text).unwrap();
     for (args, expect) in [
+        (
+            vec![path("forged"), path("s2"), path("s3")],
+            "is not a shard",
+        ),
         (vec![path("s1"), path("s2")], "shards missing: [3] of 3"),
         (
             vec![path("s1"), path("s2"), path("s2"), path("s3")],

@@ -161,6 +161,18 @@ pub enum MergeError {
         /// How many were given.
         given: usize,
     },
+    /// A shard number outside 1..=N, or N outside 1..=runs.
+    #[error("{path}: shard {k}/{n} of {runs} runs is not a shard (needs 1 ≤ K ≤ N ≤ runs)")]
+    BadShard {
+        /// The shard's file.
+        path: PathBuf,
+        /// The shard.
+        k: usize,
+        /// Of.
+        n: usize,
+        /// Runs of the study.
+        runs: usize,
+    },
     /// A shard whose runs are not its slice.
     #[error("{path}: its runs are not those of shard {k}/{n} (indices {from}..{to})")]
     WrongRuns {
@@ -206,6 +218,17 @@ pub fn merge(dirs: &[PathBuf]) -> Result<(Study, Vec<McRun>), MergeError> {
             given: 0,
         });
     };
+    for (path, s) in &shards {
+        let Shard { k, n } = s.shard;
+        if k == 0 || k > n || n > s.study.runs {
+            return Err(MergeError::BadShard {
+                path: path.clone(),
+                k,
+                n,
+                runs: s.study.runs,
+            });
+        }
+    }
     let n = first.shard.n;
     let mut slots: Vec<Option<(PathBuf, ShardFile)>> = vec![None; n];
     for (path, s) in shards {

@@ -175,24 +175,40 @@ impl CommandLog {
         }
     }
 
-    /// The outputs moved from time `from` to `to` under the commands in force then (before the
-    /// first, the robot stood).
-    fn propagate(&self, o: &Outputs, from: f64, to: f64, k: f64) -> Outputs {
-        let mut x = *o;
+    /// The commands in force from time `from` to `to`, each with how long (before the first
+    /// entry, the robot stood).
+    fn segments(&self, from: f64, to: f64) -> Vec<(Command, f64)> {
+        let mut out = Vec::new();
         let mut t = from;
         let mut cmd = Command::STOP;
         for &(since, c) in &self.entries {
             if since > t {
                 let end = since.min(to);
-                x = propagate(&x, &cmd, end - t, k);
+                out.push((cmd, end - t));
                 t = end;
                 if t >= to {
-                    return x;
+                    return out;
                 }
             }
             cmd = c;
         }
-        propagate(&x, &cmd, to - t, k)
+        out.push((cmd, (to - t).max(0.0)));
+        out
+    }
+
+    /// The outputs moved from time `from` to `to` under the commands in force then.
+    fn propagate(&self, o: &Outputs, from: f64, to: f64, k: f64) -> Outputs {
+        self.segments(from, to)
+            .iter()
+            .fold(*o, |x, (cmd, dt)| propagate(&x, cmd, *dt, k))
+    }
+
+    /// The angle the robot turned from `from` to `to` under the commands in force then.
+    fn turn(&self, from: f64, to: f64) -> f64 {
+        self.segments(from, to)
+            .iter()
+            .map(|(cmd, dt)| cmd.omega * dt)
+            .sum()
     }
 }
 
@@ -301,7 +317,7 @@ impl Estimator {
         // drift.
         let dt = t - s.t;
         let predicted = self.log.propagate(&s.x, s.t, t, self.model.nz_over_d);
-        let (sn, cs) = self.log_turn(s.t, t).sin_cos();
+        let (sn, cs) = self.log.turn(s.t, t).sin_cos();
         let f = Matrix2::new(cs, sn, -sn, cs);
         let q = Matrix2::from_diagonal(&Vector2::new(
             (noise.drift_h13_px / ax).powi(2),
@@ -334,22 +350,6 @@ impl Estimator {
         };
         self.state = Some(state);
         state.x
-    }
-
-    /// The angle the robot turned between `from` and `to` by the commands in force.
-    fn log_turn(&self, from: f64, to: f64) -> f64 {
-        let mut turn = 0.0;
-        let mut t = from;
-        let mut omega = 0.0;
-        for &(since, c) in &self.log.entries {
-            if since > t {
-                let end = since.min(to);
-                turn += omega * (end - t);
-                t = end;
-            }
-            omega = c.omega;
-        }
-        turn + omega * (to - t).max(0.0)
     }
 }
 
