@@ -170,7 +170,6 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> anyh
 /// one, so that every axis has a finite, drawable range.
 const PLOT_LIMIT: f64 = 1e12;
 
-/// Whether a value can be drawn.
 /// The points of a line as a chart `columns` pixels wide draws them: for a series whose x never
 /// decreases (a time series), per pixel column the first, the lowest, the highest and the last
 /// point, in their order (so every peak and the line's shape are kept); any other series (a
@@ -222,6 +221,7 @@ pub fn decimate(points: &[(f64, f64)], x0: f64, x1: f64, columns: usize) -> Vec<
     out
 }
 
+/// Whether a value can be drawn.
 fn plottable(v: f64) -> bool {
     v.is_finite() && v.abs() <= PLOT_LIMIT
 }

@@ -297,7 +297,7 @@ impl SeedTrajectory {
         }
         let w = std::f64::consts::PI / self.t2;
         let half = 0.5 * (self.h33_0 - 1.0);
-        let (s, c) = (w * t).sin_cos();
+        let (s, c) = crate::geometry::trig::sin_cos(w * t);
         (0.5 * (self.h33_0 + 1.0) + half * c, -half * w * s)
     }
 
@@ -306,7 +306,7 @@ impl SeedTrajectory {
         let end = -2.0 / 3.0 * self.h13_0;
         let w = std::f64::consts::PI / self.t1;
         let half = 0.5 * (self.h13_0 - end);
-        let (s, c) = (w * t).sin_cos();
+        let (s, c) = crate::geometry::trig::sin_cos(w * t);
         (0.5 * (self.h13_0 + end) + half * c, -half * w * s)
     }
 }

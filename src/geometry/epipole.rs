@@ -70,7 +70,7 @@ fn psi_from_ratio(num: f64, den: f64) -> f64 {
             -num.signum() * std::f64::consts::FRAC_PI_2
         };
     }
-    -super::arctan::atan(num / den)
+    -super::trig::atan(num / den)
 }
 
 #[cfg(test)]

@@ -1,10 +1,10 @@
 //! Two-view geometry of planar motion: the scene plane, the homography from a pose (method §4)
 //! and the epipoles and the angle ψ (method §6).
 
-pub(crate) mod arctan;
 pub mod epipole;
 pub mod homography;
 pub mod plane;
+pub(crate) mod trig;
 pub mod visibility;
 
 pub use epipole::{

@@ -53,21 +53,43 @@ impl PlanePatch {
     /// [`PlanePatch::view_margin`] with `s` = sin φ and `c` = cos φ of the pose given.
     #[inline]
     pub fn view_margin_with_heading(&self, pose: &Pose, s: f64, c: f64, camera: &Camera) -> f64 {
-        // X = R(φ) (X* − c) written out for the planar rotation of method §2 (y is unchanged).
+        // X = R(φ) (X* − c) written out for the planar rotation of method §2 (y is unchanged),
+        // the four corners side by side (the simulator calls this every control period: laid
+        // out so, the arithmetic goes two corners to an instruction and the four divisions are
+        // independent of each other).
         let (w, h) = (f64::from(camera.width), f64::from(camera.height));
-        let mut margin = f64::INFINITY;
-        for x in &self.corners {
-            let (dx, dz) = (x.x - pose.x, x.z - pose.z);
-            let zc = -s * dx + c * dz;
-            if zc <= 0.0 {
-                return f64::NEG_INFINITY;
-            }
-            let inv = 1.0 / zc;
-            let u = camera.alpha_x * (c * dx + s * dz) * inv + camera.x0;
-            let v = camera.alpha_y * x.y * inv + camera.y0;
-            margin = margin.min(u.min(w - u).min(v).min(h - v));
+        let mut xc = [0.0; 4];
+        let mut zc = [0.0; 4];
+        let mut yc = [0.0; 4];
+        for i in 0..4 {
+            let corner = &self.corners[i];
+            let (dx, dz) = (corner.x - pose.x, corner.z - pose.z);
+            xc[i] = c * dx + s * dz;
+            zc[i] = -s * dx + c * dz;
+            yc[i] = corner.y;
         }
-        margin
+        if zc.iter().any(|&z| z <= 0.0) {
+            return f64::NEG_INFINITY;
+        }
+        let mut edge = [0.0; 4];
+        for i in 0..4 {
+            let inv = 1.0 / zc[i];
+            let u = camera.alpha_x * xc[i] * inv + camera.x0;
+            let v = camera.alpha_y * yc[i] * inv + camera.y0;
+            edge[i] = smaller(smaller(u, w - u), smaller(v, h - v));
+        }
+        smaller(smaller(edge[0], edge[1]), smaller(edge[2], edge[3]))
+    }
+}
+
+/// The smaller of two finite numbers in one instruction (`f64::min`'s NaN handling costs three
+/// more in the simulator's loop; a NaN here is passed on, not dropped).
+#[inline(always)]
+fn smaller(a: f64, b: f64) -> f64 {
+    if a < b {
+        a
+    } else {
+        b
     }
 }
 
