@@ -60,8 +60,8 @@ const REDUCED_RANGE: f64 = 65_536.0;
 /// 1.5·2⁵²: adding and subtracting it rounds a smaller number to the nearest integer.
 const ROUNDING_SHIFT: f64 = 6_755_399_441_055_744.0;
 /// π/2's first 33 bits and the rest (fdlibm's `pio2_1`, `pio2_1t`).
-const PIO2_HEAD: f64 = 1.570_796_326_734_125_614_17;
-const PIO2_TAIL: f64 = 6.077_100_506_506_192_249_32e-11;
+const PIO2_HEAD: f64 = 1.570_796_326_734_125_6;
+const PIO2_TAIL: f64 = 6.077_100_506_506_192e-11;
 /// sin r = r + r·z·Σ S[i] zⁱ with z = r²: the Taylor coefficients −1/3!, 1/5!, …, 1/17!.
 const S: [f64; 8] = [
     -1.0 / 6.0,
@@ -98,7 +98,8 @@ fn poly8(c: &[f64; 8], z: f64) -> f64 {
 /// (sin x, cos x), within 2 ulp of `f64::sin_cos` (and within 2⁻⁵³ where a value is near 0).
 #[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
-    if !(x.abs() <= REDUCED_RANGE) {
+    let within = x.abs() <= REDUCED_RANGE;
+    if !within {
         // Large, infinite or NaN.
         return x.sin_cos();
     }
