@@ -329,6 +329,34 @@ fn match_reports_json_and_draws_matches() {
         v["keypoints"].as_array().unwrap().len()
     );
     assert!(out.join("keypoints.png").exists());
+    assert!(v["keypoints"][0].get("descriptor").is_none());
+    // With --descriptors, each keypoint's descriptor: the library's, unit length, in order.
+    let o = homing(&["features", a.to_str().unwrap(), "--json", "--descriptors"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let img = homing::vision::GrayImage::load(&a).unwrap();
+    let (f, _) = homing::vision::pipeline::timed_features(&img, &Default::default());
+    let kps = v["keypoints"].as_array().unwrap();
+    assert_eq!(kps.len(), f.len());
+    for (k, d) in kps.iter().zip(&f.descriptors) {
+        let got: Vec<f32> = k["descriptor"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap() as f32)
+            .collect();
+        assert_eq!(got.as_slice(), d.as_slice());
+        let norm: f32 = got.iter().map(|x| x * x).sum::<f32>().sqrt();
+        assert!((norm - 1.0).abs() < 1e-4, "{norm}");
+    }
+    // features takes only the options it uses: the matching ones are refused, and
+    // --descriptors needs --json.
+    for extra in [&["--ratio", "0.7"][..], &["--no-guided"], &["--descriptors"]] {
+        let mut args = vec!["features", a.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let o = homing(&args);
+        assert_eq!(o.status.code(), Some(2), "{extra:?}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -144,7 +144,7 @@ struct ScenarioArgs {
 /// Where results go.
 #[derive(clap::Args)]
 struct OutputArgs {
-    /// Output folder (default: out/<scenario name>, with -sweep-<param> or -montecarlo).
+    /// Output folder (default: a new folder under out/ named after the scenario and the command).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Print the summary as JSON on stdout instead of the human summary.
@@ -152,8 +152,19 @@ struct OutputArgs {
     json: bool,
 }
 
+/// The options of feature detection (`features` and `match`).
+#[derive(clap::Args)]
+struct DetectArgs {
+    /// Start the scale space from the doubled image (more keypoints, about 4× slower).
+    #[arg(long)]
+    upsample: bool,
+}
+
+/// The options of matching and estimation (`match` only).
 #[derive(clap::Args)]
 struct VisionArgs {
+    #[command(flatten)]
+    detect: DetectArgs,
     /// Lowe's ratio for matching.
     #[arg(long, default_value_t = homing::vision::matching::LOWE_RATIO)]
     ratio: f32,
@@ -166,13 +177,20 @@ struct VisionArgs {
     /// Keep only mutual nearest neighbours.
     #[arg(long)]
     mutual: bool,
-    /// Start the scale space from the doubled image (more keypoints, about 4× slower).
-    #[arg(long)]
-    upsample: bool,
     /// Estimate the homography from the ratio-test matches alone, without the rounds of
     /// guided matching.
     #[arg(long)]
     no_guided: bool,
+}
+
+impl DetectArgs {
+    /// The front end's defaults with this detection.
+    fn options(&self) -> VisionOptions {
+        VisionOptions {
+            upsample: self.upsample,
+            ..VisionOptions::default()
+        }
+    }
 }
 
 impl VisionArgs {
@@ -182,9 +200,8 @@ impl VisionArgs {
             threshold: self.threshold,
             seed: self.seed,
             mutual: self.mutual,
-            upsample: self.upsample,
             guided: !self.no_guided,
-            camera: None,
+            ..self.detect.options()
         }
     }
 }

@@ -11,7 +11,7 @@ use homing::vision::pipeline::{timed_features, Timing};
 use homing::vision::undistort::undistort_features;
 use homing::vision::{estimate_pair, FrontEndParams, FundamentalState, GrayImage};
 
-use super::{Failure, VisionArgs};
+use super::{DetectArgs, Failure, VisionArgs};
 
 /// Exit code when the images are fine but no estimate can be made (too few keypoints, matches
 /// or inliers).
@@ -44,6 +44,22 @@ pub struct VisionOptions {
     /// The camera's calibration file (`--camera`): keypoints are undistorted before
     /// estimation, and the images must be of its size.
     pub camera: Option<PathBuf>,
+}
+
+impl Default for VisionOptions {
+    /// The front end's defaults ([`FrontEndParams::default`]), no calibration file.
+    fn default() -> Self {
+        let p = FrontEndParams::default();
+        VisionOptions {
+            ratio: p.matching.ratio,
+            threshold: p.homography.threshold_px,
+            seed: p.homography.seed,
+            mutual: p.matching.mutual,
+            upsample: p.sift.scale_space.upsample,
+            guided: p.guided.is_some(),
+            camera: None,
+        }
+    }
 }
 
 impl VisionOptions {
@@ -277,6 +293,20 @@ struct KeypointReport {
     sigma: f32,
     angle_deg: f32,
     response: f32,
+    /// With `--descriptors`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    descriptor: Option<Vec<f32>>,
+}
+
+/// What `homing features` prints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Print {
+    /// One line.
+    Summary,
+    /// The keypoints as JSON.
+    Json,
+    /// The keypoints and their descriptors as JSON.
+    JsonWithDescriptors,
 }
 
 #[derive(Serialize)]
@@ -293,7 +323,7 @@ struct FeaturesReport {
 pub fn detect_features(
     path: &Path,
     opts: &VisionOptions,
-    json: bool,
+    print: Print,
     out: &Option<PathBuf>,
 ) -> Result<(), VisionFailure> {
     let p = opts.params()?;
@@ -325,6 +355,8 @@ pub fn detect_features(
                 sigma: k.sigma,
                 angle_deg: k.angle.to_degrees(),
                 response: k.response,
+                descriptor: (print == Print::JsonWithDescriptors)
+                    .then(|| f.descriptors[i].to_vec()),
             })
             .collect(),
     };
@@ -333,7 +365,7 @@ pub fn detect_features(
             .save(&d.join("keypoints.png"))
             .map_err(VisionFailure::Other)?;
     }
-    if json {
+    if print != Print::Summary {
         let text =
             serde_json::to_string_pretty(&report).map_err(|e| VisionFailure::Other(e.into()))?;
         println!("{text}");
@@ -392,10 +424,14 @@ pub(crate) struct FeaturesArgs {
     /// The image (PNG, JPEG or PGM).
     image: PathBuf,
     #[command(flatten)]
-    vision: VisionArgs,
+    detect: DetectArgs,
     /// Print the keypoints as JSON on stdout.
     #[arg(long)]
     json: bool,
+    /// With --json: each keypoint's descriptor too (128 unit-length values, the order of
+    /// Lowe's SIFT: 4 × 4 cells of 8 orientation bins, row by row).
+    #[arg(long, requires = "json")]
+    descriptors: bool,
     /// Write keypoints.png here.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -408,15 +444,21 @@ pub(crate) struct FeaturesArgs {
 pub(crate) fn run_features(args: FeaturesArgs) -> Result<ExitCode, Failure> {
     let FeaturesArgs {
         image,
-        vision,
+        detect,
         json,
+        descriptors,
         out,
         camera,
     } = args;
     let options = VisionOptions {
         camera,
-        ..vision.options()
+        ..detect.options()
     };
-    detect_features(&image, &options, json, &out)?;
+    let print = match (json, descriptors) {
+        (false, _) => Print::Summary,
+        (true, false) => Print::Json,
+        (true, true) => Print::JsonWithDescriptors,
+    };
+    detect_features(&image, &options, print, &out)?;
     Ok(ExitCode::SUCCESS)
 }
