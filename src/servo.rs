@@ -324,16 +324,32 @@ impl<C: PoseCamera> Pilot for CameraPilot<C> {
     }
 }
 
+/// The world a scenario's images are rendered from: `[servo] world`, or the embedded default.
+pub fn world_of(s: &crate::scenario::Scenario) -> Result<World, crate::render::WorldError> {
+    match &s.servo.world {
+        Some(p) => World::load(p),
+        None => Ok(World::default_world()),
+    }
+}
+
+/// The corners of every quad a scenario's images show: its world's and the occluder's.
+pub fn scene_quads(
+    s: &crate::scenario::Scenario,
+) -> Result<Vec<[nalgebra::Vector3<f64>; 4]>, crate::render::WorldError> {
+    let mut quads: Vec<_> = world_of(s)?.quads.iter().map(|q| q.corners).collect();
+    if let Some(o) = &s.servo.occluder {
+        quads.push(o.corners.map(|c| nalgebra::Vector3::new(c[0], c[1], c[2])));
+    }
+    Ok(quads)
+}
+
 /// The rendered camera and the visual sensor of a scenario's `[servo]` settings (the world is
 /// read here; the target image is rendered at the goal).
 pub fn image_sensor(
     s: &crate::scenario::Scenario,
 ) -> Result<(RenderedCamera, VisualSensor), crate::render::WorldError> {
     let v = &s.servo;
-    let world = match &v.world {
-        Some(p) => World::load(p)?,
-        None => World::default_world(),
-    };
+    let world = world_of(s)?;
     let occluder = match v.occluder {
         Some(o) => {
             let quad = Quad::new("occluder", o.corners, GrayImage::filled(16, 16, o.gray))

@@ -7,7 +7,7 @@ use nalgebra::Matrix3;
 use serde::Serialize;
 
 use crate::camera::Camera;
-use crate::control::{Case, Desired, Law};
+use crate::control::{Case, Desired, Law, Stage};
 use crate::geometry::PlanePatch;
 use crate::measurement::{FrameStats, Measurement, Sensor};
 use crate::pose::{Pose, TargetFrame};
@@ -140,6 +140,9 @@ pub struct Sample {
     pub frame: Option<FrameStats>,
     /// The law that produced the command.
     pub law: Law,
+    /// The stage of the desired trajectory then (`None` before the start and on the epipole
+    /// law): where it changes are T1 and T2.
+    pub stage: Option<Stage>,
 }
 
 /// How a run ended.
@@ -616,6 +619,7 @@ struct Held {
     psi: Option<f64>,
     law: Law,
     frame: Option<FrameStats>,
+    stage: Option<Stage>,
 }
 
 impl RunRecorder {
@@ -638,6 +642,7 @@ impl RunRecorder {
                 psi: None,
                 law: Law::Homography,
                 frame: None,
+                stage: None,
             },
             prev_omega: None,
             cancel: None,
@@ -745,6 +750,7 @@ impl Observer for RunRecorder {
             self.held.desired = d.desired;
             self.held.law = d.law;
             self.held.frame = e.frame;
+            self.held.stage = e.control.controller().and_then(|c| c.stage());
         }
         match &d.outcome {
             Outcome::Fresh => {}
@@ -800,6 +806,7 @@ impl Observer for RunRecorder {
                 psi: self.held.psi,
                 frame: self.held.frame.take(),
                 law: self.held.law,
+                stage: self.held.stage,
             });
         }
     }

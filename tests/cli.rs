@@ -351,7 +351,11 @@ fn match_reports_json_and_draws_matches() {
     }
     // features takes only the options it uses: the matching ones are refused, and
     // --descriptors needs --json.
-    for extra in [&["--ratio", "0.7"][..], &["--no-guided"], &["--descriptors"]] {
+    for extra in [
+        &["--ratio", "0.7"][..],
+        &["--no-guided"],
+        &["--descriptors"],
+    ] {
         let mut args = vec!["features", a.to_str().unwrap()];
         args.extend_from_slice(extra);
         let o = homing(&args);

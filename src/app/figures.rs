@@ -1,9 +1,96 @@
 //! The figures of one run, in the style of the seed's figures 6.2–6.4: pose and commands, the
 //! nine homography entries with the desired h13 and h33, and the pose error.
 
-use crate::app::plot::{colors, Figure, Panel, Series};
+use nalgebra::Vector3;
+
+use crate::app::plot::{colors, Figure, Mark, Panel, Series};
+use crate::control::Stage;
+use crate::pose::Pose;
 use crate::scenario::Scenario;
 use crate::sim::Sample;
+
+/// What the path panels draw of the world, seen from above: the plane patch the controller
+/// models and, for rendered runs, the world's quads (corners in the world frame).
+#[derive(Debug, Clone, Default)]
+pub struct Scene {
+    /// The plane patch's corners in the world frame.
+    pub patch: Vec<Vector3<f64>>,
+    /// Other quads (a rendered world's walls, boards and occluders).
+    pub quads: Vec<[Vector3<f64>; 4]>,
+}
+
+impl Scene {
+    /// The scenario's plane patch (method §3), placed in the world by the target pose.
+    pub fn of_plane(scenario: &Scenario) -> Scene {
+        let to_world = |p: &Vector3<f64>| {
+            let w = Pose {
+                x: p.x,
+                z: p.z,
+                phi: 0.0,
+            }
+            .compose_from(&scenario.target);
+            Vector3::new(w.x, p.y, w.z)
+        };
+        Scene {
+            patch: scenario
+                .view_check()
+                .patch
+                .corners()
+                .iter()
+                .map(to_world)
+                .collect(),
+            quads: Vec::new(),
+        }
+    }
+
+    /// The same scene with the quads of a rendered world.
+    pub fn with_quads(mut self, quads: impl IntoIterator<Item = [Vector3<f64>; 4]>) -> Scene {
+        self.quads.extend(quads);
+        self
+    }
+
+    /// The outlines seen from above, as series: the quads in light grey, the patch in black.
+    fn series(&self) -> Vec<Series> {
+        let top = |c: &[Vector3<f64>]| -> Vec<(f64, f64)> {
+            c.iter().chain(c.first()).map(|p| (p.x, p.z)).collect()
+        };
+        let mut out: Vec<Series> = self
+            .quads
+            .iter()
+            .enumerate()
+            .map(|(i, q)| {
+                let label = if i == 0 { "scene" } else { "" };
+                Series::line(label, top(q), plotters::style::RGBColor(170, 170, 170))
+            })
+            .collect();
+        if !self.patch.is_empty() {
+            out.push(Series::line("plane patch", top(&self.patch), colors::BLACK));
+        }
+        out
+    }
+}
+
+/// T1 and T2 where the run's desired trajectory changed stage (each time it was laid, on a
+/// run that switched laws).
+pub fn stage_marks(samples: &[Sample]) -> Vec<Mark> {
+    let mut marks = Vec::new();
+    let mut last: Option<Stage> = None;
+    for s in samples {
+        let label = match (last, s.stage) {
+            (Some(Stage::Turn), Some(Stage::Approach)) => Some("T1"),
+            (Some(Stage::Turn | Stage::Approach), Some(Stage::Goal)) => Some("T2"),
+            _ => None,
+        };
+        if let Some(l) = label {
+            marks.push(Mark {
+                x: s.t,
+                label: l.into(),
+            });
+        }
+        last = s.stage;
+    }
+    marks
+}
 
 /// Every sample of the log: the chart draws lines decimated by the extremes of each pixel column
 /// ([`decimate`](crate::app::plot::decimate)), so peaks stay.
@@ -18,7 +105,21 @@ fn panel(title: &str, y_label: &str, series: Vec<Series>) -> Panel {
         y_label: y_label.into(),
         series,
         equal_aspect: false,
+        ..Default::default()
     }
+}
+
+/// `marks` on every panel over time (not on the path panel).
+fn with_marks(panels: Vec<Panel>, marks: &[Mark]) -> Vec<Panel> {
+    panels
+        .into_iter()
+        .map(|mut p| {
+            if p.x_label.starts_with("time") {
+                p.marks = marks.to_vec();
+            }
+            p
+        })
+        .collect()
 }
 
 fn over_time(s: &[&Sample], f: impl Fn(&Sample) -> f64) -> Vec<(f64, f64)> {
@@ -27,9 +128,19 @@ fn over_time(s: &[&Sample], f: impl Fn(&Sample) -> f64) -> Vec<(f64, f64)> {
 
 /// Figure 6.2 of the seed: x, z, φ against time, the path in the x–z plane with the start and
 /// the target marked, v and ω against time.
-pub fn state_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
+pub fn state_figure(scenario: &Scenario, samples: &[Sample], scene: &Scene) -> Figure {
     let s = logged(samples);
     let path: Vec<(f64, f64)> = s.iter().map(|x| (x.pose.x, x.pose.z)).collect();
+    let mut path_series = scene.series();
+    path_series.extend([
+        Series::line("path", path, colors::BLUE),
+        Series::marker("start", (scenario.start.x, scenario.start.z), colors::GREY),
+        Series::marker(
+            "target",
+            (scenario.target.x, scenario.target.z),
+            colors::RED,
+        ),
+    ]);
     let panels = vec![
         panel(
             "lateral position x",
@@ -54,16 +165,9 @@ pub fn state_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
             title: "path in the x–z plane".into(),
             x_label: "x [m]".into(),
             y_label: "z [m]".into(),
-            series: vec![
-                Series::line("path", path, colors::BLUE),
-                Series::marker("start", (scenario.start.x, scenario.start.z), colors::GREY),
-                Series::marker(
-                    "target",
-                    (scenario.target.x, scenario.target.z),
-                    colors::RED,
-                ),
-            ],
+            series: path_series,
             equal_aspect: true,
+            ..Default::default()
         },
         panel(
             "forward speed v",
@@ -82,9 +186,9 @@ pub fn state_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
     ];
     Figure {
         title: format!("{}: pose and commands", scenario.name),
+        panels: with_marks(panels, &stage_marks(samples)),
         rows: 2,
         cols: 3,
-        panels,
         size: (1500, 900),
     }
 }
@@ -131,7 +235,7 @@ pub fn homography_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
         title: format!("{}: homography entries (centred, h22 = 1)", scenario.name),
         rows: 3,
         cols: 3,
-        panels,
+        panels: with_marks(panels, &stage_marks(samples)),
         size: (1500, 1050),
     }
 }
@@ -186,7 +290,7 @@ pub fn error_figure(scenario: &Scenario, samples: &[Sample]) -> Figure {
         title: format!("{}: pose error relative to the target", scenario.name),
         rows: 1,
         cols: 4,
-        panels,
+        panels: with_marks(panels, &stage_marks(samples)),
         size: (1900, 450),
     }
 }
@@ -235,6 +339,7 @@ pub fn sweep_figure(
             y_label: unit.into(),
             series,
             equal_aspect: false,
+            ..Default::default()
         }
     };
     Figure {
@@ -311,6 +416,7 @@ pub fn montecarlo_figure(scenario: &str, runs: &[crate::app::montecarlo::McRun])
             y_label: "z [m]".into(),
             series,
             equal_aspect: true,
+            ..Default::default()
         }],
         size: (1000, 1000),
     }
@@ -349,7 +455,9 @@ pub fn measured_vs_true_figure(
             },
             Series::line("true (analytic)", t, colors::RED),
         ],
-        equal_aspect: false,
+        // ψ is undetermined at the goal: its last measurements there are spikes.
+        robust_y: title == "ψ",
+        ..Default::default()
     };
     Figure {
         title: format!("{}: measured against true outputs", scenario.name),
@@ -383,15 +491,16 @@ const PALETTE: [plotters::style::RGBColor; 4] =
     [colors::BLUE, colors::ORANGE, colors::GREEN, colors::PURPLE];
 
 /// Several runs' paths in the x–z plane, overlaid, with the start and the target marked.
-fn path_panel(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Panel {
-    let mut series: Vec<Series> = runs
-        .iter()
-        .zip(PALETTE.iter().cycle())
-        .map(|((name, s), c)| {
-            let t = logged(s);
-            Series::line(name, t.iter().map(|x| (x.pose.x, x.pose.z)).collect(), *c)
-        })
-        .collect();
+fn path_panel(scenario: &Scenario, runs: &[(&str, &[Sample])], scene: &Scene) -> Panel {
+    let mut series = scene.series();
+    series.extend(
+        runs.iter()
+            .zip(PALETTE.iter().cycle())
+            .map(|((name, s), c)| {
+                let t = logged(s);
+                Series::line(name, t.iter().map(|x| (x.pose.x, x.pose.z)).collect(), *c)
+            }),
+    );
     series.push(Series::marker(
         "start",
         (scenario.start.x, scenario.start.z),
@@ -408,23 +517,24 @@ fn path_panel(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Panel {
         y_label: "z [m]".into(),
         series,
         equal_aspect: true,
+        ..Default::default()
     }
 }
 
 /// Several runs' paths in the x–z plane, overlaid (the image-based against the analytic run).
-pub fn paths_figure(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Figure {
+pub fn paths_figure(scenario: &Scenario, runs: &[(&str, &[Sample])], scene: &Scene) -> Figure {
     Figure {
         title: format!("{}: paths", scenario.name),
         rows: 1,
         cols: 1,
-        panels: vec![path_panel(scenario, runs)],
+        panels: vec![path_panel(scenario, runs, scene)],
         size: (900, 900),
     }
 }
 
 /// Two or more runs of one scenario compared: their paths in the x–z plane, v and ω against
 /// time, overlaid (the seed's against the smooth trajectory, say).
-pub fn comparison_figure(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Figure {
+pub fn comparison_figure(scenario: &Scenario, runs: &[(&str, &[Sample])], scene: &Scene) -> Figure {
     let over = |f: fn(&Sample) -> f64| -> Vec<Series> {
         runs.iter()
             .zip(PALETTE.iter().cycle())
@@ -436,7 +546,7 @@ pub fn comparison_figure(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Fig
         rows: 1,
         cols: 3,
         panels: vec![
-            path_panel(scenario, runs),
+            path_panel(scenario, runs, scene),
             panel("forward speed v", "v [m/s]", over(|x| x.cmd.v)),
             panel(
                 "turn rate ω",
@@ -445,5 +555,53 @@ pub fn comparison_figure(scenario: &Scenario, runs: &[(&str, &[Sample])]) -> Fig
             ),
         ],
         size: (1500, 520),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The seed's three-step preset turns until T1 and approaches until T2: the marks are
+    /// there (within a control period), in order; the two-step case has no T1.
+    #[test]
+    fn stage_marks_are_t1_and_t2() {
+        let s = Scenario::preset("thesis-iv").unwrap();
+        let run = s.run(true);
+        let marks = stage_marks(&run.samples);
+        let dt = s.sim.control_period;
+        assert_eq!(marks.len(), 2, "{marks:?}");
+        assert_eq!(
+            (marks[0].label.as_str(), marks[1].label.as_str()),
+            ("T1", "T2")
+        );
+        assert!(
+            (marks[0].x - s.trajectory.t1).abs() <= dt + 1e-9,
+            "{marks:?}"
+        );
+        assert!(
+            (marks[1].x - s.trajectory.t2).abs() <= dt + 1e-9,
+            "{marks:?}"
+        );
+        let two_step = Scenario::preset("thesis-vi").unwrap();
+        let marks = stage_marks(&two_step.run(true).samples);
+        assert_eq!(
+            marks.iter().map(|m| m.label.as_str()).collect::<Vec<_>>(),
+            ["T2"]
+        );
+    }
+
+    /// The scene's patch is the plane's, moved into the world by the target pose.
+    #[test]
+    fn the_patch_is_drawn_where_the_plane_is() {
+        let mut s = Scenario::preset("thesis-i").unwrap();
+        let at_origin = Scene::of_plane(&s);
+        s.target = Pose::from_degrees(2.0, -1.0, 90.0);
+        let moved = Scene::of_plane(&s);
+        for (a, b) in at_origin.patch.iter().zip(&moved.patch) {
+            // Rotated by 90° about y and shifted: (x, z) → (2 − z, −1 + x) per compose_from.
+            assert!((b.x - (2.0 - a.z)).abs() < 1e-12 && (b.z - (-1.0 + a.x)).abs() < 1e-12);
+            assert_eq!(a.y, b.y);
+        }
     }
 }

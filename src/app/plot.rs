@@ -95,6 +95,20 @@ pub struct Panel {
     pub series: Vec<Series>,
     /// Use the same scale on both axes (paths in the plane).
     pub equal_aspect: bool,
+    /// Vertical lines across the chart at these x, labelled (T1 and T2 on a time axis, say).
+    pub marks: Vec<Mark>,
+    /// The y axis spans the bulk of the values (see [`robust_range`]), not a few spikes: those
+    /// are cut at the chart's edge.
+    pub robust_y: bool,
+}
+
+/// A labelled vertical line of a [`Panel`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mark {
+    /// Where, in the x axis' unit.
+    pub x: f64,
+    /// The label drawn at its top.
+    pub label: String,
 }
 
 /// A grid of panels.
@@ -151,6 +165,26 @@ pub fn save(fig: &Figure, dir: &Path, stem: &str) -> anyhow::Result<()> {
             .map_err(|e| anyhow!("cannot write '{}': {e}", svg.display()))?;
     }
     Ok(())
+}
+
+/// Writes each label (x, y in pixels, the text) onto a picture, white on a dark box, so that it
+/// reads on any image.
+pub fn label_picture(canvas: &mut crate::vision::draw::Canvas, labels: &[(i32, i32, &str)]) {
+    register_font();
+    let (w, h) = canvas.size();
+    let root =
+        BitMapBackend::with_buffer(canvas.rgb_mut(), (w as u32, h as u32)).into_drawing_area();
+    for &(x, y, text) in labels {
+        let font = (FAMILY, 18).into_font().color(&WHITE);
+        let width = 10 * text.chars().count() as i32 + 12;
+        // Drawing into a buffer of the right size cannot fail; a failure would only lose a label.
+        let _ = root.draw(&Rectangle::new(
+            [(x, y), (x + width, y + 24)],
+            BLACK.mix(0.6).filled(),
+        ));
+        let _ = root.draw(&Text::new(text.to_string(), (x + 6, y + 3), font));
+    }
+    let _ = root.present();
 }
 
 fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> anyhow::Result<()> {
@@ -245,13 +279,67 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// The share of values a robust axis may leave out at each end.
+const ROBUST_TAIL: f64 = 0.01;
+
+/// The range of the values without their outer [`ROBUST_TAIL`] at each end, widened to take in
+/// every value within half its span beyond it (so that only isolated spikes are cut), padded as
+/// [`range`].
+fn robust_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let mut v: Vec<f64> = values.filter(|v| plottable(*v)).collect();
+    if v.len() < 20 {
+        return range(v.into_iter());
+    }
+    v.sort_by(f64::total_cmp);
+    let cut = ((v.len() as f64) * ROBUST_TAIL) as usize;
+    let (lo, hi) = (v[cut], v[v.len() - 1 - cut]);
+    let reach = 0.5 * (hi - lo);
+    range(
+        v.into_iter()
+            .filter(|x| *x >= lo - reach && *x <= hi + reach),
+    )
+}
+
+/// Where the legend covers the fewest points: of the four corners, the one whose box of
+/// `size` (a fraction of the chart's width and height) holds the fewest drawn points, upper
+/// right on a tie.
+fn legend_corner(
+    points: &[(f64, f64)],
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+    size: (f64, f64),
+) -> SeriesLabelPosition {
+    let (w, h) = ((x1 - x0) * size.0, (y1 - y0) * size.1);
+    let corners = [
+        (SeriesLabelPosition::UpperRight, x1 - w, y1 - h),
+        (SeriesLabelPosition::UpperLeft, x0, y1 - h),
+        (SeriesLabelPosition::LowerRight, x1 - w, y0),
+        (SeriesLabelPosition::LowerLeft, x0, y0),
+    ];
+    let covered = |bx: f64, by: f64| {
+        points
+            .iter()
+            .filter(|p| p.0 >= bx && p.0 <= bx + w && p.1 >= by && p.1 <= by + h)
+            .count()
+    };
+    corners
+        .into_iter()
+        .map(|(pos, bx, by)| (covered(bx, by), pos))
+        .min_by_key(|(n, _)| *n)
+        .map_or(SeriesLabelPosition::UpperRight, |(_, pos)| pos)
+}
+
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     panel: &Panel,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let all = || panel.series.iter().flat_map(|s| s.points.iter());
     let (mut x0, mut x1) = range(all().map(|p| p.0));
-    let (mut y0, mut y1) = range(all().map(|p| p.1));
+    let (mut y0, mut y1) = if panel.robust_y {
+        robust_range(all().map(|p| p.1))
+    } else {
+        range(all().map(|p| p.1))
+    };
     if panel.equal_aspect {
         let (w, h) = area.dim_in_pixel();
         let (w, h) = (f64::from(w.max(1)), f64::from(h.max(1)));
@@ -278,17 +366,22 @@ fn draw_panel<DB: DrawingBackend>(
         .draw()?;
     let mut any_label = false;
     let columns = area.dim_in_pixel().0 as usize;
+    // Points beyond a robust axis are drawn at its edge (a cut spike), not off the chart.
+    let inside = |(x, y): (f64, f64)| (x, y.clamp(y0, y1));
+    let mut drawn = Vec::new();
     for s in &panel.series {
         let pts: Vec<(f64, f64)> = s
             .points
             .iter()
             .copied()
             .filter(|p| plottable(p.0) && plottable(p.1))
+            .map(inside)
             .collect();
         let pts = match s.style {
             Style::Line | Style::Dashed => decimate(&pts, x0, x1, columns),
             _ => pts,
         };
+        drawn.extend_from_slice(&pts);
         let color = s.color;
         let ann = match s.style {
             // Width 1: plotters joins wider polylines with mitres, which spike on noisy zig-zags.
@@ -316,13 +409,41 @@ fn draw_panel<DB: DrawingBackend>(
             });
         }
     }
+    for m in &panel.marks {
+        if !(plottable(m.x) && m.x >= x0 && m.x <= x1) {
+            continue;
+        }
+        chart.draw_series(DashedLineSeries::new(
+            [(m.x, y0), (m.x, y1)],
+            4,
+            4,
+            colors::GREY.stroke_width(1),
+        ))?;
+        chart.draw_series(std::iter::once(
+            EmptyElement::at((m.x, y1))
+                + Text::new(m.label.clone(), (4, 2), (FAMILY, 12).into_font()),
+        ))?;
+    }
     if any_label {
+        // The legend's box, estimated from its entries: 12 px text, a 18 px line sample.
+        let entries = panel.series.iter().filter(|s| !s.label.is_empty()).count();
+        let widest = panel
+            .series
+            .iter()
+            .map(|s| s.label.chars().count())
+            .max()
+            .unwrap_or(0);
+        let (pw, ph) = chart.plotting_area().dim_in_pixel();
+        let size = (
+            (40.0 + 7.0 * widest as f64) / f64::from(pw.max(1)),
+            (10.0 + 18.0 * entries as f64) / f64::from(ph.max(1)),
+        );
         chart
             .configure_series_labels()
             .label_font((FAMILY, 12).into_font())
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK.mix(0.3))
-            .position(SeriesLabelPosition::UpperRight)
+            .position(legend_corner(&drawn, (x0, x1), (y0, y1), size))
             .draw()?;
     }
     Ok(())
@@ -369,6 +490,46 @@ mod tests {
         assert!(thin.len() <= 401 && thin.last() == path.last());
         // Short lines are left alone.
         assert_eq!(decimate(&pts[..100], 0.0, 1.0, 500), pts[..100].to_vec());
+    }
+
+    #[test]
+    fn robust_range_cuts_isolated_spikes_only() {
+        // ψ-like: a slow curve with three one-sample spikes near the end.
+        let mut v: Vec<f64> = (0..1000).map(|i| -20.0 + 0.02 * i as f64).collect();
+        v.extend([400.0, -350.0, 90.0]);
+        let (lo, hi) = robust_range(v.iter().copied());
+        assert!(
+            lo < -19.9 && lo > -22.0 && hi > -0.1 && hi < 2.0,
+            "{lo} {hi}"
+        );
+        // Without spikes it is the plain range.
+        let plain: Vec<f64> = (0..1000).map(|i| i as f64).collect();
+        assert_eq!(
+            robust_range(plain.iter().copied()),
+            range(plain.iter().copied())
+        );
+        // A real second level (a tenth of the values) is not cut.
+        let mut two: Vec<f64> = vec![0.0; 900];
+        two.extend(vec![10.0; 100]);
+        assert!(robust_range(two.iter().copied()).1 > 10.0);
+    }
+
+    #[test]
+    fn legend_goes_where_no_points_are() {
+        let (xr, yr) = ((0.0, 10.0), (0.0, 10.0));
+        // A line rising from the lower left to the upper right: the free corners are the
+        // upper left and the lower right.
+        let rising: Vec<(f64, f64)> = (0..=100)
+            .map(|i| (i as f64 * 0.1, i as f64 * 0.1))
+            .collect();
+        let pos = legend_corner(&rising, xr, yr, (0.3, 0.2));
+        assert!(matches!(pos, SeriesLabelPosition::UpperLeft), "{pos:?}");
+        // Data filling the top half: the legend goes below.
+        let top: Vec<(f64, f64)> = (0..100)
+            .flat_map(|i| (0..10).map(move |j| (i as f64 * 0.1, 5.5 + j as f64 * 0.45)))
+            .collect();
+        let pos = legend_corner(&top, xr, yr, (0.3, 0.2));
+        assert!(matches!(pos, SeriesLabelPosition::LowerRight), "{pos:?}");
     }
 
     #[test]

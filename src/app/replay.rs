@@ -97,7 +97,9 @@ pub fn replay_figure(rows: &[ReplayRow]) -> Figure {
             x_label: "time [s]".into(),
             y_label: unit.into(),
             series: s,
-            equal_aspect: false,
+            // ψ is undetermined near the goal: its measurements there are spikes.
+            robust_y: title == "ψ",
+            ..Default::default()
         }
     };
     let plain = |title: &str, unit: &str, f: &dyn Fn(&ReplayRow) -> Option<f64>| Panel {
@@ -106,6 +108,7 @@ pub fn replay_figure(rows: &[ReplayRow]) -> Figure {
         y_label: unit.into(),
         series: vec![Series::line("", series(f), colors::BLUE)],
         equal_aspect: false,
+        ..Default::default()
     };
     Figure {
         title: "replay: measured (and true) values and the commands".into(),

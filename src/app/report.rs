@@ -305,9 +305,10 @@ pub fn write_run_figures(
     dir: &Path,
     scenario: &Scenario,
     samples: &[Sample],
+    scene: &crate::app::figures::Scene,
 ) -> anyhow::Result<()> {
     use crate::app::figures::{error_figure, homography_figure, state_figure};
-    crate::app::plot::save(&state_figure(scenario, samples), dir, "state")?;
+    crate::app::plot::save(&state_figure(scenario, samples, scene), dir, "state")?;
     crate::app::plot::save(&homography_figure(scenario, samples), dir, "homography")?;
     crate::app::plot::save(&error_figure(scenario, samples), dir, "error")
 }
@@ -319,7 +320,8 @@ pub fn write_run_outputs(dir: &Path, scenario: &Scenario, run: &Run) -> anyhow::
     let json = serde_json::to_string_pretty(&summary)?;
     write_file(dir, "summary.json", &(json + "\n"))?;
     write_file(dir, "trajectory.csv", &trajectory_csv(&run.samples))?;
-    write_run_figures(dir, scenario, &run.samples)?;
+    let scene = crate::app::figures::Scene::of_plane(scenario);
+    write_run_figures(dir, scenario, &run.samples, &scene)?;
     Ok(summary)
 }
 
@@ -544,6 +546,7 @@ pub fn write_servo_outputs(
     analytic: &Run,
     pictures: &crate::servo::FramePictures,
     target: &crate::runtime::Target,
+    scene: &crate::app::figures::Scene,
 ) -> anyhow::Result<ServoSummary> {
     let truth = truths(scenario, &run.samples);
     let summary = ServoSummary {
@@ -598,7 +601,7 @@ pub fn write_servo_outputs(
         }
     }
     write_file(dir, "trajectory.csv", &csv)?;
-    write_run_figures(dir, scenario, &run.samples)?;
+    write_run_figures(dir, scenario, &run.samples, scene)?;
     crate::app::plot::save(
         &crate::app::figures::measured_vs_true_figure(scenario, &run.samples, &truth),
         dir,
@@ -611,6 +614,7 @@ pub fn write_servo_outputs(
                 ("images (servo)", &run.samples),
                 ("analytic (simulate)", &analytic.samples),
             ],
+            scene,
         ),
         dir,
         "paths",
@@ -622,13 +626,21 @@ pub fn write_servo_outputs(
         ("end", &pictures.end),
     ] {
         if let Some(p) = p {
-            let canvas = crate::vision::draw::matches_picture(
+            let mut canvas = crate::vision::draw::matches_picture(
                 target.image(),
                 &p.image,
                 target.features(),
                 &p.features,
                 &p.support,
                 &p.inliers,
+            );
+            let current = format!("current, t = {:.1} s", p.t);
+            crate::app::plot::label_picture(
+                &mut canvas,
+                &[
+                    (8, 8, "target"),
+                    (target.image().width as i32 + 8, 8, &current),
+                ],
             );
             canvas.save(&dir.join(format!("frame-{name}.png")))?;
         }

@@ -46,6 +46,7 @@ pub(crate) fn run_compare(args: CompareArgs) -> Result<ExitCode, Failure> {
         &homing::app::figures::comparison_figure(
             &base,
             &[("seed", &rs.samples), ("smooth, limited", &rm.samples)],
+            &homing::app::figures::Scene::of_plane(&base),
         ),
         staging.path(),
         "compare",

@@ -170,6 +170,8 @@ pub(crate) fn run_servo(args: ServoArgs) -> Result<ExitCode, Failure> {
         None => None,
     };
     let analytic = s.run(true);
+    let scene = homing::app::figures::Scene::of_plane(&s)
+        .with_quads(homing::servo::scene_quads(&s).map_err(|e| Failure::BadInput(e.to_string()))?);
     let summary = homing::app::report::write_servo_outputs(
         staging.path(),
         &s,
@@ -177,6 +179,7 @@ pub(crate) fn run_servo(args: ServoArgs) -> Result<ExitCode, Failure> {
         &analytic,
         &pictures,
         &target,
+        &scene,
     )
     .map_err(Failure::Other)?;
     if let (Some(counts), Some(path)) = (&bag_counts, &mcap) {

@@ -479,6 +479,15 @@ impl Controller {
         self.law() == Law::Homography && self.trajectory.as_ref().is_some_and(|t| t.finished())
     }
 
+    /// The stage of the desired trajectory in force (`None` on the epipole law, which has
+    /// none).
+    pub fn stage(&self) -> Option<crate::control::trajectory::Stage> {
+        if self.law() != Law::Homography {
+            return None;
+        }
+        self.trajectory.as_ref().map(|t| t.stage())
+    }
+
     /// The law in force (the homography law without switching).
     pub fn law(&self) -> Law {
         self.rule.as_ref().map_or(Law::Homography, |r| r.law())

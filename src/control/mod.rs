@@ -17,5 +17,5 @@ pub use law::{control_law, decoupling_matrix, Gains, LawError, LawModel};
 pub use smooth::{Pace, SmoothParams, SmoothTrajectory, ViewKeep};
 pub use switching::{epipole_law, Law, SwitchConfig, SwitchRule};
 pub use trajectory::{
-    Case, Desired, DesiredTrajectory, PsiTracker, SeedTrajectory, TrajectoryError,
+    Case, Desired, DesiredTrajectory, PsiTracker, SeedTrajectory, Stage, TrajectoryError,
 };

@@ -29,7 +29,7 @@
 //! holds.
 
 use super::controller::Limits;
-use super::trajectory::{Case, Desired, DesiredTrajectory, PsiTracker, TrajectoryError};
+use super::trajectory::{Case, Desired, DesiredTrajectory, PsiTracker, Stage, TrajectoryError};
 use crate::measurement::Measurement;
 
 /// What the smooth trajectory needs to keep the plane patch in view, all in pixels
@@ -515,6 +515,16 @@ impl DesiredTrajectory for SmoothTrajectory {
 
     fn finished(&self) -> bool {
         self.clock > self.p.t_end + self.final_decay()
+    }
+
+    fn stage(&self) -> Stage {
+        if self.clock <= self.p.t_blend {
+            Stage::Turn
+        } else if self.clock <= self.p.t_end {
+            Stage::Approach
+        } else {
+            Stage::Goal
+        }
     }
 }
 

@@ -109,6 +109,19 @@ pub enum TrajectoryError {
     },
 }
 
+/// Which part of its plan a desired trajectory is in: its times T1 and T2 (method §9, §14) are
+/// where the stage changes, on the clock the trajectory keeps (slowed by re-timing, say).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Stage {
+    /// Up to T1: the turn (the seed's three-step case, the smooth trajectory's turn in place).
+    Turn,
+    /// Up to T2: the approach.
+    Approach,
+    /// After T2: the desired values at (or settling to) the goal's.
+    Goal,
+}
+
 /// A desired trajectory for (h13, h33), evaluated on-line from the measurements.
 pub trait DesiredTrajectory: Send {
     /// The desired values and derivatives at time `t` given the measurement taken at `t`.
@@ -131,6 +144,9 @@ pub trait DesiredTrajectory: Send {
     /// Whether the desired values have reached the goal's (h13ᵈ = 0, h33ᵈ = 1) and stay there:
     /// from then on only the feedback acts, and a robot within the arrival tolerance has arrived.
     fn finished(&self) -> bool;
+
+    /// The stage of the last evaluation.
+    fn stage(&self) -> Stage;
 }
 
 /// The seed's desired trajectories (method §9):
@@ -350,6 +366,16 @@ impl DesiredTrajectory for SeedTrajectory {
 
     fn finished(&self) -> bool {
         self.last_t > self.t2
+    }
+
+    fn stage(&self) -> Stage {
+        if self.last_t > self.t2 {
+            Stage::Goal
+        } else if self.case == Case::ThreeStep && self.last_t <= self.t1 {
+            Stage::Turn
+        } else {
+            Stage::Approach
+        }
     }
 }
 

@@ -81,6 +81,16 @@ impl Canvas {
         }
     }
 
+    /// Width and height in pixels.
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+
+    /// The pixels, RGB row by row (to draw text or more onto them).
+    pub fn rgb_mut(&mut self) -> &mut [u8] {
+        &mut self.rgb
+    }
+
     /// Writes a PNG.
     pub fn save(&self, path: &Path) -> anyhow::Result<()> {
         image::RgbImage::from_raw(self.width as u32, self.height as u32, self.rgb.clone())
