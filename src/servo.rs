@@ -192,7 +192,26 @@ pub struct FramePicture {
     pub inliers: Vec<bool>,
 }
 
-/// The frames at the start, the middle of the planned run and the end.
+/// The most frames an animation of a run keeps (the frames are taken at an even stride).
+pub const MAX_ANIMATION_FRAMES: u64 = 40;
+
+/// One frame of a run's animation: where the robot was, what it saw (at half resolution) and
+/// the inlier matches its homography came from.
+#[derive(Debug, Clone)]
+pub struct AnimationFrame {
+    /// Time, s.
+    pub t: f64,
+    /// The robot's world pose.
+    pub pose: Pose,
+    /// The current image, 2 × 2 pixels averaged into one, 8 bits.
+    pub image: (usize, usize, Vec<u8>),
+    /// The inlier matches: the target keypoint's index and the current keypoint's position in
+    /// full-resolution pixels.
+    pub inliers: Vec<(usize, f32, f32)>,
+}
+
+/// The frames at the start, the middle of the planned run and the end, and the frames of the
+/// run's animation.
 #[derive(Debug, Clone, Default)]
 pub struct FramePictures {
     /// The first frame.
@@ -201,7 +220,11 @@ pub struct FramePictures {
     pub middle: Option<FramePicture>,
     /// The last frame.
     pub end: Option<FramePicture>,
+    /// Every `stride`-th frame and the last, for the animation.
+    pub animation: Vec<AnimationFrame>,
     middle_index: u64,
+    stride: u64,
+    tail_off_stride: bool,
     count: u64,
 }
 
@@ -210,11 +233,33 @@ impl FramePictures {
     pub fn new(frames: u64) -> Self {
         FramePictures {
             middle_index: frames / 2,
+            stride: frames.div_ceil(MAX_ANIMATION_FRAMES).max(1),
             ..FramePictures::default()
         }
     }
 
-    fn keep(&mut self, p: FramePicture) {
+    fn keep(&mut self, p: FramePicture, pose: Pose) {
+        let frame = AnimationFrame {
+            t: p.t,
+            pose,
+            image: half_resolution(&p.image),
+            inliers: p
+                .support
+                .iter()
+                .zip(&p.inliers)
+                .filter(|(_, &inl)| inl)
+                .map(|(m, _)| {
+                    let b = &p.features.keypoints[m.b];
+                    (m.a, b.x, b.y)
+                })
+                .collect(),
+        };
+        // The latest frame always ends the animation; the one before it goes if off the stride.
+        if self.tail_off_stride {
+            self.animation.pop();
+        }
+        self.animation.push(frame);
+        self.tail_off_stride = self.count % self.stride.max(1) != 0;
         if self.count == 0 {
             self.start = Some(p.clone());
         }
@@ -224,6 +269,23 @@ impl FramePictures {
         self.end = Some(p);
         self.count += 1;
     }
+}
+
+/// `img` at half resolution (2 × 2 averages), 8 bits.
+fn half_resolution(img: &GrayImage) -> (usize, usize, Vec<u8>) {
+    let (w, h) = (img.width / 2, img.height / 2);
+    let mut out = Vec::with_capacity(w * h);
+    for y in 0..h {
+        for x in 0..w {
+            let v = 0.25
+                * (img.at(2 * x, 2 * y)
+                    + img.at(2 * x + 1, 2 * y)
+                    + img.at(2 * x, 2 * y + 1)
+                    + img.at(2 * x + 1, 2 * y + 1));
+            out.push((v.clamp(0.0, 1.0) * 255.0).round() as u8);
+        }
+    }
+    (w, h, out)
 }
 
 /// The pilot of an image-based run: a camera given the pose, and the runtime.
@@ -304,13 +366,16 @@ impl<C: PoseCamera> Pilot for CameraPilot<C> {
                     (s.to_vec(), i.to_vec())
                 })
                 .unwrap_or_default();
-            p.keep(FramePicture {
-                t,
-                image: img,
-                features: step.frame.features,
-                support,
-                inliers,
-            });
+            p.keep(
+                FramePicture {
+                    t,
+                    image: img,
+                    features: step.frame.features,
+                    support,
+                    inliers,
+                },
+                rel.compose_from(&self.target_pose),
+            );
         }
         (step.decision.cmd, stats)
     }

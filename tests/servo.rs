@@ -181,7 +181,7 @@ fn bad_world_files_give_clear_errors() {
 fn short_servo_run_reaches_the_goal() {
     let text = common::short_servo_text();
     let s = Scenario::from_toml_str(&text, "short.toml").unwrap();
-    let (run, _, _) = homing::servo::run_servo(&s, s.recorder(true)).unwrap();
+    let (run, pictures, target) = homing::servo::run_servo(&s, s.recorder(true)).unwrap();
     common::assert_short_run_arrived(&run);
     let frames = run.samples.iter().filter(|x| x.frame.is_some()).count();
     // One per control period up to the end (which may fall between two).
@@ -189,6 +189,34 @@ fn short_servo_run_reaches_the_goal() {
         frames,
         (run.summary.simulated / 0.2 + 1e-9).floor() as usize + 1
     );
+    // The animation: frames at an even stride in time order, the last frame last, each with
+    // the inliers of its homography; written as an APNG that an APNG reader (the image crate's)
+    // reads back frame for frame.
+    let anim = &pictures.animation;
+    let max = homing::servo::MAX_ANIMATION_FRAMES as usize;
+    assert!(anim.len() >= 2 && anim.len() <= max + 1, "{}", anim.len());
+    assert!(anim.windows(2).all(|w| w[1].t > w[0].t));
+    assert_eq!(anim.last().unwrap().t, pictures.end.as_ref().unwrap().t);
+    assert!(anim.iter().all(|f| f.inliers.len() >= 10));
+    let dir = common::temp_dir("animation");
+    let path = dir.join("animation.png");
+    let scene = homing::app::figures::Scene::of_plane(&s)
+        .with_quads(homing::servo::scene_quads(&s).unwrap());
+    homing::app::animation::write_animation(&path, anim, &target, &run.samples, &scene, (0.0, 0.0))
+        .unwrap();
+    use image::AnimationDecoder;
+    let file = std::io::BufReader::new(std::fs::File::open(&path).unwrap());
+    let decoded: Vec<image::Frame> = image::codecs::png::PngDecoder::new(file)
+        .unwrap()
+        .apng()
+        .unwrap()
+        .into_frames()
+        .collect_frames()
+        .unwrap();
+    assert_eq!(decoded.len(), anim.len());
+    assert_eq!(decoded[0].buffer().dimensions(), (760, 400));
+    assert_ne!(decoded[0].buffer(), decoded[decoded.len() - 1].buffer());
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// With switching on, the image sensor reports the plane patch's margin in the current image,

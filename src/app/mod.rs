@@ -2,6 +2,7 @@
 //! and Monte Carlo convergence maps), the run reports (`summary.json`, CSV logs) and the
 //! figures. A user of the library needs none of it; the binary and the benchmarks use it.
 
+pub mod animation;
 pub mod figures;
 pub mod montecarlo;
 pub mod plot;

@@ -17,7 +17,7 @@ const FAMILY: &str = "sans-serif";
 
 static REGISTER_FONT: Once = Once::new();
 
-fn register_font() {
+pub(crate) fn register_font() {
     REGISTER_FONT.call_once(|| {
         // The embedded font is valid by construction; a failure here would only lose text.
         let _ = plotters::style::register_font(FAMILY, FontStyle::Normal, FONT);
@@ -97,8 +97,9 @@ pub struct Panel {
     pub equal_aspect: bool,
     /// Vertical lines across the chart at these x, labelled (T1 and T2 on a time axis, say).
     pub marks: Vec<Mark>,
-    /// The y axis spans the bulk of the values (see [`robust_range`]), not a few spikes: those
-    /// are cut at the chart's edge.
+    /// The y axis spans the bulk of the values (all but the outer 1 % at each end, widened to
+    /// take in whatever lies within half that span), not a few spikes: those are cut at the
+    /// chart's edge.
     pub robust_y: bool,
 }
 

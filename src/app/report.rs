@@ -619,6 +619,16 @@ pub fn write_servo_outputs(
         dir,
         "paths",
     )?;
+    if !pictures.animation.is_empty() {
+        crate::app::animation::write_animation(
+            &dir.join("animation.png"),
+            &pictures.animation,
+            target,
+            &run.samples,
+            scene,
+            (scenario.target.x, scenario.target.z),
+        )?;
+    }
     // Camera frames at the start, the middle and the end, with the matches H used.
     for (name, p) in [
         ("start", &pictures.start),
