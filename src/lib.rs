@@ -81,7 +81,8 @@
 //!   cargo feature `ros2`).
 //! - [`scenario`]: run descriptions (TOML), section by section; presets.
 //! - [`rng`]: the deterministic random numbers of the studies.
-//! - [`app`]: the command-line tool's application code: studies, reports, figures.
+//! - [`app`]: the command-line tool's application code: studies, reports, figures, the
+//!   animation of a servo run.
 
 pub mod app;
 pub mod calibration;

@@ -1,6 +1,7 @@
 //! Application code of the command-line tool, over the library: the studies (parameter sweeps
-//! and Monte Carlo convergence maps), the run reports (`summary.json`, CSV logs) and the
-//! figures. A user of the library needs none of it; the binary and the benchmarks use it.
+//! and Monte Carlo convergence maps), the run reports (`summary.json`, CSV logs), the
+//! figures and the animation of an image-based run. A user of the library needs none of it;
+//! the binary and the benchmarks use it.
 
 pub mod animation;
 pub mod figures;
