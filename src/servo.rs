@@ -194,6 +194,11 @@ pub struct FramePicture {
 
 /// The most frames an animation of a run keeps (the frames are taken at an even stride).
 pub const MAX_ANIMATION_FRAMES: u64 = 40;
+/// The largest an animation shows the current view, px: larger images are shrunk by a whole
+/// factor to fit (a 640 × 480 camera by 2).
+pub const ANIMATION_VIEW_WIDTH: usize = 320;
+/// See [`ANIMATION_VIEW_WIDTH`].
+pub const ANIMATION_VIEW_HEIGHT: usize = 240;
 
 /// One frame of a run's animation: where the robot was, what it saw (at half resolution) and
 /// the inlier matches its homography came from.
@@ -203,8 +208,11 @@ pub struct AnimationFrame {
     pub t: f64,
     /// The robot's world pose.
     pub pose: Pose,
-    /// The current image, 2 × 2 pixels averaged into one, 8 bits.
+    /// The current image shrunk by `shrink` (each `shrink` × `shrink` block averaged), 8 bits:
+    /// width, height, pixels.
     pub image: (usize, usize, Vec<u8>),
+    /// The whole factor the image was shrunk by.
+    pub shrink: usize,
     /// The inlier matches: the target keypoint's index and the current keypoint's position in
     /// full-resolution pixels.
     pub inliers: Vec<(usize, f32, f32)>,
@@ -239,10 +247,17 @@ impl FramePictures {
     }
 
     fn keep(&mut self, p: FramePicture, pose: Pose) {
+        let shrink = p
+            .image
+            .width
+            .div_ceil(ANIMATION_VIEW_WIDTH)
+            .max(p.image.height.div_ceil(ANIMATION_VIEW_HEIGHT))
+            .max(1);
         let frame = AnimationFrame {
             t: p.t,
             pose,
-            image: half_resolution(&p.image),
+            image: shrunk(&p.image, shrink),
+            shrink,
             inliers: p
                 .support
                 .iter()
@@ -271,18 +286,22 @@ impl FramePictures {
     }
 }
 
-/// `img` at half resolution (2 × 2 averages), 8 bits.
-fn half_resolution(img: &GrayImage) -> (usize, usize, Vec<u8>) {
-    let (w, h) = (img.width / 2, img.height / 2);
+/// `img` shrunk by a whole `factor` (each factor × factor block averaged; a partial block at the
+/// right or bottom edge dropped), 8 bits: width, height, pixels.
+pub fn shrunk(img: &GrayImage, factor: usize) -> (usize, usize, Vec<u8>) {
+    let f = factor.max(1);
+    let (w, h) = (img.width / f, img.height / f);
     let mut out = Vec::with_capacity(w * h);
+    let norm = 1.0 / (f * f) as f32;
     for y in 0..h {
         for x in 0..w {
-            let v = 0.25
-                * (img.at(2 * x, 2 * y)
-                    + img.at(2 * x + 1, 2 * y)
-                    + img.at(2 * x, 2 * y + 1)
-                    + img.at(2 * x + 1, 2 * y + 1));
-            out.push((v.clamp(0.0, 1.0) * 255.0).round() as u8);
+            let mut sum = 0.0;
+            for dy in 0..f {
+                for dx in 0..f {
+                    sum += img.at(f * x + dx, f * y + dy);
+                }
+            }
+            out.push(((sum * norm).clamp(0.0, 1.0) * 255.0).round() as u8);
         }
     }
     (w, h, out)
@@ -510,4 +529,32 @@ pub fn run_servo_observed(
     let (run, mut pilot) = crate::sim::simulate(&course, pilot, recorder);
     let pictures = pilot.pictures.take().unwrap_or_default();
     Ok((run, pictures, target))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each factor × factor block becomes its mean; a partial block at the edge is dropped.
+    #[test]
+    fn shrinking_averages_whole_blocks() {
+        let mut img = GrayImage::filled(5, 3, 0.0);
+        for y in 0..3 {
+            for x in 0..5 {
+                img.data[y * 5 + x] = (x + 5 * y) as f32 / 20.0;
+            }
+        }
+        let (w, h, px) = shrunk(&img, 2);
+        assert_eq!((w, h), (2, 1));
+        // Block (0, 0): values 0, 1, 5, 6 → mean 3/20; block (1, 0): 2, 3, 7, 8 → 5/20.
+        assert_eq!(
+            px,
+            vec![
+                (0.15f32 * 255.0).round() as u8,
+                (0.25f32 * 255.0).round() as u8
+            ]
+        );
+        assert_eq!(shrunk(&img, 1).2.len(), 15);
+        assert_eq!(shrunk(&img, 9).2.len(), 0);
+    }
 }

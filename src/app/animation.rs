@@ -20,8 +20,8 @@ use crate::sim::Sample;
 
 /// Width and height of a frame, px.
 const SIZE: (u32, u32) = (760, 400);
-/// The left column's width: the current view at half resolution of a 640-pixel camera.
-const LEFT: u32 = 320;
+/// The left column's width: the current view, shrunk to fit.
+const LEFT: u32 = crate::servo::ANIMATION_VIEW_WIDTH as u32;
 /// Seconds each frame is shown.
 const FRAME_DELAY: (u16, u16) = (1, 8);
 /// The most match lines drawn per frame (every inlier is dotted).
@@ -42,7 +42,9 @@ pub fn write_animation(
         return Err(anyhow!("no frames to animate"));
     }
     crate::app::plot::register_font();
-    let thumb = quarter(target);
+    // The target at half the current view's size.
+    let thumb_shrink = 2 * frames[0].shrink;
+    let thumb = crate::servo::shrunk(target.image(), thumb_shrink);
     let bounds = top_view_bounds(samples, scene, goal);
     let palette = Palette::new();
     let file = std::fs::File::create(path)
@@ -57,33 +59,23 @@ pub fn write_animation(
     let mut rgb = vec![0u8; (SIZE.0 * SIZE.1 * 3) as usize];
     let mut indexed = vec![0u8; (SIZE.0 * SIZE.1) as usize];
     for f in frames {
-        draw_frame(&mut rgb, f, &thumb, target, samples, scene, goal, bounds)
-            .map_err(|e| anyhow!("cannot draw the animation: {e}"))?;
+        draw_frame(
+            &mut rgb,
+            f,
+            (&thumb, thumb_shrink),
+            target,
+            samples,
+            scene,
+            goal,
+            bounds,
+        )
+        .map_err(|e| anyhow!("cannot draw the animation: {e}"))?;
         palette.map(&rgb, &mut indexed);
         writer.write_image_data(&indexed)?;
     }
     writer
         .finish()
         .with_context(|| format!("cannot write '{}'", path.display()))
-}
-
-/// The target image at a quarter of its resolution, 8 bits: (width, height, pixels).
-fn quarter(target: &Target) -> (usize, usize, Vec<u8>) {
-    let img = target.image();
-    let (w, h) = (img.width / 4, img.height / 4);
-    let mut out = Vec::with_capacity(w * h);
-    for y in 0..h {
-        for x in 0..w {
-            let mut sum = 0.0;
-            for dy in 0..4 {
-                for dx in 0..4 {
-                    sum += img.at(4 * x + dx, 4 * y + dy);
-                }
-            }
-            out.push((sum / 16.0).clamp(0.0, 1.0).mul_add(255.0, 0.5) as u8);
-        }
-    }
-    (w, h, out)
 }
 
 /// The top view's x and z range: the whole path, the scene and the goal, with a margin, as a
@@ -127,7 +119,7 @@ fn blit(rgb: &mut [u8], (w, h, px): &(usize, usize, Vec<u8>), x0: usize, y0: usi
 fn draw_frame(
     rgb: &mut [u8],
     f: &AnimationFrame,
-    thumb: &(usize, usize, Vec<u8>),
+    (thumb, thumb_shrink): (&(usize, usize, Vec<u8>), usize),
     target: &Target,
     samples: &[Sample],
     scene: &Scene,
@@ -144,10 +136,12 @@ fn draw_frame(
     let tk = &target.features().keypoints;
     let step = f.inliers.len().div_ceil(MAX_LINES).max(1);
     for (i, &(a, x, y)) in f.inliers.iter().enumerate() {
-        let cur = ((x / 2.0) as i32, current_top as i32 + (y / 2.0) as i32);
+        let s = f.shrink as f32;
+        let cur = ((x / s) as i32, current_top as i32 + (y / s) as i32);
         if i % step == 0 {
             if let Some(k) = tk.get(a) {
-                let tgt = ((k.x / 4.0) as i32, (k.y / 4.0) as i32);
+                let ts = thumb_shrink as f32;
+                let tgt = ((k.x / ts) as i32, (k.y / ts) as i32);
                 root.draw(&PathElement::new(
                     vec![tgt, cur],
                     colors::GREEN.mix(0.8).stroke_width(1),

@@ -1,6 +1,7 @@
 //! Two-view geometry of planar motion: the scene plane, the homography from a pose (method §4)
-//! and the epipoles and the angle ψ (method §6).
+//! and its decomposition (method §20), the epipoles and the angle ψ (method §6).
 
+pub mod decompose;
 pub mod epipole;
 pub mod homography;
 pub mod plane;
