@@ -105,6 +105,7 @@ fn panel(title: &str, y_label: &str, series: Vec<Series>) -> Panel {
         y_label: y_label.into(),
         series,
         equal_aspect: false,
+        tight_x: true,
         ..Default::default()
     }
 }
@@ -457,6 +458,7 @@ pub fn measured_vs_true_figure(
         ],
         // ψ is undetermined at the goal: its last measurements there are spikes.
         robust_y: title == "ψ",
+        tight_x: true,
         ..Default::default()
     };
     Figure {

@@ -97,6 +97,8 @@ pub struct Panel {
     pub equal_aspect: bool,
     /// Vertical lines across the chart at these x, labelled (T1 and T2 on a time axis, say).
     pub marks: Vec<Mark>,
+    /// The x axis spans the data exactly, unpadded (a time axis that ends when the run did).
+    pub tight_x: bool,
     /// The y axis spans the bulk of the values (all but the outer 1 % at each end, widened to
     /// take in whatever lies within half that span), not a few spikes: those are cut at the
     /// chart's edge.
@@ -280,6 +282,20 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// The range of the plottable values, unpadded; a flat or empty range as [`range`] makes it.
+fn tight_range(values: impl Iterator<Item = f64> + Clone) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.clone().filter(|v| plottable(*v)) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if lo < hi {
+        (lo, hi)
+    } else {
+        range(values)
+    }
+}
+
 /// The share of values a robust axis may leave out at each end.
 const ROBUST_TAIL: f64 = 0.01;
 
@@ -335,7 +351,11 @@ fn draw_panel<DB: DrawingBackend>(
     panel: &Panel,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let all = || panel.series.iter().flat_map(|s| s.points.iter());
-    let (mut x0, mut x1) = range(all().map(|p| p.0));
+    let (mut x0, mut x1) = if panel.tight_x {
+        tight_range(all().map(|p| p.0))
+    } else {
+        range(all().map(|p| p.0))
+    };
     let (mut y0, mut y1) = if panel.robust_y {
         robust_range(all().map(|p| p.1))
     } else {
@@ -531,6 +551,19 @@ mod tests {
             .collect();
         let pos = legend_corner(&top, xr, yr, (0.3, 0.2));
         assert!(matches!(pos, SeriesLabelPosition::LowerRight), "{pos:?}");
+    }
+
+    #[test]
+    fn tight_ranges_end_at_the_data() {
+        assert_eq!(
+            tight_range([3.0, 84.15, 0.0, f64::NAN].into_iter()),
+            (0.0, 84.15)
+        );
+        assert_eq!(
+            tight_range([2.0, 2.0].into_iter()),
+            range([2.0, 2.0].into_iter())
+        );
+        assert_eq!(tight_range(std::iter::empty()), (-1.0, 1.0));
     }
 
     #[test]

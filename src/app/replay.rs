@@ -99,6 +99,7 @@ pub fn replay_figure(rows: &[ReplayRow]) -> Figure {
             series: s,
             // ψ is undetermined near the goal: its measurements there are spikes.
             robust_y: title == "ψ",
+            tight_x: true,
             ..Default::default()
         }
     };
@@ -108,6 +109,7 @@ pub fn replay_figure(rows: &[ReplayRow]) -> Figure {
         y_label: unit.into(),
         series: vec![Series::line("", series(f), colors::BLUE)],
         equal_aspect: false,
+        tight_x: true,
         ..Default::default()
     };
     Figure {
