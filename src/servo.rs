@@ -196,9 +196,9 @@ pub struct FramePicture {
 pub const MAX_ANIMATION_FRAMES: u64 = 40;
 /// The largest an animation shows the current view, px: larger images are shrunk by a whole
 /// factor to fit (a 640 × 480 camera by 2).
-pub const ANIMATION_VIEW_WIDTH: usize = 320;
+pub(crate) const ANIMATION_VIEW_WIDTH: usize = 320;
 /// See [`ANIMATION_VIEW_WIDTH`].
-pub const ANIMATION_VIEW_HEIGHT: usize = 240;
+pub(crate) const ANIMATION_VIEW_HEIGHT: usize = 240;
 
 /// One frame of a run's animation: where the robot was, what it saw (at half resolution) and
 /// the inlier matches its homography came from.
@@ -288,7 +288,7 @@ impl FramePictures {
 
 /// `img` shrunk by a whole `factor` (each factor × factor block averaged; a partial block at the
 /// right or bottom edge dropped), 8 bits: width, height, pixels.
-pub fn shrunk(img: &GrayImage, factor: usize) -> (usize, usize, Vec<u8>) {
+pub(crate) fn shrunk(img: &GrayImage, factor: usize) -> (usize, usize, Vec<u8>) {
     let f = factor.max(1);
     let (w, h) = (img.width / f, img.height / f);
     let mut out = Vec::with_capacity(w * h);
@@ -409,7 +409,7 @@ impl<C: PoseCamera> Pilot for CameraPilot<C> {
 }
 
 /// The world a scenario's images are rendered from: `[servo] world`, or the embedded default.
-pub fn world_of(s: &crate::scenario::Scenario) -> Result<World, crate::render::WorldError> {
+pub(crate) fn world_of(s: &crate::scenario::Scenario) -> Result<World, crate::render::WorldError> {
     match &s.servo.world {
         Some(p) => World::load(p),
         None => Ok(World::default_world()),

@@ -72,7 +72,7 @@ impl Scene {
 
 /// T1 and T2 where the run's desired trajectory changed stage (each time it was laid, on a
 /// run that switched laws).
-pub fn stage_marks(samples: &[Sample]) -> Vec<Mark> {
+pub(crate) fn stage_marks(samples: &[Sample]) -> Vec<Mark> {
     let mut marks = Vec::new();
     let mut last: Option<Stage> = None;
     for s in samples {

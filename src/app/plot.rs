@@ -172,7 +172,7 @@ pub fn save(fig: &Figure, dir: &Path, stem: &str) -> anyhow::Result<()> {
 
 /// Writes each label (x, y in pixels, the text) onto a picture, white on a dark box, so that it
 /// reads on any image.
-pub fn label_picture(canvas: &mut crate::vision::draw::Canvas, labels: &[(i32, i32, &str)]) {
+pub(crate) fn label_picture(canvas: &mut crate::vision::draw::Canvas, labels: &[(i32, i32, &str)]) {
     register_font();
     let (w, h) = canvas.size();
     let root =

@@ -82,12 +82,12 @@ impl Canvas {
     }
 
     /// Width and height in pixels.
-    pub fn size(&self) -> (usize, usize) {
+    pub(crate) fn size(&self) -> (usize, usize) {
         (self.width, self.height)
     }
 
     /// The pixels, RGB row by row (to draw text or more onto them).
-    pub fn rgb_mut(&mut self) -> &mut [u8] {
+    pub(crate) fn rgb_mut(&mut self) -> &mut [u8] {
         &mut self.rgb
     }
 
