@@ -223,8 +223,10 @@ fn ideal_sample(camera: &Camera, u: f64, v: f64) -> Option<(f64, f64, f64)> {
 /// the footprint of one sample (`per_pixel` samples to an ideal pixel); the background where
 /// nothing is hit.
 fn sample(quads: &[Projected], u: f64, v: f64, per_pixel: f64, background: f32) -> f32 {
+    // The nearest hit first (its texel position and the pixel → texel map's denominator), then
+    // one filtered texture lookup for it: a farther quad's texture is never read.
     let mut best_t = f64::INFINITY;
-    let mut value = background;
+    let mut hit = None;
     for p in quads {
         let den = p.w.x * u + p.w.y * v + p.w.z;
         let t = p.k / den;
@@ -240,16 +242,20 @@ fn sample(quads: &[Projected], u: f64, v: f64, per_pixel: f64, background: f32) 
         if !(tx >= 0.0 && ty >= 0.0 && tx < tex.width() as f64 && ty < tex.height() as f64) {
             continue;
         }
-        // Footprint: the Jacobian of the pixel → texel map, scaled to one sample.
-        let dxu = (g[(0, 0)] - tx * g[(2, 0)]) / hz;
-        let dyu = (g[(1, 0)] - ty * g[(2, 0)]) / hz;
-        let dxv = (g[(0, 1)] - tx * g[(2, 1)]) / hz;
-        let dyv = (g[(1, 1)] - ty * g[(2, 1)]) / hz;
-        let rho = (dxu.hypot(dyu)).max(dxv.hypot(dyv)) / per_pixel;
         best_t = t;
-        value = tex.sample(tx, ty, rho);
+        hit = Some((p, tx, ty, hz));
     }
-    value
+    let Some((p, tx, ty, hz)) = hit else {
+        return background;
+    };
+    // Footprint: the Jacobian of the pixel → texel map, scaled to one sample.
+    let g = &p.g;
+    let dxu = (g[(0, 0)] - tx * g[(2, 0)]) / hz;
+    let dyu = (g[(1, 0)] - ty * g[(2, 0)]) / hz;
+    let dxv = (g[(0, 1)] - tx * g[(2, 1)]) / hz;
+    let dyv = (g[(1, 1)] - ty * g[(2, 1)]) / hz;
+    let rho = (dxu.hypot(dyu)).max(dxv.hypot(dyv)) / per_pixel;
+    p.quad.texture.sample(tx, ty, rho)
 }
 
 /// A texture with its mip-map (each level the 2 × 2 box average of the one before).
