@@ -254,7 +254,8 @@ fn sample(quads: &[Projected], u: f64, v: f64, per_pixel: f64, background: f32) 
     let dyu = (g[(1, 0)] - ty * g[(2, 0)]) / hz;
     let dxv = (g[(0, 1)] - tx * g[(2, 1)]) / hz;
     let dyv = (g[(1, 1)] - ty * g[(2, 1)]) / hz;
-    let rho = (dxu.hypot(dyu)).max(dxv.hypot(dyv)) / per_pixel;
+    // The longer of the two image axes' texel steps (one square root, not two `hypot` calls).
+    let rho = (dxu * dxu + dyu * dyu).max(dxv * dxv + dyv * dyv).sqrt() / per_pixel;
     p.quad.texture.sample(tx, ty, rho)
 }
 
@@ -306,7 +307,8 @@ impl MipMap {
         let lod = if rho > 1.0 { rho.log2() } else { 0.0 };
         let max = (self.levels.len() - 1) as f64;
         let lod = lod.min(max);
-        let l0 = lod.floor() as usize;
+        // lod ≥ 0: the cast is the floor.
+        let l0 = lod as usize;
         let f = (lod - l0 as f64) as f32;
         let at = |l: usize| {
             let s = (1u64 << l) as f64;

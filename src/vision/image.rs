@@ -169,8 +169,10 @@ impl GrayImage {
         let ym = (self.height - 1) as f64;
         let x = x.clamp(0.0, xm);
         let y = y.clamp(0.0, ym);
-        let x0 = x.floor() as usize;
-        let y0 = y.floor() as usize;
+        // Non-negative after the clamp: the cast is the floor (`f64::floor` is a library call on
+        // x86-64 without SSE4.1, and the renderer calls this twice a sample).
+        let x0 = x as usize;
+        let y0 = y as usize;
         let x1 = (x0 + 1).min(self.width - 1);
         let y1 = (y0 + 1).min(self.height - 1);
         let fx = (x - x0 as f64) as f32;
