@@ -54,6 +54,40 @@ struct Projected<'a> {
     g: Matrix3<f64>,
     w: Vector3<f64>,
     k: f64,
+    /// The ideal image's box (u_min, u_max, v_min, v_max) around the quad's projected corners,
+    /// widened by a pixel, when all four are in front of the camera: a sample outside it cannot
+    /// hit the quad. `None` (test every sample) otherwise.
+    bounds: Option<[f64; 4]>,
+}
+
+/// Margin of [`Projected::bounds`], px: far more than the rounding of the projection.
+const BOUNDS_MARGIN_PX: f64 = 1.0;
+
+/// The box of `corners` (world frame) in the ideal image of `camera` at `pose`, if all are in
+/// front of it.
+fn image_bounds(corners: &[Vector3<f64>; 4], pose: &Pose, camera: &Camera) -> Option<[f64; 4]> {
+    let r = pose.rotation();
+    let c = pose.centre();
+    let mut b = [
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    ];
+    for x in corners {
+        let p = r * (x - c);
+        if !(p.z > 1e-9) {
+            return None;
+        }
+        let (u, v) = (
+            camera.alpha_x * p.x / p.z + camera.x0,
+            camera.alpha_y * p.y / p.z + camera.y0,
+        );
+        b = [b[0].min(u), b[1].max(u), b[2].min(v), b[3].max(v)];
+    }
+    let m = BOUNDS_MARGIN_PX;
+    let bounds = [b[0] - m, b[1] + m, b[2] - m, b[3] + m];
+    bounds.iter().all(|v| v.is_finite()).then_some(bounds)
 }
 
 fn project_quad<'a>(q: &'a Quad, pose: &Pose, camera: &Camera) -> Option<Projected<'a>> {
@@ -77,6 +111,7 @@ fn project_quad<'a>(q: &'a Quad, pose: &Pose, camera: &Camera) -> Option<Project
         g: q.plane_to_texture * plane,
         w: n_m,
         k,
+        bounds: image_bounds(&q.corners, pose, camera),
     })
 }
 
@@ -228,6 +263,11 @@ fn sample(quads: &[Projected], u: f64, v: f64, per_pixel: f64, background: f32) 
     let mut best_t = f64::INFINITY;
     let mut hit = None;
     for p in quads {
+        if let Some([u0, u1, v0, v1]) = p.bounds {
+            if u < u0 || u > u1 || v < v0 || v > v1 {
+                continue;
+            }
+        }
         let den = p.w.x * u + p.w.y * v + p.w.z;
         let t = p.k / den;
         if !(t > 1e-6 && t < best_t) {
@@ -325,6 +365,41 @@ impl MipMap {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every point of a quad in front of the camera projects inside its bounds; a quad with a
+    /// corner behind the camera has none (every sample is tested).
+    #[test]
+    fn quad_points_project_inside_the_bounds() {
+        let camera = Camera::seed();
+        let corners = [
+            Vector3::new(-3.0, -2.0, 10.0),
+            Vector3::new(3.0, -2.0, 10.0),
+            Vector3::new(3.0, 2.0, 12.0),
+            Vector3::new(-3.0, 2.0, 12.0),
+        ];
+        let mut rng = Rng::new(3);
+        for _ in 0..200 {
+            let pose = Pose {
+                x: rng.uniform_in(-2.0, 2.0),
+                z: rng.uniform_in(-6.0, 0.0),
+                phi: rng.uniform_in(-0.3, 0.3),
+            };
+            let [u0, u1, v0, v1] = image_bounds(&corners, &pose, &camera).unwrap();
+            for _ in 0..50 {
+                let (a, b) = (rng.uniform_in(0.0, 1.0), rng.uniform_in(0.0, 1.0));
+                let x = (corners[0] * (1.0 - a) + corners[1] * a) * (1.0 - b)
+                    + (corners[3] * (1.0 - a) + corners[2] * a) * b;
+                let p = pose.rotation() * (x - pose.centre());
+                let (u, v) = (
+                    camera.alpha_x * p.x / p.z + camera.x0,
+                    camera.alpha_y * p.y / p.z + camera.y0,
+                );
+                assert!(u > u0 && u < u1 && v > v0 && v < v1, "{pose:?}");
+            }
+        }
+        let behind = Pose::from_degrees(0.0, 11.0, 0.0);
+        assert_eq!(image_bounds(&corners, &behind, &camera), None);
+    }
 
     #[test]
     fn mipmap_levels_average() {
