@@ -76,7 +76,7 @@ fn image_bounds(corners: &[Vector3<f64>; 4], pose: &Pose, camera: &Camera) -> Op
     ];
     for x in corners {
         let p = r * (x - c);
-        if !(p.z > 1e-9) {
+        if p.z.is_nan() || p.z <= 1e-9 {
             return None;
         }
         let (u, v) = (
