@@ -1,4 +1,4 @@
-//! The animation of an image-based run (`servo.png`, an animated PNG): per kept frame, the
+//! The animation of an image-based run (`animation.png`, an animated PNG): per kept frame, the
 //! target image and the current view with the inlier matches of its homography, beside a top
 //! view of the world with the path so far, the robot and the goal.
 //!
@@ -12,7 +12,7 @@ use std::path::Path;
 use anyhow::{anyhow, Context};
 use plotters::prelude::*;
 
-use crate::app::figures::Scene;
+use crate::app::figures::{top_outline, Scene};
 use crate::app::plot::colors;
 use crate::runtime::Target;
 use crate::servo::AnimationFrame;
@@ -179,15 +179,15 @@ fn draw_frame(
         .light_line_style(RGBColor(235, 235, 235))
         .label_style(font(11))
         .draw()?;
-    let outline = |c: &[nalgebra::Vector3<f64>]| -> Vec<(f64, f64)> {
-        c.iter().chain(c.first()).map(|p| (p.x, p.z)).collect()
-    };
     for q in &scene.quads {
-        chart.draw_series(LineSeries::new(outline(q), colors::GREY.stroke_width(2)))?;
+        chart.draw_series(LineSeries::new(
+            top_outline(q),
+            colors::GREY.stroke_width(2),
+        ))?;
     }
     if !scene.patch.is_empty() {
         chart.draw_series(LineSeries::new(
-            outline(&scene.patch),
+            top_outline(&scene.patch),
             BLACK.stroke_width(3),
         ))?;
     }

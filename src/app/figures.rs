@@ -51,23 +51,37 @@ impl Scene {
 
     /// The outlines seen from above, as series: the quads in light grey, the patch in black.
     fn series(&self) -> Vec<Series> {
-        let top = |c: &[Vector3<f64>]| -> Vec<(f64, f64)> {
-            c.iter().chain(c.first()).map(|p| (p.x, p.z)).collect()
-        };
         let mut out: Vec<Series> = self
             .quads
             .iter()
             .enumerate()
             .map(|(i, q)| {
                 let label = if i == 0 { "scene" } else { "" };
-                Series::line(label, top(q), plotters::style::RGBColor(170, 170, 170))
+                Series::line(
+                    label,
+                    top_outline(q),
+                    plotters::style::RGBColor(170, 170, 170),
+                )
             })
             .collect();
         if !self.patch.is_empty() {
-            out.push(Series::line("plane patch", top(&self.patch), colors::BLACK));
+            out.push(Series::line(
+                "plane patch",
+                top_outline(&self.patch),
+                colors::BLACK,
+            ));
         }
         out
     }
+}
+
+/// A quad (or any polygon) seen from above: its corners' (x, z), closed.
+pub(crate) fn top_outline(corners: &[Vector3<f64>]) -> Vec<(f64, f64)> {
+    corners
+        .iter()
+        .chain(corners.first())
+        .map(|p| (p.x, p.z))
+        .collect()
 }
 
 /// T1 and T2 where the run's desired trajectory changed stage (each time it was laid, on a

@@ -95,7 +95,8 @@ fn poly8(c: &[f64; 8], z: f64) -> f64 {
     lo + z4 * hi
 }
 
-/// (sin x, cos x), within 2 ulp of `f64::sin_cos` (and within 2⁻⁵³ where a value is near 0).
+/// (sin x, cos x), within 2 ulp of `f64::sin_cos` (and within 2⁻⁵² absolute where a value is
+/// near 0).
 #[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
     let within = x.abs() <= REDUCED_RANGE;
