@@ -6,7 +6,9 @@
 
 pub mod controller;
 pub mod estimator;
+pub mod ibvs;
 pub mod law;
+pub mod pbvs;
 pub mod smooth;
 pub mod switching;
 pub mod trajectory;
