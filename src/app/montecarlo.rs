@@ -127,6 +127,8 @@ pub struct McRun {
     pub visible_at_start: bool,
     /// Whether part of the plane patch left the field of view at any measurement.
     pub plane_left_view: bool,
+    /// Length of the path driven, m (0 for a run that could not start).
+    pub path_length_m: f64,
 }
 
 impl McRun {
@@ -185,6 +187,7 @@ pub fn montecarlo_runs(
                 max_abs_omega_dps: 0.0,
                 visible_at_start,
                 plane_left_view: !visible_at_start,
+                path_length_m: 0.0,
             };
             match s.validate() {
                 Err(e) => out.status = format!("cannot start: {e}"),
@@ -197,6 +200,7 @@ pub fn montecarlo_runs(
                     out.max_abs_v_mps = r.max_abs_v;
                     out.max_abs_omega_dps = r.max_abs_omega.to_degrees();
                     out.plane_left_view = r.left_view_at.is_some();
+                    out.path_length_m = r.path_length;
                     if r.status.ran_to_end() {
                         out.final_error = Some(r.final_error.into());
                         out.final_distance_m = Some(r.final_error.x.hypot(r.final_error.z));
@@ -261,6 +265,16 @@ pub struct McSummary {
     pub max_abs_v_mps: f64,
     /// Largest |ω| over all runs, deg/s.
     pub max_abs_omega_dps: f64,
+    /// Median (the upper one) of the final distance over the runs that went to their end, m.
+    pub median_final_distance_m: Option<f64>,
+    /// Median (the upper one) of the path length over the arrived runs, m.
+    pub median_path_length_m: Option<f64>,
+}
+
+/// The upper median of `values` (`None` if empty).
+fn upper_median(mut values: Vec<f64>) -> Option<f64> {
+    values.sort_by(f64::total_cmp);
+    values.get(values.len() / 2).copied()
 }
 
 /// Summarises the runs of the study of scenario `name`.
@@ -289,12 +303,11 @@ pub fn summarise(name: &str, seed: u64, region: Region, runs: &[McRun]) -> McSum
         .iter()
         .filter(|r| !r.arrived && r.final_error.is_some())
         .count();
-    let mut ratios: Vec<f64> = runs
+    let ratios: Vec<f64> = runs
         .iter()
         .filter_map(|r| Some(r.arrival_time_s? / r.time_lower_bound_s))
         .filter(|q| q.is_finite())
         .collect();
-    ratios.sort_by(f64::total_cmp);
     McSummary {
         scenario: name.to_string(),
         runs: n,
@@ -305,7 +318,7 @@ pub fn summarise(name: &str, seed: u64, region: Region, runs: &[McRun]) -> McSum
         arrived,
         not_arrived,
         stopped_early: n - arrived - not_arrived - cannot_start,
-        median_time_ratio: ratios.get(ratios.len() / 2).copied(),
+        median_time_ratio: upper_median(ratios),
         visible_at_start: visible.len(),
         plane_left_view: runs.iter().filter(|r| r.plane_left_view).count(),
         three_step: runs
@@ -314,6 +327,15 @@ pub fn summarise(name: &str, seed: u64, region: Region, runs: &[McRun]) -> McSum
             .count(),
         max_abs_v_mps: runs.iter().map(|r| r.max_abs_v_mps).fold(0.0, f64::max),
         max_abs_omega_dps: runs.iter().map(|r| r.max_abs_omega_dps).fold(0.0, f64::max),
+        median_final_distance_m: upper_median(
+            runs.iter().filter_map(|r| r.final_distance_m).collect(),
+        ),
+        median_path_length_m: upper_median(
+            runs.iter()
+                .filter(|r| r.arrived)
+                .map(|r| r.path_length_m)
+                .collect(),
+        ),
     }
 }
 

@@ -18,7 +18,10 @@ pub struct Summary {
     pub status: String,
     /// Whether the robot arrived (the run then ended there).
     pub arrived: bool,
-    /// `"two-step"` or `"three-step"` (method §9), null if the controller could not start.
+    /// The control law: `"homography"`, `"ibvs"` or `"pbvs"` (`[controller] law`).
+    pub law: &'static str,
+    /// `"two-step"` or `"three-step"` (method §9), `"smooth"`, `"none"` (a law without a desired
+    /// trajectory), null if the controller could not start.
     pub case: Option<&'static str>,
     /// Final pose relative to the target.
     pub final_error: PoseReport,
@@ -101,6 +104,7 @@ impl Summary {
             scenario: scenario.name.clone(),
             status: s.status.describe(),
             arrived: s.status.is_ok(),
+            law: scenario.controller.law.name(),
             case: s.case.map(|c| c.name()),
             final_error: s.final_error.into(),
             final_distance_m: s.final_error.x.hypot(s.final_error.z),
@@ -144,7 +148,12 @@ impl Summary {
         let e = &self.final_error;
         let _ = writeln!(o, "scenario      {}", self.scenario);
         let _ = writeln!(o, "status        {}", self.status);
-        let _ = writeln!(o, "case          {}", self.case.unwrap_or("-"));
+        let _ = writeln!(
+            o,
+            "law, case     {}, {}",
+            self.law,
+            self.case.unwrap_or("-")
+        );
         let _ = writeln!(
             o,
             "final error   x = {:+.4} m, z = {:+.4} m, φ = {:+.3}°  (distance {:.4} m)",
@@ -389,7 +398,7 @@ pub fn write_montecarlo_outputs(
     runs: &[crate::app::montecarlo::McRun],
 ) -> anyhow::Result<String> {
     let mut csv = String::from(
-        "run,x0_m,z0_m,phi0_deg,status,case,x_m,z_m,phi_deg,distance_m,arrival_time_s,time_lower_bound_s,max_abs_v_mps,max_abs_omega_dps,visible_at_start,plane_left_view\n",
+        "run,x0_m,z0_m,phi0_deg,status,case,x_m,z_m,phi_deg,distance_m,arrival_time_s,time_lower_bound_s,max_abs_v_mps,max_abs_omega_dps,visible_at_start,plane_left_view,path_length_m\n",
     );
     for r in runs {
         let (x, z, phi) = r
@@ -398,7 +407,7 @@ pub fn write_montecarlo_outputs(
             .unwrap_or_default();
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{x},{z},{phi},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{x},{z},{phi},{},{},{},{},{},{},{},{}",
             r.index,
             r.start.x_m,
             r.start.z_m,
@@ -413,7 +422,8 @@ pub fn write_montecarlo_outputs(
             r.max_abs_v_mps,
             r.max_abs_omega_dps,
             r.visible_at_start,
-            r.plane_left_view
+            r.plane_left_view,
+            r.path_length_m
         );
     }
     write_file(dir, "runs.csv", &csv)?;

@@ -47,7 +47,33 @@ struct Cli {
     command: Command,
 }
 
-/// Overrides of a scenario's trajectory and duration.
+/// The control law of a command that runs the loop.
+#[derive(clap::Args)]
+struct LawArg {
+    /// The control law: homography (method §8), or a baseline inside the robot's limits, ibvs
+    /// or pbvs (method §21); overrides controller.law.
+    #[arg(long)]
+    law: Option<String>,
+}
+
+impl LawArg {
+    /// Applies the law to `scenario` (the caller validates it again).
+    fn apply(&self, scenario: &mut Scenario) -> Result<(), Failure> {
+        let Some(name) = self.law.as_deref() else {
+            return Ok(());
+        };
+        let law = homing::scenario::LawChoice::parse(name).ok_or_else(|| {
+            Failure::BadInput(format!(
+                "--law '{name}': unknown (one of {})",
+                homing::scenario::LawChoice::NAMES.join(", ")
+            ))
+        })?;
+        scenario.use_law(law);
+        Ok(())
+    }
+}
+
+/// Overrides of a scenario's trajectory, law and duration.
 #[derive(clap::Args)]
 struct RunArgs {
     /// Desired trajectories: seed (method §9) or smooth (method §14, with the robot's limits).
@@ -56,11 +82,14 @@ struct RunArgs {
     /// The longest a run may take, s (overrides simulation.duration; a run ends on arrival).
     #[arg(long)]
     duration: Option<f64>,
+    #[command(flatten)]
+    law: LawArg,
 }
 
 impl RunArgs {
     /// Applies the overrides to `scenario` and validates it again.
     fn apply(&self, scenario: &mut Scenario) -> Result<(), Failure> {
+        self.law.apply(scenario)?;
         if let Some(d) = self.duration {
             scenario.sim.duration = d;
         }

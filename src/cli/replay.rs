@@ -50,6 +50,8 @@ pub(crate) struct ReplayArgs {
     /// frames, h13, h33, ψ, the commands, and with --poses the truth, the pose and the path.
     #[arg(long)]
     mcap: Option<PathBuf>,
+    #[command(flatten)]
+    law: super::LawArg,
 }
 
 /// The recording: a folder or a bag.
@@ -177,6 +179,8 @@ pub(crate) fn run_replay(a: ReplayArgs) -> Result<ExitCode, Failure> {
     if let Some(cam) = &a.camera {
         use_camera_file(&mut scenario, cam)?;
     }
+    a.law.apply(&mut scenario)?;
+    scenario.validate().map_err(|e| bad(e.to_string()))?;
     let target = GrayImage::load(&a.target).map_err(|e| bad(format!("--target: {e}")))?;
     let poses = match &a.poses {
         Some(p) => Some(PoseTrack::load(p).map_err(|e| bad(e.to_string()))?),

@@ -57,6 +57,8 @@ pub(crate) struct Ros2Args {
     /// Print the final status as JSON on stdout.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    law: super::LawArg,
 }
 
 /// The checked settings of the node, and the goal image.
@@ -78,6 +80,8 @@ fn setup(a: &Ros2Args) -> Result<Ros2Setup, Failure> {
     if let Some(c) = &a.camera {
         super::use_camera_file(&mut scenario, c)?;
     }
+    a.law.apply(&mut scenario)?;
+    scenario.validate().map_err(|e| bad(e.to_string()))?;
     if !(a.image_timeout.is_finite() && a.image_timeout > 0.0 && a.image_timeout <= 60.0) {
         return Err(bad(format!(
             "--image-timeout {}: a time in s in (0, 60] expected",

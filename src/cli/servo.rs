@@ -35,6 +35,8 @@ pub(crate) struct ServoArgs {
     /// the pose on /tf, the path, h13, h33, ψ (measured and true) and /cmd_vel.
     #[arg(long)]
     mcap: Option<PathBuf>,
+    #[command(flatten)]
+    law: LawArg,
 }
 
 /// The run's measurements, truth, commands and path into the bag (its frames and poses went in
@@ -112,6 +114,7 @@ pub(crate) fn run_servo(args: ServoArgs) -> Result<ExitCode, Failure> {
         occluder,
         camera,
         mcap,
+        law,
     } = args;
     let mut s = match scenario {
         Some(p) => Scenario::load(&p),
@@ -130,6 +133,7 @@ pub(crate) fn run_servo(args: ServoArgs) -> Result<ExitCode, Failure> {
     if let Some(c) = &camera {
         use_camera_file(&mut s, c)?;
     }
+    law.apply(&mut s)?;
     s.validate().map_err(|e| Failure::BadInput(e.to_string()))?;
     let mut bag = match &mcap {
         Some(p) => Some(RunBag::create(p).map_err(|e| Failure::BadInput(e.to_string()))?),

@@ -25,6 +25,8 @@ pub(crate) struct SweepArgs {
     input: ScenarioArgs,
     #[command(flatten)]
     output: OutputArgs,
+    #[command(flatten)]
+    law: LawArg,
 }
 
 /// `homing sweep`.
@@ -37,6 +39,7 @@ pub(crate) fn run_sweep(args: SweepArgs) -> Result<ExitCode, Failure> {
         runs,
         input,
         output,
+        law,
     } = args;
     let OutputArgs { out, json } = output;
     let param = SweepParam::from_name(&param).ok_or_else(|| {
@@ -56,7 +59,11 @@ pub(crate) fn run_sweep(args: SweepArgs) -> Result<ExitCode, Failure> {
     };
     spec.validate()
         .map_err(|e| Failure::BadInput(e.to_string()))?;
-    let scenario = load_scenario(input)?;
+    let mut scenario = load_scenario(input)?;
+    law.apply(&mut scenario)?;
+    scenario
+        .validate()
+        .map_err(|e| Failure::BadInput(e.to_string()))?;
     let staging = output_dir(out, &format!("{}-sweep-{}", scenario.name, param.name()))?;
     let bar = progress_bar(spec.steps * spec.runs, &format!("sweep {}", param.name()));
     let points = sweep(&scenario, &spec, &|| bar.inc(1));

@@ -3,7 +3,9 @@
 
 use serde::Serialize;
 
+use super::ibvs::{ibvs_law, IbvsConfig, IbvsError};
 use super::law::{control_law, Gains, LawError, LawModel};
+use super::pbvs::{NoPose, Pbvs, PbvsConfig};
 use super::smooth::{Pace, SmoothParams, SmoothTrajectory, ViewKeep};
 use super::switching::{epipole_law, goal_bearing, Law, SwitchConfig, SwitchRule, BEARING_GO};
 use super::trajectory::{
@@ -44,6 +46,55 @@ pub struct ControllerConfig {
     pub switching: Option<SwitchConfig>,
     /// What the controller is given: the measurement predicted over the latency, filtered.
     pub estimator: super::estimator::EstimatorConfig,
+    /// The control law: the homography law (the rest of this configuration) or a baseline.
+    pub law: LawKind,
+}
+
+/// Which control law drives the robot (`[controller] law`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub enum LawKind {
+    /// The homography law on its desired trajectory (method §8), switching to the epipole law
+    /// where configured.
+    Homography,
+    /// Image-based servoing on the plane patch's corners (method §21).
+    Ibvs(IbvsConfig),
+    /// Position-based servoing from the homography's decomposition (method §21).
+    Pbvs(PbvsConfig),
+}
+
+impl LawKind {
+    /// The names `--law` and `[controller] law` take.
+    pub const NAMES: [&'static str; 3] = ["homography", "ibvs", "pbvs"];
+
+    /// "homography", "ibvs" or "pbvs".
+    pub fn name(&self) -> &'static str {
+        match self {
+            LawKind::Homography => "homography",
+            LawKind::Ibvs(_) => "ibvs",
+            LawKind::Pbvs(_) => "pbvs",
+        }
+    }
+}
+
+/// A baseline law's state.
+#[derive(Debug, Clone)]
+enum Baseline {
+    Ibvs(IbvsConfig),
+    Pbvs(Pbvs),
+}
+
+impl Baseline {
+    /// The law's command for the centred homography `h` (h22 = 1).
+    fn command(
+        &mut self,
+        h: &nalgebra::Matrix3<f64>,
+        model: &LawModel,
+    ) -> Result<Command, ControlError> {
+        Ok(match self {
+            Baseline::Ibvs(c) => ibvs_law(h, model.alpha_x, model.nz_over_d, c)?,
+            Baseline::Pbvs(p) => p.command(h, model.alpha_x, model.nz_over_d)?,
+        })
+    }
 }
 
 /// Speed and acceleration limits of the robot (defaults: a Pioneer-class robot).
@@ -150,6 +201,12 @@ pub enum ControlError {
     /// The epipole law has no current epipole to work with.
     #[error("the epipole law needs the current epipole, and the measurement has none")]
     NoEpipole,
+    /// IBVS cannot be evaluated.
+    #[error("IBVS: {0}")]
+    Ibvs(#[from] IbvsError),
+    /// PBVS has no pose.
+    #[error("PBVS: {0}")]
+    Pbvs(#[from] NoPose),
 }
 
 /// The closed-loop controller of method §8 with the seed's trajectories of method §9 or the smooth
@@ -172,6 +229,8 @@ pub struct Controller {
     clipped: usize,
     min_rate: f64,
     filtered: Command,
+    /// The baseline law in force instead of the homography law, if configured.
+    baseline: Option<Baseline>,
 }
 
 /// Whether a trajectory is predicted to keep the plane patch at least `margin_off` px inside the
@@ -222,6 +281,29 @@ impl Controller {
     /// ψ(0) of method §9 are taken from it). With switching it starts on the epipole law if the
     /// homography cannot serve yet, or its trajectory cannot be laid out yet.
     pub fn new(config: ControllerConfig, m0: &Measurement) -> Result<Self, ControlError> {
+        let baseline = match config.law {
+            LawKind::Homography => None,
+            LawKind::Ibvs(c) => Some(Baseline::Ibvs(c)),
+            LawKind::Pbvs(c) => Some(Baseline::Pbvs(Pbvs::new(c))),
+        };
+        if baseline.is_some() {
+            return Ok(Controller {
+                config,
+                trajectory: None,
+                case: Case::NoTrajectory,
+                t_origin: 0.0,
+                rule: None,
+                facing_since: None,
+                switches: 0,
+                epipole_time: 0.0,
+                rate: 1.0,
+                last: None,
+                clipped: 0,
+                min_rate: 1.0,
+                filtered: Command::STOP,
+                baseline,
+            });
+        }
         let m0 = config.complete(m0);
         let built = build_trajectory(&config, &m0);
         let (trajectory, rule) = match config.switching {
@@ -260,11 +342,16 @@ impl Controller {
             clipped: 0,
             min_rate: 1.0,
             filtered: Command::STOP,
+            baseline: None,
         })
     }
 
     /// The command for the measurement taken at time `t`, with the desired values it tracked.
     pub fn update(&mut self, t: f64, m: &Measurement) -> Result<(Command, Desired), ControlError> {
+        if let Some(b) = self.baseline.as_mut() {
+            let cmd = b.command(&m.h, &self.config.model)?;
+            return Ok(self.baseline_command(t, cmd));
+        }
         let m = self.config.complete(m);
         let m: &Measurement = &m;
         let Some(rule) = self.rule.as_mut() else {
@@ -408,6 +495,24 @@ impl Controller {
         ))
     }
 
+    /// A baseline law's command `cmd` under the limits; the desired values logged are the goal's
+    /// (h13 = 0, h33 = 1: what both baselines drive to).
+    fn baseline_command(&mut self, t: f64, mut cmd: Command) -> (Command, Desired) {
+        if let Some(l) = self.config.limits {
+            cmd = self.limit(t, cmd, cmd, &l);
+        }
+        self.last = Some((t, cmd));
+        (
+            cmd,
+            Desired {
+                h13: 0.0,
+                h13_dot: 0.0,
+                h33: 1.0,
+                h33_dot: 0.0,
+            },
+        )
+    }
+
     /// Re-times the trajectory so that the commands stay inside the limits (its clock slows as
     /// a command nears a speed limit and recovers when it is well inside), then clips as the
     /// last guard: speeds saturated, changes bounded by the accelerations.
@@ -476,6 +581,10 @@ impl Controller {
     /// Whether the desired values have reached the goal for good (on the homography law): from
     /// then on a robot within the arrival tolerance has arrived.
     pub fn reference_done(&self) -> bool {
+        if self.baseline.is_some() {
+            // A baseline's reference is the goal itself, from the start.
+            return true;
+        }
         self.law() == Law::Homography && self.trajectory.as_ref().is_some_and(|t| t.finished())
     }
 
@@ -490,6 +599,11 @@ impl Controller {
 
     /// The law in force (the homography law without switching).
     pub fn law(&self) -> Law {
+        match self.baseline {
+            Some(Baseline::Ibvs(_)) => return Law::Ibvs,
+            Some(Baseline::Pbvs(_)) => return Law::Pbvs,
+            None => {}
+        }
         self.rule.as_ref().map_or(Law::Homography, |r| r.law())
     }
 

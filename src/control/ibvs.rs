@@ -40,12 +40,9 @@ pub enum Interaction {
     Mean,
 }
 
-/// The IBVS configuration: the target-image points and the law's parameters.
+/// The law's parameters (`[ibvs]`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct IbvsConfig {
-    /// The features' desired positions, centred px (the plane patch's corners in the target
-    /// image).
-    pub points: [[f64; 2]; 4],
+pub struct IbvsParams {
     /// λ, 1/s.
     pub gain: f64,
     /// μ as a fraction of trace(JᵀJ)/2.
@@ -54,20 +51,39 @@ pub struct IbvsConfig {
     pub interaction: Interaction,
     /// The camera's forward offset from the axle, m (0 in this project's robot, method §2).
     pub offset: f64,
+}
+
+impl Default for IbvsParams {
+    /// λ = 0.5 /s, μ = 10⁻⁶ of the trace, the current interaction, no offset (chosen on Monte
+    /// Carlo seed 7; BENCHMARKS.md, "The baselines").
+    fn default() -> Self {
+        IbvsParams {
+            gain: 0.5,
+            damping: 1e-6,
+            interaction: Interaction::Current,
+            offset: 0.0,
+        }
+    }
+}
+
+/// The IBVS configuration: the target-image points, the law's parameters and the camera.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct IbvsConfig {
+    /// The features' desired positions, centred px (the plane patch's corners in the target
+    /// image).
+    pub points: [[f64; 2]; 4],
+    /// λ, μ, the interaction, the offset.
+    pub params: IbvsParams,
     /// The controller's αy, px.
     pub alpha_y: f64,
 }
 
 impl IbvsConfig {
-    /// λ = 0.5 /s, μ = 10⁻⁶ of the trace, the current interaction (chosen on Monte Carlo seed 7;
-    /// BENCHMARKS.md, "The baselines"), for `points` and the controller's αy.
+    /// The default parameters for `points` and the controller's αy.
     pub fn new(points: [[f64; 2]; 4], alpha_y: f64) -> Self {
         IbvsConfig {
             points,
-            gain: 0.5,
-            damping: 1e-6,
-            interaction: Interaction::Current,
-            offset: 0.0,
+            params: IbvsParams::default(),
             alpha_y,
         }
     }
@@ -127,13 +143,14 @@ pub fn ibvs_law(
     c: &IbvsConfig,
 ) -> Result<Command, IbvsError> {
     let depth = 1.0 / nz_over_d.abs();
+    let k = &c.params;
     let features = transfer(h, &c.points)?;
     let mut jtj = Matrix2::zeros();
     let mut jte = Vector2::zeros();
     for ((s, ratio), p) in features.iter().zip(&c.points) {
-        let current = || point_interaction(*s, depth * ratio, alpha_x, c.alpha_y, c.offset);
-        let desired = || point_interaction(*p, depth, alpha_x, c.alpha_y, c.offset);
-        let l = match c.interaction {
+        let current = || point_interaction(*s, depth * ratio, alpha_x, c.alpha_y, k.offset);
+        let desired = || point_interaction(*p, depth, alpha_x, c.alpha_y, k.offset);
+        let l = match k.interaction {
             Interaction::Current => current(),
             Interaction::Desired => desired(),
             Interaction::Mean => {
@@ -151,10 +168,10 @@ pub fn ibvs_law(
             jte += r * err;
         }
     }
-    let mu = c.damping * 0.5 * jtj.trace();
+    let mu = k.damping * 0.5 * jtj.trace();
     let u = (jtj + Matrix2::identity() * mu)
         .try_inverse()
-        .map(|inv| -c.gain * (inv * jte))
+        .map(|inv| -k.gain * (inv * jte))
         .ok_or(IbvsError::Degenerate)?;
     if !(u.x.is_finite() && u.y.is_finite()) {
         return Err(IbvsError::Degenerate);
@@ -270,10 +287,8 @@ mod tests {
             Interaction::Desired,
             Interaction::Mean,
         ] {
-            let c = IbvsConfig {
-                interaction,
-                ..IbvsConfig::new(PATCH, 800.0)
-            };
+            let mut c = IbvsConfig::new(PATCH, 800.0);
+            c.params.interaction = interaction;
             for start in [
                 Pose::from_degrees(0.0, -2.0, 0.0),
                 Pose::from_degrees(0.0, 0.5, 0.0),

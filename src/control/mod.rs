@@ -13,9 +13,13 @@ pub mod smooth;
 pub mod switching;
 pub mod trajectory;
 
-pub use controller::{ControlError, Controller, ControllerConfig, Limits, Timing, TrajectoryKind};
+pub use controller::{
+    ControlError, Controller, ControllerConfig, LawKind, Limits, Timing, TrajectoryKind,
+};
 pub use estimator::{Estimator, EstimatorConfig, FilterNoise};
+pub use ibvs::{IbvsConfig, IbvsParams, Interaction};
 pub use law::{control_law, decoupling_matrix, Gains, LawError, LawModel};
+pub use pbvs::{PbvsConfig, PbvsGains};
 pub use smooth::{Pace, SmoothParams, SmoothTrajectory, ViewKeep};
 pub use switching::{epipole_law, Law, SwitchConfig, SwitchRule};
 pub use trajectory::{

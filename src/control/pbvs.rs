@@ -41,15 +41,25 @@ pub struct PbvsGains {
 }
 
 impl Default for PbvsGains {
-    /// γ = 0.3 /s, k = 1 /s, h = 1.5 (chosen on Monte Carlo seed 7 inside a Pioneer's limits;
-    /// BENCHMARKS.md, "The baselines").
+    /// γ = 1 /s, k = 2 /s, h = 1.5 (chosen on Monte Carlo seed 7 inside a Pioneer's limits,
+    /// 2.5 times below the γ at which the saturated loop stops arriving; BENCHMARKS.md, "The
+    /// baselines").
     fn default() -> Self {
         PbvsGains {
-            gamma: 0.3,
-            k: 1.0,
+            gamma: 1.0,
+            k: 2.0,
             h: 1.5,
         }
     }
+}
+
+/// The PBVS configuration: the polar law's gains and the controller's αy.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PbvsConfig {
+    /// γ, k, h.
+    pub gains: PbvsGains,
+    /// The controller's αy, px.
+    pub alpha_y: f64,
 }
 
 /// The polar law (the module documentation) for the robot at `pose` relative to the goal.
@@ -127,9 +137,8 @@ pub fn pose_from_homography(
 /// The PBVS controller's state: the normal it chose last.
 #[derive(Debug, Clone)]
 pub struct Pbvs {
-    gains: PbvsGains,
+    config: PbvsConfig,
     normal: Vector3<f64>,
-    alpha_y: f64,
 }
 
 /// Why PBVS has no pose.
@@ -138,13 +147,12 @@ pub struct Pbvs {
 pub struct NoPose;
 
 impl Pbvs {
-    /// PBVS with `gains`, the controller's αy, starting from the belief that the plane faces the
-    /// target camera (n = (0, 0, −1), method §4).
-    pub fn new(gains: PbvsGains, alpha_y: f64) -> Self {
+    /// PBVS of `config`, starting from the belief that the plane faces the target camera
+    /// (n = (0, 0, −1), method §4).
+    pub fn new(config: PbvsConfig) -> Self {
         Pbvs {
-            gains,
+            config,
             normal: Vector3::new(0.0, 0.0, -1.0),
-            alpha_y,
         }
     }
 
@@ -155,10 +163,10 @@ impl Pbvs {
         alpha_x: f64,
         nz_over_d: f64,
     ) -> Result<Command, NoPose> {
-        let est = pose_from_homography(h, alpha_x, self.alpha_y, nz_over_d, &self.normal)
+        let est = pose_from_homography(h, alpha_x, self.config.alpha_y, nz_over_d, &self.normal)
             .ok_or(NoPose)?;
         self.normal = est.normal;
-        Ok(polar_law(&est.pose, &self.gains))
+        Ok(polar_law(&est.pose, &self.config.gains))
     }
 }
 
@@ -282,7 +290,10 @@ mod tests {
     /// Bad homographies give no pose, not a NaN command.
     #[test]
     fn no_pose_from_a_singular_homography() {
-        let mut p = Pbvs::new(PbvsGains::default(), 800.0);
+        let mut p = Pbvs::new(PbvsConfig {
+            gains: PbvsGains::default(),
+            alpha_y: 800.0,
+        });
         assert_eq!(p.command(&Matrix3::zeros(), 800.0, -0.1), Err(NoPose));
         let mut h = Matrix3::identity();
         h[(0, 2)] = f64::INFINITY;

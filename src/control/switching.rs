@@ -83,14 +83,20 @@ pub enum Law {
     Homography,
     /// The epipole law ([`epipole_law`]).
     Epipole,
+    /// Image-based servoing on points ([`crate::control::ibvs`]).
+    Ibvs,
+    /// Position-based servoing from the homography ([`crate::control::pbvs`]).
+    Pbvs,
 }
 
 impl Law {
-    /// "homography" or "epipole".
+    /// "homography", "epipole", "ibvs" or "pbvs".
     pub fn name(&self) -> &'static str {
         match self {
             Law::Homography => "homography",
             Law::Epipole => "epipole",
+            Law::Ibvs => "ibvs",
+            Law::Pbvs => "pbvs",
         }
     }
 }
@@ -138,6 +144,7 @@ impl SwitchRule {
                     self.hand_over();
                 }
             }
+            Law::Ibvs | Law::Pbvs => {}
             Law::Epipole => {
                 if model && margin.is_none_or(|m| m >= self.config.margin_on) {
                     let since = *self.usable_since.get_or_insert(t);

@@ -51,15 +51,19 @@ pub enum Case {
     /// The smooth trajectory, which has no case test.
     #[serde(rename = "smooth")]
     Smooth,
+    /// A law that tracks no desired trajectory (IBVS, PBVS).
+    #[serde(rename = "none")]
+    NoTrajectory,
 }
 
 impl Case {
-    /// The name used in summaries: `"two-step"` or `"three-step"`.
+    /// The name used in summaries: `"two-step"`, `"three-step"`, `"smooth"` or `"none"`.
     pub fn name(&self) -> &'static str {
         match self {
             Case::TwoStep => "two-step",
             Case::ThreeStep => "three-step",
             Case::Smooth => "smooth",
+            Case::NoTrajectory => "none",
         }
     }
 
@@ -287,7 +291,7 @@ impl SeedTrajectory {
                 }
                 Some((m0.h13(), psi0))
             }
-            Case::ThreeStep | Case::Smooth => None,
+            Case::ThreeStep | Case::Smooth | Case::NoTrajectory => None,
         };
         Ok(SeedTrajectory {
             t1,

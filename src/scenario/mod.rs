@@ -15,8 +15,8 @@ use serde::Deserialize;
 
 use crate::camera::Camera;
 use crate::control::{
-    ControllerConfig, EstimatorConfig, Gains, LawModel, Limits, SwitchConfig, Timing,
-    TrajectoryKind, ViewKeep,
+    ControllerConfig, EstimatorConfig, Gains, IbvsConfig, IbvsParams, LawKind, LawModel, Limits,
+    PbvsConfig, PbvsGains, SwitchConfig, Timing, TrajectoryKind, ViewKeep,
 };
 use crate::geometry::{homography_centred, PlanePatch};
 use crate::measurement::{AnalyticSensor, OutputNoise};
@@ -24,7 +24,7 @@ use crate::pose::Pose;
 use crate::runtime::ControlLoop;
 use crate::sim::{simulate, Course, Run, RunRecorder, SensorPilot, SimParams, ViewCheck};
 pub use sections::{
-    ControllerSettings, NoiseSettings, OccluderSettings, PlaneSettings, ServoSettings,
+    ControllerSettings, LawChoice, NoiseSettings, OccluderSettings, PlaneSettings, ServoSettings,
     TrajectorySettings, DEFAULT_FOCAL_MM, DEFAULT_PIXEL_PITCH_UM, DEFAULT_PLANE_EXTENT,
     DEFAULT_VIEW_MARGIN_PX, MAX_STEPS,
 };
@@ -173,6 +173,10 @@ pub struct Scenario {
     pub noise: NoiseSettings,
     /// Settings of the image-based loop (`[servo]`).
     pub servo: ServoSettings,
+    /// PBVS's gains (`[pbvs]`), used with `controller.law = "pbvs"`.
+    pub pbvs: PbvsGains,
+    /// IBVS's parameters (`[ibvs]`), used with `controller.law = "ibvs"`.
+    pub ibvs: IbvsParams,
 }
 
 /// The file as TOML has it: one field per section.
@@ -205,6 +209,10 @@ struct ScenarioFile {
     switching: sections::SwitchingSection,
     #[serde(default)]
     filter: sections::FilterSection,
+    #[serde(default)]
+    pbvs: sections::PbvsSection,
+    #[serde(default)]
+    ibvs: sections::IbvsSection,
 }
 
 impl ScenarioFile {
@@ -218,7 +226,10 @@ impl ScenarioFile {
             self.controller
                 .resolve(&c, &camera, pixel_pitch_um, &self.plane.plane())?;
         let smooth = self.trajectory.is_smooth();
-        let limits = self.limits.resolve(smooth);
+        // The baselines run inside the limits by default, as the smooth trajectory does.
+        let limits = self
+            .limits
+            .resolve(smooth || controller.law != LawChoice::Homography);
         let trajectory = self.trajectory.resolve(&c)?;
         if let (Some(key), true, Some(_)) = (
             self.trajectory.set_time(),
@@ -250,6 +261,8 @@ impl ScenarioFile {
             sim: self.simulation.into(),
             noise: self.noise,
             servo: self.servo.relative_to(source_name),
+            pbvs: self.pbvs.resolve(&c)?,
+            ibvs: self.ibvs.resolve(&c)?,
         })
     }
 }
@@ -376,6 +389,45 @@ impl Scenario {
             },
             switching: self.switching,
             estimator: self.estimator,
+            law: match k.law {
+                LawChoice::Homography => LawKind::Homography,
+                LawChoice::Ibvs => LawKind::Ibvs(IbvsConfig {
+                    points: self.target_image_patch(),
+                    params: self.ibvs,
+                    alpha_y: k.camera.alpha_y,
+                }),
+                LawChoice::Pbvs => LawKind::Pbvs(PbvsConfig {
+                    gains: self.pbvs,
+                    alpha_y: k.camera.alpha_y,
+                }),
+            },
+        }
+    }
+
+    /// The plane patch's corners in the target image, centred on the controller's principal
+    /// point (IBVS's desired features). (A corner behind the target camera, which only a plane
+    /// turned past 90° would put there and the plane's checks refuse, is taken at the principal
+    /// point.)
+    fn target_image_patch(&self) -> [[f64; 2]; 4] {
+        let (x0, y0) = (self.controller.camera.x0, self.controller.camera.y0);
+        let corners = self.view_check().patch;
+        let mut out = [[0.0; 2]; 4];
+        for (o, x) in out.iter_mut().zip(corners.corners()) {
+            let p = self
+                .camera
+                .project(x)
+                .unwrap_or_else(|| nalgebra::Vector2::new(self.camera.x0, self.camera.y0));
+            *o = [p.x - x0, p.y - y0];
+        }
+        out
+    }
+
+    /// Drives with `law`; a baseline (IBVS, PBVS) inside the robot's limits (their defaults
+    /// unless set).
+    pub fn use_law(&mut self, law: LawChoice) {
+        self.controller.law = law;
+        if law != LawChoice::Homography {
+            self.limits.get_or_insert_with(Limits::default);
         }
     }
 

@@ -10,7 +10,8 @@ use serde::Deserialize;
 use super::Check;
 use crate::camera::Camera;
 use crate::control::{
-    EstimatorConfig, FilterNoise, Gains, Limits, SwitchConfig, Timing, TrajectoryKind,
+    EstimatorConfig, FilterNoise, Gains, IbvsParams, Interaction, Limits, PbvsGains, SwitchConfig,
+    Timing, TrajectoryKind,
 };
 use crate::distortion::Distortion;
 use crate::geometry::Plane;
@@ -290,6 +291,38 @@ pub struct ControllerSection {
     y0: Option<f64>,
     distortion_model: Option<String>,
     distortion: Option<Vec<f64>>,
+    law: Option<String>,
+}
+
+/// Which control law a scenario asks for (`[controller] law`, `--law`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LawChoice {
+    /// The homography law on its desired trajectory (method §8).
+    Homography,
+    /// Image-based servoing on the plane patch's corners (method §21).
+    Ibvs,
+    /// Position-based servoing from the homography's decomposition (method §21).
+    Pbvs,
+}
+
+impl LawChoice {
+    /// Every choice, in the order of [`LawChoice::NAMES`].
+    pub const ALL: [LawChoice; 3] = [LawChoice::Homography, LawChoice::Ibvs, LawChoice::Pbvs];
+    /// The names `[controller] law` and `--law` take.
+    pub const NAMES: [&'static str; 3] = ["homography", "ibvs", "pbvs"];
+
+    /// The choice of a name, `None` for an unknown one.
+    pub fn parse(name: &str) -> Option<LawChoice> {
+        Self::NAMES
+            .iter()
+            .position(|n| *n == name)
+            .map(|i| Self::ALL[i])
+    }
+
+    /// Its name.
+    pub fn name(&self) -> &'static str {
+        Self::NAMES[Self::ALL.iter().position(|c| c == self).unwrap_or(0)]
+    }
 }
 
 /// What the controller believes and how it treats ψ (`[controller]`).
@@ -308,6 +341,8 @@ pub struct ControllerSettings {
     pub psi_rate_window: f64,
     /// How long the last ψ stands in for a missing one, s.
     pub psi_hold_time: f64,
+    /// The control law.
+    pub law: LawChoice,
 }
 
 impl ControllerSection {
@@ -348,6 +383,18 @@ impl ControllerSection {
             psi_from_homography: self.psi_from_homography.unwrap_or(false),
             psi_rate_window: self.psi_rate_window.unwrap_or(0.0),
             psi_hold_time: self.psi_hold_time.unwrap_or(0.0),
+            law: match self.law.as_deref() {
+                None => LawChoice::Homography,
+                Some(name) => LawChoice::parse(name).ok_or_else(|| {
+                    c.invalid(
+                        "controller.law",
+                        format!(
+                            "unknown law \"{name}\" (one of {})",
+                            LawChoice::NAMES.join(", ")
+                        ),
+                    )
+                })?,
+            },
         })
     }
 }
@@ -1103,4 +1150,103 @@ pub fn check_threshold(px: f64) -> Result<(), String> {
         return Err(format!("must be a finite number > 0, got {px}"));
     }
     Ok(())
+}
+
+/// `[pbvs]`: the gains of PBVS's polar law (method §21).
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PbvsSection {
+    gamma: f64,
+    k: f64,
+    h: f64,
+}
+
+impl Default for PbvsSection {
+    fn default() -> Self {
+        let g = PbvsGains::default();
+        PbvsSection {
+            gamma: g.gamma,
+            k: g.k,
+            h: g.h,
+        }
+    }
+}
+
+impl PbvsSection {
+    /// The gains, each checked positive and finite.
+    pub(crate) fn resolve(&self, c: &Check) -> Result<PbvsGains, super::ScenarioError> {
+        c.positive_finite("pbvs.gamma", self.gamma)?;
+        c.positive_finite("pbvs.k", self.k)?;
+        c.positive_finite("pbvs.h", self.h)?;
+        Ok(PbvsGains {
+            gamma: self.gamma,
+            k: self.k,
+            h: self.h,
+        })
+    }
+}
+
+/// `[ibvs]`: the parameters of IBVS's law (method §21).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IbvsSection {
+    gain: f64,
+    damping: f64,
+    interaction: String,
+    offset_m: f64,
+}
+
+/// The names `ibvs.interaction` takes, in the order of [`INTERACTIONS`].
+const INTERACTION_NAMES: [&str; 3] = ["current", "desired", "mean"];
+/// The interactions named by [`INTERACTION_NAMES`].
+const INTERACTIONS: [Interaction; 3] = [
+    Interaction::Current,
+    Interaction::Desired,
+    Interaction::Mean,
+];
+
+impl Default for IbvsSection {
+    fn default() -> Self {
+        let p = IbvsParams::default();
+        IbvsSection {
+            gain: p.gain,
+            damping: p.damping,
+            interaction: INTERACTION_NAMES[INTERACTIONS
+                .iter()
+                .position(|i| *i == p.interaction)
+                .unwrap_or(0)]
+            .to_string(),
+            offset_m: p.offset,
+        }
+    }
+}
+
+impl IbvsSection {
+    /// The parameters, checked.
+    pub(crate) fn resolve(&self, c: &Check) -> Result<IbvsParams, super::ScenarioError> {
+        c.positive_finite("ibvs.gain", self.gain)?;
+        c.finite("ibvs.damping", self.damping)?;
+        c.at_least("ibvs.damping", self.damping, 0.0)?;
+        c.finite("ibvs.offset_m", self.offset_m)?;
+        let interaction = INTERACTION_NAMES
+            .iter()
+            .position(|n| *n == self.interaction)
+            .map(|i| INTERACTIONS[i])
+            .ok_or_else(|| {
+                c.invalid(
+                    "ibvs.interaction",
+                    format!(
+                        "unknown interaction \"{}\" (one of {})",
+                        self.interaction,
+                        INTERACTION_NAMES.join(", ")
+                    ),
+                )
+            })?;
+        Ok(IbvsParams {
+            gain: self.gain,
+            damping: self.damping,
+            interaction,
+            offset: self.offset_m,
+        })
+    }
 }
