@@ -518,3 +518,38 @@ fn every_readme_command_row_is_a_table_row_whose_command_has_help() {
         );
     }
 }
+
+/// `--law` picks the law on every command that runs the loop; an unknown one is bad input.
+#[test]
+fn law_flag_is_applied_and_checked() {
+    let dir = temp_dir("law");
+    let out = dir.join("pbvs");
+    let o = homing(&[
+        "simulate",
+        "--preset",
+        "thesis-vi",
+        "--law",
+        "pbvs",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["law"], "pbvs");
+    assert_eq!(v["case"], "none");
+    assert_eq!(v["status"], "ok");
+    for cmd in ["simulate", "montecarlo", "servo", "sweep", "replay", "ros2"] {
+        let o = homing(&[cmd, "--law", "lqr"]);
+        assert_eq!(o.status.code(), Some(2), "{cmd}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        // Commands with required arguments of their own may refuse those first.
+        assert!(
+            err.contains("--law 'lqr'") || err.contains("required"),
+            "{cmd}: {err}"
+        );
+    }
+    let o = homing(&["simulate", "--law", "lqr"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("one of homography, ibvs, pbvs"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

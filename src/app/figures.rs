@@ -549,8 +549,14 @@ pub fn paths_figure(scenario: &Scenario, runs: &[(&str, &[Sample])], scene: &Sce
 }
 
 /// Two or more runs of one scenario compared: their paths in the x–z plane, v and ω against
-/// time, overlaid (the seed's against the smooth trajectory, say).
-pub fn comparison_figure(scenario: &Scenario, runs: &[(&str, &[Sample])], scene: &Scene) -> Figure {
+/// time, overlaid (the seed's against the smooth trajectory, or the laws, say); `what` names
+/// what is compared in the title.
+pub fn comparison_figure(
+    scenario: &Scenario,
+    what: &str,
+    runs: &[(&str, &[Sample])],
+    scene: &Scene,
+) -> Figure {
     let over = |f: fn(&Sample) -> f64| -> Vec<Series> {
         runs.iter()
             .zip(PALETTE.iter().cycle())
@@ -558,7 +564,7 @@ pub fn comparison_figure(scenario: &Scenario, runs: &[(&str, &[Sample])], scene:
             .collect()
     };
     Figure {
-        title: format!("{}: trajectories compared", scenario.name),
+        title: format!("{}: {what} compared", scenario.name),
         rows: 1,
         cols: 3,
         panels: vec![

@@ -1,6 +1,9 @@
-//! `homing compare`: the seed's and the smooth trajectory from the same start.
+//! `homing compare`: the seed's and the smooth trajectory from the same start, or the control
+//! laws.
 
 use std::process::ExitCode;
+
+use homing::scenario::LawChoice;
 
 use super::*;
 
@@ -10,9 +13,42 @@ pub(crate) struct CompareArgs {
     input: ScenarioArgs,
     #[command(flatten)]
     output: OutputArgs,
-    /// The longest the smooth run may take, s (it ends on arrival).
+    /// The longest the smooth run (and the baselines' runs) may take, s (a run ends on arrival).
     #[arg(long, default_value_t = 400.0)]
     smooth_duration: f64,
+    /// Compare the laws instead: the homography law on the seed's and on the smooth trajectory,
+    /// IBVS and PBVS (method §21), the last three inside the robot's limits.
+    #[arg(long)]
+    laws: bool,
+}
+
+/// The runs compared: (key in compare.json, legend, scenario).
+fn variants(
+    base: &Scenario,
+    laws: bool,
+    duration: f64,
+) -> Vec<(&'static str, &'static str, Scenario)> {
+    let mut seed = base.clone();
+    seed.use_seed_trajectory();
+    seed.use_law(LawChoice::Homography);
+    seed.limits = None;
+    let mut smooth = base.clone();
+    smooth.use_smooth_trajectory();
+    smooth.use_law(LawChoice::Homography);
+    smooth.sim.duration = duration;
+    let mut out = vec![
+        ("seed", "homography, seed", seed),
+        ("smooth", "homography, smooth, limited", smooth),
+    ];
+    if laws {
+        for (key, law) in [("ibvs", LawChoice::Ibvs), ("pbvs", LawChoice::Pbvs)] {
+            let mut s = base.clone();
+            s.use_law(law);
+            s.sim.duration = duration;
+            out.push((key, key, s));
+        }
+    }
+    out
 }
 
 /// `homing compare`.
@@ -21,31 +57,42 @@ pub(crate) fn run_compare(args: CompareArgs) -> Result<ExitCode, Failure> {
         input,
         output,
         smooth_duration,
+        laws,
     } = args;
     let OutputArgs { out, json } = output;
     let base = load_scenario(input)?;
-    let mut seed = base.clone();
-    seed.use_seed_trajectory();
-    seed.limits = None;
-    let mut smooth = base.clone();
-    smooth.use_smooth_trajectory();
-    smooth.sim.duration = smooth_duration;
-    for s in [&seed, &smooth] {
+    let runs = variants(&base, laws, smooth_duration);
+    for (_, _, s) in &runs {
         s.validate().map_err(|e| Failure::BadInput(e.to_string()))?;
     }
-    let staging = output_dir(out, &format!("{}-compare", base.name))?;
-    let (rs, rm) = (seed.run(true), smooth.run(true));
-    let summaries = serde_json::json!({
-        "seed": homing::app::report::Summary::new(&seed, &rs),
-        "smooth": homing::app::report::Summary::new(&smooth, &rm),
-    });
+    let what = if laws { "laws" } else { "trajectories" };
+    let staging = output_dir(
+        out,
+        &format!("{}-compare{}", base.name, if laws { "-laws" } else { "" }),
+    )?;
+    let results: Vec<homing::sim::Run> = runs.iter().map(|(_, _, s)| s.run(true)).collect();
+    let summaries: serde_json::Map<String, serde_json::Value> = runs
+        .iter()
+        .zip(&results)
+        .map(|((key, _, s), r)| {
+            let v = serde_json::to_value(homing::app::report::Summary::new(s, r));
+            v.map(|v| (key.to_string(), v))
+        })
+        .collect::<Result<_, _>>()
+        .map_err(|e| Failure::Other(e.into()))?;
     let text = serde_json::to_string_pretty(&summaries).map_err(|e| Failure::Other(e.into()))?;
     homing::app::report::write_file(staging.path(), "compare.json", &format!("{text}\n"))
         .map_err(Failure::Other)?;
+    let series: Vec<(&str, &[homing::sim::Sample])> = runs
+        .iter()
+        .zip(&results)
+        .map(|((_, legend, _), r)| (*legend, r.samples.as_slice()))
+        .collect();
     homing::app::plot::save(
         &homing::app::figures::comparison_figure(
             &base,
-            &[("seed", &rs.samples), ("smooth, limited", &rm.samples)],
+            what,
+            &series,
             &homing::app::figures::Scene::of_plane(&base),
         ),
         staging.path(),
@@ -56,11 +103,11 @@ pub(crate) fn run_compare(args: CompareArgs) -> Result<ExitCode, Failure> {
     if json {
         println!("{text}");
     } else {
-        for (name, s, r) in [("seed", &seed, &rs), ("smooth", &smooth, &rm)] {
+        for ((key, _, s), r) in runs.iter().zip(&results) {
             let sm = homing::app::report::Summary::new(s, r);
             let e = &sm.final_error;
             println!(
-                "{name:<7} {}: final x = {:+.4} m, z = {:+.4} m, φ = {:+.3}°; |v| ≤ {:.2} m/s, |ω| ≤ {:.2}°/s; path {:.2} m; arrived {}",
+                "{key:<7} {}: final x = {:+.4} m, z = {:+.4} m, φ = {:+.3}°; |v| ≤ {:.2} m/s, |ω| ≤ {:.2}°/s; path {:.2} m; arrived {}",
                 sm.status,
                 e.x_m,
                 e.z_m,
