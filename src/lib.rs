@@ -66,8 +66,8 @@
 //! - [`measurement`]: what the controller is given ([`measurement::Measurement`]), made from a
 //!   front-end estimate or analytically from a pose.
 //! - [`control`]: decoupling matrix, law, desired trajectories (paced by the limits), limits,
-//!   switching, and the estimator that predicts the measurement over the latency and filters
-//!   it (method §7–§9, §14–§19).
+//!   switching, the estimator that predicts the measurement over the latency and filters it,
+//!   and the baselines IBVS and PBVS on the same loop (method §7–§9, §14–§19, §21).
 //! - [`runtime`]: image in, command out — the visual sensor and the supervised control loop
 //!   (method §11).
 //! - [`robot`]: unicycle kinematics, exact-arc integration.

@@ -1,5 +1,7 @@
 //! The controller: outputs and decoupling matrix (method §7), the input–output-linearising law
-//! (method §8) and the desired trajectories (method §9).
+//! (method §8) and the desired trajectories (method §9); the baselines it is compared with,
+//! IBVS ([`ibvs`]) and PBVS ([`pbvs`]), selectable in its configuration ([`LawKind`], method
+//! §21).
 //!
 //! The controller consumes [`Measurement`](crate::measurement::Measurement)s only — h13, h33,
 //! ψ and the epipoles — never the robot's true pose.

@@ -5,10 +5,12 @@
 //!
 //! **The pose.** The measured homography (centred, h22 = 1) is taken through the controller's
 //! diag(αx, αy, 1) to the Euclidean one and decomposed; of its two solutions the one whose plane
-//! normal is nearest the normal chosen the frame before is kept (at the start: the controller's
-//! belief, a plane facing the target camera). The scene's normal is fixed in the target frame,
-//! so the true solution keeps it while the other's moves with the robot; a prior that only
-//! started near the truth follows the truth from then on. The heading is φ = atan2(r13, r11) of
+//! normal is nearest the scene's normal as estimated so far is kept ([`Pbvs::normal`]: the
+//! controller's belief, a plane facing the target camera, and the normals chosen before, each
+//! weighted by its frame's squared baseline |c/d|²). The scene's normal is fixed in the target
+//! frame, so the true solution keeps it while the other's moves with the robot (it is the
+//! direction of the translation); the weighting keeps the frames near the goal, where both
+//! solutions' normals are noise, from dragging the estimate. The heading is φ = atan2(r13, r11) of
 //! the rotation, the position (x, z) the decomposition's c/d times the believed distance
 //! d = 1/|nz/d| (the one thing of the plane the homography law also needs).
 //!
@@ -90,6 +92,8 @@ pub struct PoseEstimate {
     pub pose: Pose,
     /// The chosen solution's plane normal (target frame).
     pub normal: Vector3<f64>,
+    /// The chosen solution's c/d: the camera's centre over the plane's distance.
+    pub centre_over_d: Vector3<f64>,
 }
 
 /// The pose from the centred homography `h` (h22 = 1, target image → current image) with the
@@ -118,7 +122,8 @@ pub fn pose_from_homography(
     let chosen = closest_to_normal(&decompose(&euclidean), prior)?;
     let r = &chosen.rotation;
     let phi = r[(0, 2)].atan2(r[(0, 0)]);
-    let c = chosen.centre_over_d() / nz_over_d.abs();
+    let centre_over_d = chosen.centre_over_d();
+    let c = centre_over_d / nz_over_d.abs();
     let pose = Pose {
         x: c.x,
         z: c.z,
@@ -130,15 +135,25 @@ pub fn pose_from_homography(
     } else {
         chosen.normal
     };
-    (pose.x.is_finite() && pose.z.is_finite() && pose.phi.is_finite())
-        .then_some(PoseEstimate { pose, normal })
+    (pose.x.is_finite() && pose.z.is_finite() && pose.phi.is_finite()).then_some(PoseEstimate {
+        pose,
+        normal,
+        centre_over_d,
+    })
 }
 
-/// The PBVS controller's state: the normal it chose last.
+/// The weight of the believed normal in the normal's estimate, in units of |c/d|² (one frame at
+/// a tenth of the plane's distance from the goal).
+const BELIEF_WEIGHT: f64 = 0.01;
+
+/// The PBVS controller's state: its estimate of the scene's normal.
 #[derive(Debug, Clone)]
 pub struct Pbvs {
     config: PbvsConfig,
-    normal: Vector3<f64>,
+    /// The believed normal (a plane facing the target camera).
+    belief: Vector3<f64>,
+    /// Σ |c/d|² n over the frames: the normals chosen, each weighted by the squared baseline.
+    evidence: Vector3<f64>,
 }
 
 /// Why PBVS has no pose.
@@ -152,7 +167,22 @@ impl Pbvs {
     pub fn new(config: PbvsConfig) -> Self {
         Pbvs {
             config,
-            normal: Vector3::new(0.0, 0.0, -1.0),
+            belief: Vector3::new(0.0, 0.0, -1.0),
+            evidence: Vector3::zeros(),
+        }
+    }
+
+    /// The normal the next frame's solution is chosen by: the belief and the normals chosen so
+    /// far, each weighted by its frame's squared baseline |c/d|² (a homography's normal is
+    /// determined in proportion to the baseline: near the goal both solutions' normals are
+    /// noise).
+    pub fn normal(&self) -> Vector3<f64> {
+        let n = self.belief * BELIEF_WEIGHT + self.evidence;
+        let norm = n.norm();
+        if norm > 0.0 && norm.is_finite() {
+            n / norm
+        } else {
+            self.belief
         }
     }
 
@@ -163,9 +193,9 @@ impl Pbvs {
         alpha_x: f64,
         nz_over_d: f64,
     ) -> Result<Command, NoPose> {
-        let est = pose_from_homography(h, alpha_x, self.config.alpha_y, nz_over_d, &self.normal)
+        let est = pose_from_homography(h, alpha_x, self.config.alpha_y, nz_over_d, &self.normal())
             .ok_or(NoPose)?;
-        self.normal = est.normal;
+        self.evidence += est.centre_over_d.norm_squared() * est.normal;
         Ok(polar_law(&est.pose, &self.config.gains))
     }
 }
@@ -285,6 +315,45 @@ mod tests {
             assert!(now <= last + 1e-12, "V rose at {q:?}");
             last = now;
         }
+    }
+
+    /// Along a noisy approach (σ = 0.002 on every entry of the Euclidean homography) the normal
+    /// estimate stays within 2° of the scene's: the frames near the goal, where a single
+    /// frame's normal is noise, carry little weight.
+    #[test]
+    fn the_normal_estimate_holds_near_the_goal() {
+        let plane = Plane::seed();
+        let mut rng = Rng::new(21);
+        let mut p = Pbvs::new(PbvsConfig {
+            gains: PbvsGains::default(),
+            alpha_y: 800.0,
+        });
+        let mut worst_single = 0.0f64;
+        for k in 0..400 {
+            let f = 1.0 - k as f64 / 400.0;
+            let pose = Pose::from_degrees(-1.5 * f, -8.0 * f - 0.05, 6.0 * f);
+            let mut h = crate::geometry::homography::euclidean_homography(&pose, &plane);
+            for v in h.iter_mut() {
+                *v += 0.002 * rng.gaussian();
+            }
+            let k_px = Matrix3::new(800.0, 0.0, 0.0, 0.0, 800.0, 0.0, 0.0, 0.0, 1.0);
+            let hc = k_px * h * k_px.try_inverse().unwrap();
+            let before = p.normal();
+            p.command(&(hc / hc[(1, 1)]), 800.0, -0.1).unwrap();
+            let single = pose_from_homography(&hc, 800.0, 800.0, -0.1, &before).unwrap();
+            worst_single = worst_single.max(single.normal.angle(&plane.normal));
+            let err = p.normal().angle(&plane.normal).to_degrees();
+            assert!(
+                err < 2.0,
+                "step {k} at {pose:?}: the estimate is {err:.2}° off"
+            );
+        }
+        // The single frames near the goal are far worse: the weighting is what holds it.
+        assert!(
+            worst_single.to_degrees() > 5.0,
+            "{}",
+            worst_single.to_degrees()
+        );
     }
 
     /// Bad homographies give no pose, not a NaN command.
