@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use homing::app::montecarlo::{montecarlo, summarise, Region};
+use homing::app::montecarlo::{montecarlo, summarise, Region, SensorKind};
 use homing::scenario::Scenario;
 
 fn main() {
@@ -27,7 +27,7 @@ fn main() {
             println!(
                 "montecarlo {n} runs, 1 thread: {el:.3} s ({:.3} ms per run), converged(5 cm, 1°) {:.1} %",
                 1e3 * el / n as f64,
-                100.0 * summarise(&s.name, 1, region, &r).convergence[1].rate
+                100.0 * summarise(&s.name, 1, region, SensorKind::Analytic, &r).convergence[1].rate
             );
             continue;
         }
@@ -37,7 +37,7 @@ fn main() {
         println!(
             "montecarlo {runs} runs, {threads} threads: {el:.3} s ({:.3} ms per run), converged(5 cm, 1°) {:.1} %",
             1e3 * el / runs as f64,
-            100.0 * summarise(&s.name, 1, region, &r).convergence[1].rate
+            100.0 * summarise(&s.name, 1, region, SensorKind::Analytic, &r).convergence[1].rate
         );
     }
 }

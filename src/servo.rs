@@ -531,6 +531,24 @@ pub fn run_servo_observed(
     Ok((run, pictures, target))
 }
 
+/// The scenario's run on rendered images, nothing kept but what `recorder` keeps (no pictures,
+/// no observer): what a Monte Carlo study on images runs.
+pub fn run_on_images(
+    s: &crate::scenario::Scenario,
+    recorder: crate::sim::RunRecorder,
+) -> Result<Run, crate::render::WorldError> {
+    let (camera, sensor) = image_sensor(s)?;
+    let control = ControlLoop::new(s.controller_config(), s.sim.hold_time);
+    let course = Course {
+        start: s.start,
+        target: s.target,
+        params: s.sim,
+    };
+    let camera = FaultyCamera::new(camera, s.servo.faults);
+    let pilot = CameraPilot::new(camera, s.target, HomingRuntime::from_parts(sensor, control));
+    Ok(crate::sim::simulate(&course, pilot, recorder).0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -3,7 +3,7 @@
 
 use std::process::Command;
 
-use homing::app::montecarlo::{montecarlo, summarise, Region};
+use homing::app::montecarlo::{montecarlo, summarise, Region, SensorKind};
 use homing::app::sweep::{sweep, SweepParam, SweepSpec};
 use homing::scenario::Scenario;
 
@@ -29,8 +29,8 @@ fn montecarlo_is_the_same_for_any_thread_count() {
     assert_eq!(one, two);
     assert_eq!(one, three);
     assert_eq!(
-        summarise(&base.name, 7, region, &one),
-        summarise(&base.name, 7, region, &two)
+        summarise(&base.name, 7, region, SensorKind::Analytic, &one),
+        summarise(&base.name, 7, region, SensorKind::Analytic, &two)
     );
     // A different seed draws different starts.
     let other = in_pool(2, || montecarlo(&base, 64, 8, &region, &|| ()));
@@ -337,4 +337,133 @@ fn shards_merge_into_the_unsharded_study_byte_for_byte() {
         assert!(!dir.join("bad").exists());
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A Monte Carlo study on rendered images (short runs) as two shards in separate processes,
+/// merged, is byte for byte the unsharded study; each run carries the analytic run from its
+/// start, the same as the analytic study's; an image shard does not merge with an analytic one.
+#[test]
+fn image_studies_shard_merge_and_carry_their_analytic_twins() {
+    let dir = std::env::temp_dir().join(format!("homing-image-shards-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let study = [
+        "montecarlo",
+        "--sensor",
+        "images",
+        "--runs",
+        "4",
+        "--seed",
+        "5",
+        "--duration",
+        "2",
+    ];
+    let run = |extra: &[&str]| {
+        let o = homing(&[&study[..], extra].concat());
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        o
+    };
+    let o = run(&["--out", &path("whole"), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["sensor"], "images");
+    assert_eq!(v["analytic_convergence"].as_array().unwrap().len(), 3);
+    for k in 1..=2 {
+        run(&[
+            "--shard",
+            &format!("{k}/2"),
+            "--out",
+            &path(&format!("s{k}")),
+        ]);
+    }
+    let o = homing(&["merge", &path("s2"), &path("s1"), "--out", &path("merged")]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in ["runs.csv", "summary.json", "map.png", "map.svg"] {
+        let a = std::fs::read(dir.join("whole").join(f)).unwrap();
+        let b = std::fs::read(dir.join("merged").join(f)).unwrap();
+        assert!(a == b, "{f} differs");
+    }
+    // The analytic twins are the analytic study's runs from the same starts.
+    let text = homing::scenario::SERVO_SMOOTH;
+    let scenario_file = dir.join("servo-smooth.toml");
+    std::fs::write(&scenario_file, text).unwrap();
+    let o = homing(&[
+        "montecarlo",
+        "--runs",
+        "4",
+        "--seed",
+        "5",
+        "--duration",
+        "2",
+        "--region",
+        "-2,2,-8,-3,-15,15",
+        scenario_file.to_str().unwrap(),
+        "--out",
+        &path("analytic"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = |d: &str| -> Vec<Vec<String>> {
+        std::fs::read_to_string(dir.join(d).join("runs.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(csv_fields)
+            .collect()
+    };
+    let (img, ana) = (rows("whole"), rows("analytic"));
+    assert_eq!(img.len(), 4);
+    for (i, a) in img.iter().zip(&ana) {
+        // Same start; the twin's distance and heading are the analytic run's.
+        assert_eq!(i[1..4], a[1..4]);
+        assert_eq!(i[18], a[9], "distance");
+        assert_eq!(i[19], a[8], "heading");
+    }
+    // An image shard and an analytic shard are different studies.
+    let o = homing(&[
+        "montecarlo",
+        "--runs",
+        "4",
+        "--seed",
+        "5",
+        "--duration",
+        "2",
+        "--region",
+        "-2,2,-8,-3,-15,15",
+        scenario_file.to_str().unwrap(),
+        "--shard",
+        "2/2",
+        "--out",
+        &path("analytic-s2"),
+    ]);
+    assert!(o.status.success());
+    let o = homing(&[
+        "merge",
+        &path("s1"),
+        &path("analytic-s2"),
+        "--out",
+        &path("mixed"),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("the sensor differs"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The fields of a CSV line (quoted fields may hold commas; quotes doubled inside).
+fn csv_fields(line: &str) -> Vec<String> {
+    let (mut out, mut field, mut quoted) = (Vec::new(), String::new(), false);
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        match (c, quoted) {
+            ('"', true) if chars.peek() == Some(&'"') => {
+                field.push('"');
+                chars.next();
+            }
+            ('"', _) => quoted = !quoted,
+            (',', false) => out.push(std::mem::take(&mut field)),
+            _ => field.push(c),
+        }
+    }
+    out.push(field);
+    out
 }

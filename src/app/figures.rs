@@ -384,13 +384,51 @@ const MAP_CLASSES: [(f64, &str, plotters::style::RGBColor); 4] = [
 
 /// The convergence map: each start in the x–z plane (target frame) coloured by its final
 /// distance to the target, runs that could not start or stopped early in grey; the target marked.
+/// A study on images has a second panel: the analytic runs from the same starts.
 pub fn montecarlo_figure(scenario: &str, runs: &[crate::app::montecarlo::McRun]) -> Figure {
+    let images = runs.iter().any(|r| r.analytic.is_some());
+    let mut panels = vec![map_panel(
+        if images {
+            "on rendered images: start positions relative to the target"
+        } else {
+            "start positions relative to the target"
+        },
+        runs,
+        |r| r.final_distance_m,
+    )];
+    if images {
+        panels.push(map_panel(
+            "the same starts on the analytic measurement",
+            runs,
+            |r| r.analytic.and_then(|a| a.final_distance_m),
+        ));
+    }
+    Figure {
+        title: format!(
+            "{}: final distance to the target by start position ({} runs)",
+            scenario,
+            runs.len()
+        ),
+        rows: 1,
+        cols: panels.len(),
+        size: (1000 * panels.len() as u32, 1000),
+        panels,
+    }
+}
+
+/// One map: the starts classed by `end` (their final distance, `None` for a run that could not
+/// start or stopped early).
+fn map_panel(
+    title: &str,
+    runs: &[crate::app::montecarlo::McRun],
+    end: impl Fn(&crate::app::montecarlo::McRun) -> Option<f64>,
+) -> Panel {
     let mut series = Vec::new();
     let mut lower = f64::NEG_INFINITY;
     for (upper, label, color) in MAP_CLASSES {
         let pts: Vec<(f64, f64)> = runs
             .iter()
-            .filter(|r| r.final_distance_m.is_some_and(|d| d > lower && d <= upper))
+            .filter(|r| end(r).is_some_and(|d| d > lower && d <= upper))
             .map(|r| (r.start.x_m, r.start.z_m))
             .collect();
         lower = upper;
@@ -405,7 +443,7 @@ pub fn montecarlo_figure(scenario: &str, runs: &[crate::app::montecarlo::McRun])
     }
     let failed: Vec<(f64, f64)> = runs
         .iter()
-        .filter(|r| r.final_distance_m.is_none())
+        .filter(|r| end(r).is_none())
         .map(|r| (r.start.x_m, r.start.z_m))
         .collect();
     if !failed.is_empty() {
@@ -417,23 +455,13 @@ pub fn montecarlo_figure(scenario: &str, runs: &[crate::app::montecarlo::McRun])
         });
     }
     series.push(Series::marker("target", (0.0, 0.0), colors::BLACK));
-    Figure {
-        title: format!(
-            "{}: final distance to the target by start position ({} runs)",
-            scenario,
-            runs.len()
-        ),
-        rows: 1,
-        cols: 1,
-        panels: vec![Panel {
-            title: "start positions relative to the target".into(),
-            x_label: "x [m]".into(),
-            y_label: "z [m]".into(),
-            series,
-            equal_aspect: true,
-            ..Default::default()
-        }],
-        size: (1000, 1000),
+    Panel {
+        title: title.into(),
+        x_label: "x [m]".into(),
+        y_label: "z [m]".into(),
+        series,
+        equal_aspect: true,
+        ..Default::default()
     }
 }
 

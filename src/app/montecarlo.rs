@@ -32,6 +32,18 @@ impl Default for Region {
     }
 }
 
+impl Region {
+    /// x ∈ [−2, 2] m, z ∈ [−8, −3] m, φ ∈ [−15°, 15°]: around the embedded servo scenarios'
+    /// start, where the embedded world's wall is in view (the default of a study on images).
+    pub fn images_default() -> Self {
+        Region {
+            x: (-2.0, 2.0),
+            z: (-8.0, -3.0),
+            phi_deg: (-15.0, 15.0),
+        }
+    }
+}
+
 /// A bad `--region`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("--region '{text}': {cause}")]
@@ -98,6 +110,70 @@ impl Region {
     }
 }
 
+/// What measures the runs of a study.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SensorKind {
+    /// The analytic measurement from the true pose (method §4–§6).
+    Analytic,
+    /// The vision front end on rendered images of the scenario's world (method §11); each run
+    /// is also run on the analytic measurement from the same start ([`McRun::analytic`]).
+    Images,
+}
+
+impl SensorKind {
+    /// The names `--sensor` takes.
+    pub const NAMES: [&'static str; 2] = ["analytic", "images"];
+
+    /// The kind of a name, `None` for an unknown one.
+    pub fn parse(name: &str) -> Option<SensorKind> {
+        match name {
+            "analytic" => Some(SensorKind::Analytic),
+            "images" => Some(SensorKind::Images),
+            _ => None,
+        }
+    }
+
+    /// Its name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            SensorKind::Analytic => "analytic",
+            SensorKind::Images => "images",
+        }
+    }
+}
+
+/// The end of the analytic run from an image run's start.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AnalyticTwin {
+    /// Whether it arrived.
+    pub arrived: bool,
+    /// Final pose error, where the run went on to its arrival or its cap.
+    pub final_error: Option<PoseReport>,
+    /// Final distance, m, likewise.
+    pub final_distance_m: Option<f64>,
+}
+
+impl AnalyticTwin {
+    /// Whether it ended within the thresholds.
+    pub fn converged(&self, position_m: f64, heading_deg: f64) -> bool {
+        within(
+            self.final_error,
+            self.final_distance_m,
+            position_m,
+            heading_deg,
+        )
+    }
+}
+
+/// Whether a run's end is within the thresholds.
+fn within(e: Option<PoseReport>, d: Option<f64>, position_m: f64, heading_deg: f64) -> bool {
+    match (e, d) {
+        (Some(e), Some(d)) => d <= position_m && e.phi_deg.abs() <= heading_deg,
+        _ => false,
+    }
+}
+
 /// One Monte Carlo run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct McRun {
@@ -129,15 +205,19 @@ pub struct McRun {
     pub plane_left_view: bool,
     /// Length of the path driven, m (0 for a run that could not start).
     pub path_length_m: f64,
+    /// For a study on images: the analytic run from the same start.
+    pub analytic: Option<AnalyticTwin>,
 }
 
 impl McRun {
     /// Whether the run reached its end within the thresholds.
     pub fn converged(&self, position_m: f64, heading_deg: f64) -> bool {
-        match (&self.final_error, self.final_distance_m) {
-            (Some(e), Some(d)) => d <= position_m && e.phi_deg.abs() <= heading_deg,
-            _ => false,
-        }
+        within(
+            self.final_error,
+            self.final_distance_m,
+            position_m,
+            heading_deg,
+        )
     }
 }
 
@@ -151,7 +231,28 @@ pub fn montecarlo(
     region: &Region,
     progress: &(dyn Fn() + Sync),
 ) -> Vec<McRun> {
-    montecarlo_runs(base, 0..n, seed, region, progress)
+    montecarlo_runs(base, 0..n, seed, region, SensorKind::Analytic, progress)
+}
+
+/// The run of `s` measured by `sensor`, without its log; `Err` if its world cannot be built.
+fn run_with(
+    s: &Scenario,
+    sensor: SensorKind,
+) -> Result<crate::sim::Run, crate::render::WorldError> {
+    match sensor {
+        SensorKind::Analytic => Ok(s.run(false)),
+        SensorKind::Images => crate::servo::run_on_images(s, s.recorder(false)),
+    }
+}
+
+/// The end of a run as a twin.
+fn twin(r: &crate::sim::RunSummary) -> AnalyticTwin {
+    let ran = r.status.ran_to_end();
+    AnalyticTwin {
+        arrived: r.status.is_ok(),
+        final_error: ran.then(|| r.final_error.into()),
+        final_distance_m: ran.then(|| r.final_error.x.hypot(r.final_error.z)),
+    }
 }
 
 /// The runs `indices` of [`montecarlo`]'s draw (each run depends on (seed, its index) alone, so
@@ -161,6 +262,7 @@ pub fn montecarlo_runs(
     indices: std::ops::Range<usize>,
     seed: u64,
     region: &Region,
+    sensor: SensorKind,
     progress: &(dyn Fn() + Sync),
 ) -> Vec<McRun> {
     let view = base.view_check();
@@ -188,11 +290,22 @@ pub fn montecarlo_runs(
                 visible_at_start,
                 plane_left_view: !visible_at_start,
                 path_length_m: 0.0,
+                analytic: None,
             };
             match s.validate() {
                 Err(e) => out.status = format!("cannot start: {e}"),
                 Ok(()) => {
-                    let r = s.run(false).summary;
+                    if sensor == SensorKind::Images {
+                        out.analytic = Some(twin(&s.run(false).summary));
+                    }
+                    let r = match run_with(&s, sensor) {
+                        Ok(run) => run.summary,
+                        Err(e) => {
+                            out.status = format!("cannot start: {e}");
+                            progress();
+                            return out;
+                        }
+                    };
                     out.status = r.status.describe();
                     out.arrived = r.status.is_ok();
                     out.arrival_time_s = r.status.is_ok().then_some(r.arrival_time).flatten();
@@ -238,6 +351,8 @@ pub struct McSummary {
     pub scenario: String,
     /// Number of runs.
     pub runs: usize,
+    /// What measured the runs: `"analytic"` or `"images"`.
+    pub sensor: SensorKind,
     /// Seed of the start poses.
     pub seed: u64,
     /// Region of the starts, target frame.
@@ -269,6 +384,34 @@ pub struct McSummary {
     pub median_final_distance_m: Option<f64>,
     /// Median (the upper one) of the path length over the arrived runs, m.
     pub median_path_length_m: Option<f64>,
+    /// For a study on images: the convergence rates of the analytic runs from the same starts.
+    pub analytic_convergence: Option<Vec<Convergence>>,
+    /// For a study on images: the analytic runs that arrived.
+    pub analytic_arrived: Option<usize>,
+}
+
+/// The convergence rates for [`THRESHOLDS`] of the runs whose end `converged` judges.
+fn convergence_of(
+    runs: &[McRun],
+    converged: impl Fn(&McRun, f64, f64) -> bool,
+) -> Vec<Convergence> {
+    let n = runs.len();
+    let visible: Vec<&McRun> = runs.iter().filter(|r| r.visible_at_start).collect();
+    THRESHOLDS
+        .iter()
+        .map(|&(p, h)| {
+            let c = runs.iter().filter(|r| converged(r, p, h)).count();
+            let cv = visible.iter().filter(|r| converged(r, p, h)).count();
+            Convergence {
+                position_m: p,
+                heading_deg: h,
+                converged: c,
+                rate: c as f64 / n.max(1) as f64,
+                rate_visible_at_start: (!visible.is_empty())
+                    .then(|| cv as f64 / visible.len() as f64),
+            }
+        })
+        .collect()
 }
 
 /// The upper median of `values` (`None` if empty).
@@ -278,24 +421,17 @@ fn upper_median(mut values: Vec<f64>) -> Option<f64> {
 }
 
 /// Summarises the runs of the study of scenario `name`.
-pub fn summarise(name: &str, seed: u64, region: Region, runs: &[McRun]) -> McSummary {
+pub fn summarise(
+    name: &str,
+    seed: u64,
+    region: Region,
+    sensor: SensorKind,
+    runs: &[McRun],
+) -> McSummary {
     let n = runs.len();
-    let visible: Vec<&McRun> = runs.iter().filter(|r| r.visible_at_start).collect();
-    let convergence = THRESHOLDS
-        .iter()
-        .map(|&(p, h)| {
-            let converged = runs.iter().filter(|r| r.converged(p, h)).count();
-            let cv = visible.iter().filter(|r| r.converged(p, h)).count();
-            Convergence {
-                position_m: p,
-                heading_deg: h,
-                converged,
-                rate: converged as f64 / n.max(1) as f64,
-                rate_visible_at_start: (!visible.is_empty())
-                    .then(|| cv as f64 / visible.len() as f64),
-            }
-        })
-        .collect();
+    let visible = runs.iter().filter(|r| r.visible_at_start).count();
+    let convergence = convergence_of(runs, |r, p, h| r.converged(p, h));
+    let images = sensor == SensorKind::Images;
     // The case is set exactly when the controller started.
     let cannot_start = runs.iter().filter(|r| r.case.is_none()).count();
     let arrived = runs.iter().filter(|r| r.arrived).count();
@@ -311,6 +447,7 @@ pub fn summarise(name: &str, seed: u64, region: Region, runs: &[McRun]) -> McSum
     McSummary {
         scenario: name.to_string(),
         runs: n,
+        sensor,
         seed,
         region,
         convergence,
@@ -319,7 +456,7 @@ pub fn summarise(name: &str, seed: u64, region: Region, runs: &[McRun]) -> McSum
         not_arrived,
         stopped_early: n - arrived - not_arrived - cannot_start,
         median_time_ratio: upper_median(ratios),
-        visible_at_start: visible.len(),
+        visible_at_start: visible,
         plane_left_view: runs.iter().filter(|r| r.plane_left_view).count(),
         three_step: runs
             .iter()
@@ -336,6 +473,16 @@ pub fn summarise(name: &str, seed: u64, region: Region, runs: &[McRun]) -> McSum
                 .map(|r| r.path_length_m)
                 .collect(),
         ),
+        analytic_convergence: images.then(|| {
+            convergence_of(runs, |r, p, h| {
+                r.analytic.is_some_and(|a| a.converged(p, h))
+            })
+        }),
+        analytic_arrived: images.then(|| {
+            runs.iter()
+                .filter(|r| r.analytic.is_some_and(|a| a.arrived))
+                .count()
+        }),
     }
 }
 

@@ -397,15 +397,22 @@ pub fn write_montecarlo_outputs(
     summary: &crate::app::montecarlo::McSummary,
     runs: &[crate::app::montecarlo::McRun],
 ) -> anyhow::Result<String> {
+    let images = summary.sensor == crate::app::montecarlo::SensorKind::Images;
     let mut csv = String::from(
-        "run,x0_m,z0_m,phi0_deg,status,case,x_m,z_m,phi_deg,distance_m,arrival_time_s,time_lower_bound_s,max_abs_v_mps,max_abs_omega_dps,visible_at_start,plane_left_view,path_length_m\n",
+        "run,x0_m,z0_m,phi0_deg,status,case,x_m,z_m,phi_deg,distance_m,arrival_time_s,time_lower_bound_s,max_abs_v_mps,max_abs_omega_dps,visible_at_start,plane_left_view,path_length_m",
     );
+    // A study on images also gives the analytic run from each start.
+    csv.push_str(if images {
+        ",analytic_arrived,analytic_distance_m,analytic_phi_deg\n"
+    } else {
+        "\n"
+    });
     for r in runs {
         let (x, z, phi) = r
             .final_error
             .map(|e| (e.x_m.to_string(), e.z_m.to_string(), e.phi_deg.to_string()))
             .unwrap_or_default();
-        let _ = writeln!(
+        let _ = write!(
             csv,
             "{},{},{},{},{},{},{x},{z},{phi},{},{},{},{},{},{},{},{}",
             r.index,
@@ -425,6 +432,21 @@ pub fn write_montecarlo_outputs(
             r.plane_left_view,
             r.path_length_m
         );
+        if images {
+            let a = r.analytic;
+            let _ = write!(
+                csv,
+                ",{},{},{}",
+                a.is_some_and(|a| a.arrived),
+                a.and_then(|a| a.final_distance_m)
+                    .map(|d| d.to_string())
+                    .unwrap_or_default(),
+                a.and_then(|a| a.final_error)
+                    .map(|e| e.phi_deg.to_string())
+                    .unwrap_or_default()
+            );
+        }
+        csv.push('\n');
     }
     write_file(dir, "runs.csv", &csv)?;
     let json = serde_json::to_string_pretty(summary)?;

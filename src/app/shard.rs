@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::app::montecarlo::{McRun, Region};
+use crate::app::montecarlo::{McRun, Region, SensorKind};
 use crate::scenario::Scenario;
 
 /// The name of a shard's description in its output folder.
@@ -78,17 +78,26 @@ pub struct Study {
     pub seed: u64,
     /// Region of the starts.
     pub region: Region,
+    /// What measures the runs.
+    pub sensor: SensorKind,
 }
 
 impl Study {
     /// The study of `runs` starts of `scenario` from `seed` in `region`.
-    pub fn new(scenario: &Scenario, runs: usize, seed: u64, region: Region) -> Study {
+    pub fn new(
+        scenario: &Scenario,
+        runs: usize,
+        seed: u64,
+        region: Region,
+        sensor: SensorKind,
+    ) -> Study {
         Study {
             scenario: scenario.name.clone(),
             fingerprint: fingerprint(scenario),
             runs,
             seed,
             region,
+            sensor,
         }
     }
 }
@@ -235,6 +244,8 @@ pub fn merge(dirs: &[PathBuf]) -> Result<(Study, Vec<McRun>), MergeError> {
         let study = &s.study;
         let what = if study.scenario != first.study.scenario {
             Some("the scenario")
+        } else if study.sensor != first.study.sensor {
+            Some("the sensor")
         } else if study.fingerprint != first.study.fingerprint {
             Some("the scenario's settings")
         } else if study.runs != first.study.runs {

@@ -272,6 +272,13 @@ pub fn main() -> ExitCode {
     }
 }
 
+impl ScenarioArgs {
+    /// Whether neither a file nor a preset was given.
+    fn is_default(&self) -> bool {
+        self.scenario.is_none() && self.preset.is_none()
+    }
+}
+
 fn load_scenario(args: ScenarioArgs) -> Result<Scenario, Failure> {
     let s = match (args.scenario, args.preset) {
         (Some(path), _) => Scenario::load(&path),

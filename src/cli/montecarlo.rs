@@ -3,7 +3,7 @@
 
 use std::process::ExitCode;
 
-use homing::app::montecarlo::{montecarlo_runs, McSummary};
+use homing::app::montecarlo::{montecarlo_runs, McSummary, SensorKind};
 use homing::app::shard::{Shard, ShardFile, Study, SHARD_FILE};
 
 use super::*;
@@ -17,9 +17,14 @@ pub(crate) struct MontecarloArgs {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// xmin,xmax,zmin,zmax,phimin,phimax in m and degrees, relative to the target
-    /// (default -10,10,-30,-5,-30,30).
+    /// (default -10,10,-30,-5,-30,30; with --sensor images -2,2,-8,-3,-15,15).
     #[arg(long, allow_hyphen_values = true)]
     region: Option<String>,
+    /// What measures the runs: analytic (method §4–§6), or images (rendered images of the
+    /// scenario's world through the vision front end, method §11, each start also run
+    /// analytically; default scenario then the embedded servo-smooth).
+    #[arg(long, default_value = "analytic")]
+    sensor: String,
     /// Run only the K-th of N slices of the draw (K/N, 1 ≤ K ≤ N): its outputs and a shard.json
     /// that `homing merge` joins with the other shards' into what one run writes.
     #[arg(long)]
@@ -48,11 +53,18 @@ pub(crate) fn run_montecarlo(args: MontecarloArgs) -> Result<ExitCode, Failure> 
         runs,
         seed,
         region,
+        sensor,
         shard,
         input,
         output,
         run,
     } = args;
+    let sensor = SensorKind::parse(&sensor).ok_or_else(|| {
+        Failure::BadInput(format!(
+            "--sensor '{sensor}': unknown (one of {})",
+            SensorKind::NAMES.join(", ")
+        ))
+    })?;
     let OutputArgs { out, json } = output;
     if runs == 0 {
         return Err(Failure::BadInput("--runs: must be at least 1".into()));
@@ -62,12 +74,18 @@ pub(crate) fn run_montecarlo(args: MontecarloArgs) -> Result<ExitCode, Failure> 
     }
     let region = match region {
         Some(text) => Region::parse(&text).map_err(|e| Failure::BadInput(e.to_string()))?,
+        None if sensor == SensorKind::Images => Region::images_default(),
         None => Region::default(),
     };
     let shard = shard
         .map(|text| Shard::parse(&text, runs).map_err(|e| Failure::BadInput(e.to_string())))
         .transpose()?;
-    let mut scenario = load_scenario(input)?;
+    let mut scenario = if sensor == SensorKind::Images && input.is_default() {
+        Scenario::from_toml_str(homing::scenario::SERVO_SMOOTH, "servo-smooth")
+            .map_err(|e| Failure::BadInput(e.to_string()))?
+    } else {
+        load_scenario(input)?
+    };
     run.apply(&mut scenario)?;
     let name = match shard {
         None => format!("{}-montecarlo", scenario.name),
@@ -76,14 +94,14 @@ pub(crate) fn run_montecarlo(args: MontecarloArgs) -> Result<ExitCode, Failure> 
     let staging = output_dir(out, &name)?;
     let indices = shard.map_or(0..runs, |s| s.indices(runs));
     let bar = progress_bar(indices.len(), "montecarlo");
-    let results = montecarlo_runs(&scenario, indices, seed, &region, &|| bar.inc(1));
+    let results = montecarlo_runs(&scenario, indices, seed, &region, sensor, &|| bar.inc(1));
     bar.finish_and_clear();
-    let summary = summarise(&scenario.name, seed, region, &results);
+    let summary = summarise(&scenario.name, seed, region, sensor, &results);
     let text =
         write_montecarlo_outputs(staging.path(), &summary, &results).map_err(Failure::Other)?;
     if let Some(shard) = shard {
         let file = ShardFile {
-            study: Study::new(&scenario, runs, seed, region),
+            study: Study::new(&scenario, runs, seed, region, sensor),
             shard,
             results,
         };
@@ -133,6 +151,21 @@ fn report(
         "plane patch in view at start {}, left view {}",
         summary.visible_at_start, summary.plane_left_view
     );
+    if let (Some(conv), Some(arrived)) = (&summary.analytic_convergence, summary.analytic_arrived) {
+        let c: Vec<String> = conv
+            .iter()
+            .map(|c| {
+                format!(
+                    "{} within {} m and {}°",
+                    c.converged, c.position_m, c.heading_deg
+                )
+            })
+            .collect();
+        println!(
+            "the same starts, analytic: arrived {arrived}; {}",
+            c.join(", ")
+        );
+    }
     println!(
         "peaks over all runs: |v| = {:.3} m/s, |ω| = {:.2}°/s",
         summary.max_abs_v_mps, summary.max_abs_omega_dps
@@ -147,7 +180,13 @@ pub(crate) fn run_merge(args: MergeArgs) -> Result<ExitCode, Failure> {
     let (study, results) =
         homing::app::shard::merge(&shards).map_err(|e| Failure::BadInput(e.to_string()))?;
     let staging = output_dir(out, &format!("{}-montecarlo", study.scenario))?;
-    let summary = summarise(&study.scenario, study.seed, study.region, &results);
+    let summary = summarise(
+        &study.scenario,
+        study.seed,
+        study.region,
+        study.sensor,
+        &results,
+    );
     let text =
         write_montecarlo_outputs(staging.path(), &summary, &results).map_err(Failure::Other)?;
     let dir = staging.commit()?;
