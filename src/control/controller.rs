@@ -90,10 +90,18 @@ impl Baseline {
         h: &nalgebra::Matrix3<f64>,
         model: &LawModel,
     ) -> Result<Command, ControlError> {
-        Ok(match self {
+        let cmd = match self {
             Baseline::Ibvs(c) => ibvs_law(h, model.alpha_x, model.nz_over_d, c)?,
             Baseline::Pbvs(p) => p.command(h, model.alpha_x, model.nz_over_d)?,
-        })
+        };
+        if cmd.is_finite() {
+            Ok(cmd)
+        } else {
+            Err(LawError::NonFinite {
+                what: "the baseline's command",
+            }
+            .into())
+        }
     }
 }
 
