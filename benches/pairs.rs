@@ -4,31 +4,15 @@
 
 use std::path::{Path, PathBuf};
 
-use homing::estimate::apply;
+use homing::app::generalisation::corner_error;
 use homing::vision::pipeline::timed_features;
 use homing::vision::{estimate_pair, FrontEndParams, FundamentalState, GrayImage};
-use nalgebra::{Matrix3, Vector2};
+use nalgebra::Matrix3;
 
 fn read_h(path: &Path) -> Matrix3<f64> {
     let t = std::fs::read_to_string(path).expect("ground truth");
     let v: Vec<f64> = t.split_whitespace().map(|s| s.parse().unwrap()).collect();
     Matrix3::from_row_slice(&v[..9])
-}
-
-fn corner_error(h: &Matrix3<f64>, gt: &Matrix3<f64>, w: f64, hh: f64) -> f64 {
-    let c = [
-        (0.0, 0.0),
-        (w - 1.0, 0.0),
-        (w - 1.0, hh - 1.0),
-        (0.0, hh - 1.0),
-    ];
-    c.iter()
-        .map(|&(x, y)| {
-            let p = Vector2::new(x, y);
-            (apply(h, &p) - apply(gt, &p)).norm()
-        })
-        .sum::<f64>()
-        / 4.0
 }
 
 fn main() {

@@ -277,7 +277,12 @@ fn real_pairs_when_present() {
                     if opencv < 3.0 {
                         assert!(err <= opencv, "{name}: {err} px (OpenCV {opencv})");
                     }
-                    let plain = FrontEndParams { guided: None, ..ps };
+                    // The ratio-test estimate alone, however thin its support.
+                    let plain = FrontEndParams {
+                        guided: None,
+                        min_support: 0,
+                        ..ps
+                    };
                     let first = estimate_pair(&fa, &fb, &plain).unwrap();
                     assert!(
                         e.n_homography_inliers() >= first.n_homography_inliers(),

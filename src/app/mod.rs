@@ -5,6 +5,7 @@
 
 pub mod animation;
 pub mod figures;
+pub mod generalisation;
 pub mod montecarlo;
 pub mod plot;
 pub mod replay;

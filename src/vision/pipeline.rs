@@ -30,8 +30,13 @@ pub struct FrontEndParams {
     pub fundamental: RansacParams,
     /// Fewest matches with which an estimate is attempted.
     pub min_matches: usize,
-    /// Fewest homography inliers for a usable homography.
+    /// Fewest homography inliers of the first, ratio-test estimate for the guided rounds to
+    /// start from it.
     pub min_inliers: usize,
+    /// Fewest inliers of the homography reported (after the guided rounds): below it the
+    /// consensus is too thin to tell a homography from chance, and no estimate is reported
+    /// (chosen on the generalisation set, BENCHMARKS.md).
+    pub min_support: usize,
     /// Fewest inliers of F off the homography's plane (transfer error above `off_plane_px`) for
     /// F to count as determined; also at least 5 % of F's inliers.
     pub min_off_plane: usize,
@@ -51,6 +56,7 @@ impl Default for FrontEndParams {
             fundamental: RansacParams::fundamental(),
             min_matches: 12,
             min_inliers: 10,
+            min_support: 25,
             min_off_plane: 15,
             off_plane_px: 6.0,
         }
@@ -217,6 +223,13 @@ pub fn estimate_pair(
     let mut est = with_fundamental(&c, hfit, p);
     (est.guided, est.guided_inliers) = guided;
     est.matches = matches;
+    let support = est.n_homography_inliers();
+    if support < p.min_support {
+        return Err(VisionError::TooFewInliers {
+            found: support,
+            needed: p.min_support,
+        });
+    }
     est.timing.matching = t_match;
     est.timing.homography = t_h;
     est.timing.total = ms(start);
