@@ -13,21 +13,7 @@ use homing::vision::{
 };
 use nalgebra::{Matrix3, Vector2, Vector3};
 
-fn corner_error(h: &Matrix3<f64>, truth: &Matrix3<f64>, w: f64, hh: f64) -> f64 {
-    [
-        (0.0, 0.0),
-        (w - 1.0, 0.0),
-        (w - 1.0, hh - 1.0),
-        (0.0, hh - 1.0),
-    ]
-    .iter()
-    .map(|&(x, y)| {
-        let p = Vector2::new(x, y);
-        (apply(h, &p) - apply(truth, &p)).norm()
-    })
-    .sum::<f64>()
-        / 4.0
-}
+use homing::app::generalisation::corner_error;
 
 #[test]
 fn known_warps_are_recovered_to_half_a_pixel() {
@@ -52,6 +38,20 @@ fn known_warps_are_recovered_to_half_a_pixel() {
             e.fundamental_state
         );
         assert!(e.epipole_a.is_none() && e.fundamental.is_none());
+        // The support is what decides: asked for more inliers than the pair has, no estimate.
+        let support = e.n_homography_inliers();
+        let strict = FrontEndParams {
+            min_support: support + 1,
+            ..p
+        };
+        let refused = estimate_pair(&fa, &fb, &strict).unwrap_err().to_string();
+        assert!(
+            refused.contains(&format!(
+                "only {support} inliers (at least {} needed)",
+                support + 1
+            )),
+            "{refused}"
+        );
     }
 }
 
