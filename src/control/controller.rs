@@ -295,22 +295,13 @@ impl Controller {
             LawKind::Pbvs(c) => Some(Baseline::Pbvs(Pbvs::new(c))),
         };
         if baseline.is_some() {
-            return Ok(Controller {
+            return Ok(Controller::starting(
                 config,
-                trajectory: None,
-                case: Case::NoTrajectory,
-                t_origin: 0.0,
-                rule: None,
-                facing_since: None,
-                switches: 0,
-                epipole_time: 0.0,
-                rate: 1.0,
-                last: None,
-                clipped: 0,
-                min_rate: 1.0,
-                filtered: Command::STOP,
+                None,
+                Case::NoTrajectory,
+                None,
                 baseline,
-            });
+            ));
         }
         let m0 = config.complete(m0);
         let built = build_trajectory(&config, &m0);
@@ -336,7 +327,18 @@ impl Controller {
             }
         };
         let case = trajectory.as_ref().map_or(Case::Smooth, |t| t.case());
-        Ok(Controller {
+        Ok(Controller::starting(config, trajectory, case, rule, None))
+    }
+
+    /// A controller at its start: no command yet, the clock at rate 1.
+    fn starting(
+        config: ControllerConfig,
+        trajectory: Option<Box<dyn DesiredTrajectory>>,
+        case: Case,
+        rule: Option<SwitchRule>,
+        baseline: Option<Baseline>,
+    ) -> Self {
+        Controller {
             config,
             trajectory,
             case,
@@ -350,8 +352,8 @@ impl Controller {
             clipped: 0,
             min_rate: 1.0,
             filtered: Command::STOP,
-            baseline: None,
-        })
+            baseline,
+        }
     }
 
     /// The command for the measurement taken at time `t`, with the desired values it tracked.

@@ -106,18 +106,7 @@ pub fn pose_from_homography(
     nz_over_d: f64,
     prior: &Vector3<f64>,
 ) -> Option<PoseEstimate> {
-    let k = Matrix3::new(alpha_x, 0.0, 0.0, 0.0, alpha_y, 0.0, 0.0, 0.0, 1.0);
-    let k_inv = Matrix3::new(
-        1.0 / alpha_x,
-        0.0,
-        0.0,
-        0.0,
-        1.0 / alpha_y,
-        0.0,
-        0.0,
-        0.0,
-        1.0,
-    );
+    let (k, k_inv) = crate::geometry::homography::centred_intrinsics(alpha_x, alpha_y);
     let euclidean = k_inv * h * k;
     let chosen = closest_to_normal(&decompose(&euclidean), prior)?;
     let r = &chosen.rotation;

@@ -21,19 +21,26 @@ pub fn homography_pixel(pose: &Pose, plane: &Plane, camera: &Camera) -> Matrix3<
 /// H in coordinates centred on the principal point, H = K R (I + c nᵀ/d) K⁻¹ with
 /// K = diag(αx, αy, 1) (method §4). At the goal H = I.
 pub fn homography_centred(pose: &Pose, plane: &Plane, alpha_x: f64, alpha_y: f64) -> Matrix3<f64> {
-    let k = Matrix3::new(alpha_x, 0.0, 0.0, 0.0, alpha_y, 0.0, 0.0, 0.0, 1.0);
-    let k_inv = Matrix3::new(
-        1.0 / alpha_x,
-        0.0,
-        0.0,
-        0.0,
-        1.0 / alpha_y,
-        0.0,
-        0.0,
-        0.0,
-        1.0,
-    );
+    let (k, k_inv) = centred_intrinsics(alpha_x, alpha_y);
     k * euclidean_homography(pose, plane) * k_inv
+}
+
+/// K = diag(αx, αy, 1) of centred coordinates, and its inverse.
+pub fn centred_intrinsics(alpha_x: f64, alpha_y: f64) -> (Matrix3<f64>, Matrix3<f64>) {
+    (
+        Matrix3::new(alpha_x, 0.0, 0.0, 0.0, alpha_y, 0.0, 0.0, 0.0, 1.0),
+        Matrix3::new(
+            1.0 / alpha_x,
+            0.0,
+            0.0,
+            0.0,
+            1.0 / alpha_y,
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+        ),
+    )
 }
 
 /// The Euclidean homography R (I + c nᵀ/d) in normalised camera coordinates (method §4),
