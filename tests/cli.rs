@@ -539,16 +539,24 @@ fn law_flag_is_applied_and_checked() {
     assert_eq!(v["law"], "pbvs");
     assert_eq!(v["case"], "none");
     assert_eq!(v["status"], "ok");
-    for cmd in ["simulate", "montecarlo", "servo", "sweep", "replay", "ros2"] {
-        let o = homing(&[cmd, "--law", "lqr"]);
-        assert_eq!(o.status.code(), Some(2), "{cmd}");
+    // Each command's own required arguments given, so that --law is what is refused.
+    for args in [
+        vec!["simulate"],
+        vec!["montecarlo", "--runs", "1"],
+        vec!["servo"],
+        vec!["sweep", "--param", "d"],
+        vec!["replay", "--target", "none.png", "none"],
+        vec!["ros2", "--target", "none.png"],
+    ] {
+        let o = homing(&[&args[..], &["--law", "lqr"]].concat());
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
         let err = String::from_utf8_lossy(&o.stderr);
-        // Commands with required arguments of their own may refuse those first.
-        assert!(
-            err.contains("--law 'lqr'") || err.contains("required"),
-            "{cmd}: {err}"
-        );
+        assert!(err.contains("--law 'lqr'"), "{args:?}: {err}");
     }
+    let o = homing(&["montecarlo", "--runs", "1", "--sensor", "lidar"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr)
+        .contains("--sensor 'lidar': unknown (one of analytic, images)"));
     let o = homing(&["simulate", "--law", "lqr"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("one of homography, ibvs, pbvs"));
     let _ = std::fs::remove_dir_all(&dir);

@@ -92,3 +92,22 @@ fn baselines_run_inside_the_limits_by_default() {
     let s = scenario((-2.0, -8.0, 5.0), "homography");
     assert!(s.limits.is_none());
 }
+
+/// IBVS needs the patch's corners in the target image: a patch reaching behind the target
+/// camera is refused with the key named, for IBVS only.
+#[test]
+fn ibvs_refuses_a_patch_behind_the_target_camera() {
+    let text = |law: &str| {
+        format!(
+            "[start]\nx = 0.0\nz = -1.0\nphi_deg = 0.0\n[plane]\nnormal = [0.99498743710662, 0.0, -0.1]\nd = 1.0\nextent = [40.0, 3.0]\n[controller]\nlaw = \"{law}\"\n"
+        )
+    };
+    let e = Scenario::from_toml_str(&text("ibvs"), "steep")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("plane.extent") && e.contains("behind the target camera"),
+        "{e}"
+    );
+    assert!(Scenario::from_toml_str(&text("pbvs"), "steep").is_ok());
+}

@@ -87,6 +87,10 @@ pub(crate) fn run_montecarlo(args: MontecarloArgs) -> Result<ExitCode, Failure> 
         load_scenario(input)?
     };
     run.apply(&mut scenario)?;
+    if sensor == SensorKind::Images {
+        // A world that cannot be built is the input's fault, said once, not 500 times.
+        homing::servo::scene_quads(&scenario).map_err(|e| Failure::BadInput(e.to_string()))?;
+    }
     let name = match shard {
         None => format!("{}-montecarlo", scenario.name),
         Some(s) => format!("{}-montecarlo-shard-{}-of-{}", scenario.name, s.k, s.n),

@@ -62,20 +62,6 @@ pub enum LawKind {
     Pbvs(PbvsConfig),
 }
 
-impl LawKind {
-    /// The names `--law` and `[controller] law` take.
-    pub const NAMES: [&'static str; 3] = ["homography", "ibvs", "pbvs"];
-
-    /// "homography", "ibvs" or "pbvs".
-    pub fn name(&self) -> &'static str {
-        match self {
-            LawKind::Homography => "homography",
-            LawKind::Ibvs(_) => "ibvs",
-            LawKind::Pbvs(_) => "pbvs",
-        }
-    }
-}
-
 /// A baseline law's state.
 #[derive(Debug, Clone)]
 enum Baseline {

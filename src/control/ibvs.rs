@@ -89,6 +89,9 @@ impl IbvsConfig {
     }
 }
 
+/// det(JᵀJ) below this times trace(JᵀJ)² is a rank-deficient interaction.
+const RANK_TOLERANCE: f64 = 1e-12;
+
 /// Why IBVS cannot produce a command.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum IbvsError {
@@ -167,6 +170,11 @@ pub fn ibvs_law(
             jtj += r * r.transpose();
             jte += r * err;
         }
+    }
+    // Features that leave an input unobservable (all on the optical axis, say): no law.
+    let det = jtj.determinant();
+    if det.is_nan() || det <= RANK_TOLERANCE * jtj.trace().powi(2) {
+        return Err(IbvsError::Degenerate);
     }
     let mu = k.damping * 0.5 * jtj.trace();
     let u = (jtj + Matrix2::identity() * mu)
@@ -334,5 +342,11 @@ mod tests {
         ));
         h[(2, 2)] = f64::NAN;
         assert!(ibvs_law(&h, 800.0, -0.1, &c).is_err());
+        // Every feature at the principal point: v is unobservable, no law.
+        let centre = IbvsConfig::new([[0.0; 2]; 4], 800.0);
+        assert_eq!(
+            ibvs_law(&Matrix3::identity(), 800.0, -0.1, &centre),
+            Err(IbvsError::Degenerate)
+        );
     }
 }

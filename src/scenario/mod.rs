@@ -333,6 +333,13 @@ impl Scenario {
         sections::check_simulation(&c, &self.sim)?;
         self.noise.check(&c)?;
         self.servo.check(&c)?;
+        if self.controller.law == LawChoice::Ibvs && self.target_image_patch().is_none() {
+            return Err(c.invalid(
+                "plane.extent",
+                "IBVS's features are the plane patch's corners in the target image, and a corner \
+                 of this patch is behind the target camera: make the patch smaller",
+            ));
+        }
         self.check_start(&c)
     }
 
@@ -392,7 +399,9 @@ impl Scenario {
             law: match k.law {
                 LawChoice::Homography => LawKind::Homography,
                 LawChoice::Ibvs => LawKind::Ibvs(IbvsConfig {
-                    points: self.target_image_patch(),
+                    // Validated scenarios have the corners; an unvalidated one gets the
+                    // principal point, where IBVS has no usable interaction and refuses to act.
+                    points: self.target_image_patch().unwrap_or_default(),
                     params: self.ibvs,
                     alpha_y: k.camera.alpha_y,
                 }),
@@ -405,21 +414,17 @@ impl Scenario {
     }
 
     /// The plane patch's corners in the target image, centred on the controller's principal
-    /// point (IBVS's desired features). (A corner behind the target camera, which only a plane
-    /// turned past 90° would put there and the plane's checks refuse, is taken at the principal
-    /// point.)
-    fn target_image_patch(&self) -> [[f64; 2]; 4] {
+    /// point (IBVS's desired features); `None` if a corner is behind the target camera (a
+    /// steep plane with a wide patch), which [`Scenario::validate`] refuses for IBVS.
+    fn target_image_patch(&self) -> Option<[[f64; 2]; 4]> {
         let (x0, y0) = (self.controller.camera.x0, self.controller.camera.y0);
         let corners = self.view_check().patch;
         let mut out = [[0.0; 2]; 4];
         for (o, x) in out.iter_mut().zip(corners.corners()) {
-            let p = self
-                .camera
-                .project(x)
-                .unwrap_or_else(|| nalgebra::Vector2::new(self.camera.x0, self.camera.y0));
+            let p = self.camera.project(x)?;
             *o = [p.x - x0, p.y - y0];
         }
-        out
+        Some(out)
     }
 
     /// Drives with `law`; a baseline (IBVS, PBVS) inside the robot's limits (their defaults
