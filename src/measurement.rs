@@ -299,6 +299,7 @@ pub struct AnalyticSensor {
     plane: Plane,
     controller_camera: Camera,
     a: Matrix3<f64>,
+    conjugation: Conjugation,
     noise: Option<OutputNoise>,
     /// The plane patch and the true camera, to report the patch's margin in the image.
     view: Option<(PlanePatch, Camera)>,
@@ -317,6 +318,7 @@ impl AnalyticSensor {
             plane,
             controller_camera,
             a,
+            conjugation: Conjugation::new(&a),
             noise: noise.filter(|n| n.sigma > 0.0),
             view: None,
         }
@@ -348,7 +350,7 @@ impl AnalyticSensor {
             return Err(MeasureError::PlaneBehind { distance });
         }
         let m = euclidean_homography_sc(pose, &self.plane, s, co);
-        let h_c = conjugate_by_calibration(&m, &self.a);
+        let h_c = self.conjugation.apply(&m);
         let h = normalise_h22(&h_c).ok_or(MeasureError::Unnormalisable { h22: h_c[(1, 1)] })?;
         let c = pose.centre();
         let e_t = self.a * c;
@@ -370,30 +372,59 @@ impl AnalyticSensor {
     }
 }
 
-/// A M A⁻¹ for A = [[α, 0, p], [0, β, q], [0, 0, 1]] (a zero-skew calibration followed by a
-/// centring, method §3), written out: (A M) row by row, then each row r times A⁻¹ is
-/// (r1/α, r2/β, r3 − r1 p/α − r2 q/β).
-#[inline(always)]
-fn conjugate_by_calibration(m: &Matrix3<f64>, a: &Matrix3<f64>) -> Matrix3<f64> {
-    let (alpha, beta, p, q) = (a[(0, 0)], a[(1, 1)], a[(0, 2)], a[(1, 2)]);
-    let am = Matrix3::new(
-        alpha * m[(0, 0)] + p * m[(2, 0)],
-        alpha * m[(0, 1)] + p * m[(2, 1)],
-        alpha * m[(0, 2)] + p * m[(2, 2)],
-        beta * m[(1, 0)] + q * m[(2, 0)],
-        beta * m[(1, 1)] + q * m[(2, 1)],
-        beta * m[(1, 2)] + q * m[(2, 2)],
-        m[(2, 0)],
-        m[(2, 1)],
-        m[(2, 2)],
-    );
-    let (ia, ib) = (1.0 / alpha, 1.0 / beta);
-    let (pa, qb) = (p * ia, q * ib);
-    Matrix3::from_fn(|r, c| match c {
-        0 => am[(r, 0)] * ia,
-        1 => am[(r, 1)] * ib,
-        _ => am[(r, 2)] - am[(r, 0)] * pa - am[(r, 1)] * qb,
-    })
+/// M ↦ A M A⁻¹ for A = [[α, 0, p], [0, β, q], [0, 0, 1]] (a zero-skew calibration followed by
+/// a centring, method §3), written out with A's reciprocals worked out once: (A M) row by row,
+/// then each row r times A⁻¹ is (r1/α, r2/β, r3 − r1 p/α − r2 q/β).
+#[derive(Debug, Clone, Copy)]
+struct Conjugation {
+    alpha: f64,
+    beta: f64,
+    p: f64,
+    q: f64,
+    inv_alpha: f64,
+    inv_beta: f64,
+    p_over_alpha: f64,
+    q_over_beta: f64,
+}
+
+impl Conjugation {
+    fn new(a: &Matrix3<f64>) -> Self {
+        let (alpha, beta, p, q) = (a[(0, 0)], a[(1, 1)], a[(0, 2)], a[(1, 2)]);
+        let (inv_alpha, inv_beta) = (1.0 / alpha, 1.0 / beta);
+        Conjugation {
+            alpha,
+            beta,
+            p,
+            q,
+            inv_alpha,
+            inv_beta,
+            p_over_alpha: p * inv_alpha,
+            q_over_beta: q * inv_beta,
+        }
+    }
+
+    #[inline(always)]
+    fn apply(&self, m: &Matrix3<f64>) -> Matrix3<f64> {
+        let Conjugation {
+            alpha, beta, p, q, ..
+        } = *self;
+        let am = Matrix3::new(
+            alpha * m[(0, 0)] + p * m[(2, 0)],
+            alpha * m[(0, 1)] + p * m[(2, 1)],
+            alpha * m[(0, 2)] + p * m[(2, 2)],
+            beta * m[(1, 0)] + q * m[(2, 0)],
+            beta * m[(1, 1)] + q * m[(2, 1)],
+            beta * m[(1, 2)] + q * m[(2, 2)],
+            m[(2, 0)],
+            m[(2, 1)],
+            m[(2, 2)],
+        );
+        Matrix3::from_fn(|r, c| match c {
+            0 => am[(r, 0)] * self.inv_alpha,
+            1 => am[(r, 1)] * self.inv_beta,
+            _ => am[(r, 2)] - am[(r, 0)] * self.p_over_alpha - am[(r, 1)] * self.q_over_beta,
+        })
+    }
 }
 
 impl Sensor for AnalyticSensor {
@@ -485,7 +516,7 @@ mod tests {
         let a = Matrix3::new(790.0, 0.0, 31.0, 0.0, 805.0, -12.0, 0.0, 0.0, 1.0);
         let m = Matrix3::new(0.9, 0.1, 0.3, 0.2, 1.1, -0.4, -0.2, 0.05, 1.3);
         let expect = a * m * a.try_inverse().unwrap();
-        assert_relative_eq!(conjugate_by_calibration(&m, &a), expect, epsilon = 1e-9);
+        assert_relative_eq!(Conjugation::new(&a).apply(&m), expect, epsilon = 1e-9);
     }
 
     #[test]

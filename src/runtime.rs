@@ -291,20 +291,25 @@ impl ControlLoop {
     /// What the last update did: the command in force, the desired values, the law and the
     /// outcome.
     pub fn decision(&self) -> Decision {
-        match &self.exception {
-            None => Decision {
-                cmd: self.good.0,
-                desired: self.good.1,
-                law: self.law(),
-                outcome: Outcome::Fresh,
-            },
-            Some((cmd, law, outcome)) => Decision {
-                cmd: *cmd,
-                desired: self.good.1,
-                law: *law,
-                outcome: outcome.clone(),
-            },
+        Decision {
+            cmd: self.command(),
+            desired: self.desired(),
+            law: self.law(),
+            outcome: self.outcome().clone(),
         }
+    }
+
+    /// What the last update did ([`Outcome::Fresh`] before the first).
+    #[inline(always)]
+    pub fn outcome(&self) -> &Outcome {
+        static FRESH: Outcome = Outcome::Fresh;
+        self.exception.as_ref().map_or(&FRESH, |e| &e.2)
+    }
+
+    /// The desired values the command in force tracks (the last good ones while held).
+    #[inline(always)]
+    pub fn desired(&self) -> Desired {
+        self.good.1
     }
 
     /// The command in force: the last good one, or zero before the start and once stopped.
@@ -422,11 +427,19 @@ impl ControlLoop {
             })));
         }
         let cmd = self.good.0;
-        self.exception = Some((cmd, self.law(), Outcome::Held(Box::new(why))));
+        self.exception = Some((cmd, self.controller_law(), Outcome::Held(Box::new(why))));
         cmd
     }
 
-    fn law(&self) -> Law {
+    /// The law in force (the homography law before the controller has started).
+    #[inline(always)]
+    pub fn law(&self) -> Law {
+        self.exception
+            .as_ref()
+            .map_or_else(|| self.controller_law(), |e| e.1)
+    }
+
+    fn controller_law(&self) -> Law {
         self.controller
             .as_ref()
             .map_or(Law::Homography, Controller::law)
@@ -435,7 +448,7 @@ impl ControlLoop {
     /// The robot stopped: a zero command.
     fn stop(&mut self, outcome: Outcome) -> Command {
         self.good.0 = Command::STOP;
-        self.exception = Some((Command::STOP, self.law(), outcome));
+        self.exception = Some((Command::STOP, self.controller_law(), outcome));
         Command::STOP
     }
 }

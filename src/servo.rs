@@ -7,10 +7,9 @@ use crate::camera::Camera;
 use crate::measurement::FrameStats;
 use crate::pose::Pose;
 use crate::render::{render_through, LensMap, Quad, RenderOptions, World};
-use crate::robot::Command;
 use crate::runtime::{ControlLoop, HomingRuntime, Target, VisualSensor};
 use crate::scenario::sections::FaultSettings;
-use crate::sim::{Course, Pilot, Run};
+use crate::sim::{Course, Decided, Pilot, Run};
 use crate::vision::GrayImage;
 
 /// An occluding quad shown in the current images from `from` to `to` seconds.
@@ -313,7 +312,6 @@ pub struct CameraPilot<C: PoseCamera> {
     target_pose: Pose,
     runtime: HomingRuntime,
     pictures: Option<FramePictures>,
-    last: Option<crate::measurement::Measurement>,
 }
 
 impl<C: PoseCamera> CameraPilot<C> {
@@ -325,7 +323,6 @@ impl<C: PoseCamera> CameraPilot<C> {
             target_pose,
             runtime,
             pictures: None,
-            last: None,
         }
     }
 
@@ -355,7 +352,7 @@ impl<C: PoseCamera> Pilot for CameraPilot<C> {
         seen_at: f64,
         rel: &Pose,
         _heading: Option<(f64, f64)>,
-    ) -> (Command, FrameStats) {
+    ) -> Decided<FrameStats> {
         let t0 = Instant::now();
         let Some((stamp, img)) = self
             .camera
@@ -366,13 +363,14 @@ impl<C: PoseCamera> Pilot for CameraPilot<C> {
                 rejected: Some(crate::measurement::MeasureError::NoImage.to_string()),
                 ..FrameStats::default()
             };
-            return (cmd, stats);
+            return Decided {
+                cmd,
+                frame: stats,
+                measurement: None,
+            };
         };
         let render_ms = t0.elapsed().as_secs_f64() * 1e3;
         let step = self.runtime.step_stamped(t, stamp, &img);
-        if let Ok(m) = &step.frame.measurement {
-            self.last = Some(m.clone());
-        }
         let mut stats = step.frame.stats;
         stats.render_ms = render_ms;
         if let Some(p) = self.pictures.as_mut() {
@@ -396,15 +394,15 @@ impl<C: PoseCamera> Pilot for CameraPilot<C> {
                 rel.compose_from(&self.target_pose),
             );
         }
-        (step.decision.cmd, stats)
+        Decided {
+            cmd: step.decision.cmd,
+            frame: stats,
+            measurement: step.frame.measurement.ok(),
+        }
     }
 
     fn control(&self) -> &ControlLoop {
         self.runtime.control()
-    }
-
-    fn measurement(&self) -> Option<&crate::measurement::Measurement> {
-        self.last.as_ref()
     }
 }
 

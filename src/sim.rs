@@ -12,7 +12,7 @@ use crate::geometry::PlanePatch;
 use crate::measurement::{FrameStats, Measurement, Sensor};
 use crate::pose::{Pose, TargetFrame};
 use crate::robot::{step_with_heading, Command, HEADING_RESYNC_STEPS};
-use crate::runtime::{ControlLoop, Decision, Outcome, StopReason};
+use crate::runtime::{ControlLoop, Outcome, StopReason};
 
 /// When a run has arrived: for `settle_s` seconds its desired trajectory has been at the goal
 /// for good ([`ControlLoop::reference_done`]) and the robot within `position_m` and
@@ -285,23 +285,30 @@ pub trait Pilot {
     /// analytic one.
     type Frame: FrameReport;
 
-    /// The command at control time `t` from what the robot saw at `stamp` ≤ `t` (the vision
+    /// The decision at control time `t` from what the robot saw at `stamp` ≤ `t` (the vision
     /// latency before): the pose `rel` then (the rest of the decision is the control loop's,
     /// [`ControlLoop::decision`]); `heading` is (sin φ, cos φ) of `rel` where the integrator
-    /// has them. The frame's figures come with it.
+    /// has them.
     fn decide(
         &mut self,
         t: f64,
         stamp: f64,
         rel: &Pose,
         heading: Option<(f64, f64)>,
-    ) -> (Command, Self::Frame);
+    ) -> Decided<Self::Frame>;
 
     /// The control loop (for the controller's figures).
     fn control(&self) -> &ControlLoop;
+}
 
-    /// The last measurement the sensor gave (usable by the controller or not).
-    fn measurement(&self) -> Option<&Measurement>;
+/// What a [`Pilot`] answers at a control update.
+pub struct Decided<F> {
+    /// The command to apply until the next update.
+    pub cmd: Command,
+    /// The frame's figures.
+    pub frame: F,
+    /// The measurement the sensor gave, usable by the controller or not (`None`: it gave none).
+    pub measurement: Option<Measurement>,
 }
 
 /// What a pilot reports of a frame, as the run's log keeps it.
@@ -327,18 +334,12 @@ impl FrameReport for FrameStats {
 pub struct SensorPilot<S: Sensor> {
     sensor: S,
     control: ControlLoop,
-    /// The last measurement the sensor gave.
-    last: Option<Measurement>,
 }
 
 impl<S: Sensor> SensorPilot<S> {
     /// The pilot of `sensor` and `control`.
     pub fn new(sensor: S, control: ControlLoop) -> Self {
-        SensorPilot {
-            sensor,
-            control,
-            last: None,
-        }
+        SensorPilot { sensor, control }
     }
 }
 
@@ -352,24 +353,20 @@ impl<S: Sensor> Pilot for SensorPilot<S> {
         stamp: f64,
         rel: &Pose,
         heading: Option<(f64, f64)>,
-    ) -> (Command, ()) {
+    ) -> Decided<()> {
         let reading = match heading {
             Some((s, c)) => self.sensor.measure_with_heading(stamp, rel, s, c),
             None => self.sensor.measure(stamp, rel),
         };
-        let cmd = self.control.update_stamped(t, stamp, reading.as_ref());
-        if let Ok(m) = reading {
-            self.last = Some(m);
+        Decided {
+            cmd: self.control.update_stamped(t, stamp, reading.as_ref()),
+            frame: (),
+            measurement: reading.ok(),
         }
-        (cmd, ())
     }
 
     fn control(&self) -> &ControlLoop {
         &self.control
-    }
-
-    fn measurement(&self) -> Option<&Measurement> {
-        self.last.as_ref()
     }
 }
 
@@ -381,13 +378,12 @@ pub struct ControlEvent<'a> {
     pub rel: &'a Pose,
     /// sin φ and cos φ of `rel`.
     pub sin_cos: (f64, f64),
-    /// The decision.
-    pub decision: &'a Decision,
     /// The figures of the frame, for image sensors.
     pub frame: Option<FrameStats>,
-    /// The control loop after the update.
+    /// The control loop after the update: its command, desired values, law and outcome
+    /// ([`ControlLoop::decision`]).
     pub control: &'a ControlLoop,
-    /// The last measurement the sensor gave.
+    /// The measurement the sensor gave at this update, if any.
     pub measurement: Option<&'a Measurement>,
 }
 
@@ -470,8 +466,7 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
             until_update = period;
             // The first measurement is taken of the pose itself (sin φ, cos φ from φ).
             let heading = (k > 0).then_some(sin_cos);
-            let frame_stats;
-            (cmd, frame_stats) = if delay == 0 {
+            let decided = if delay == 0 {
                 pilot.decide(t, t, &rel, heading)
             } else {
                 // What the camera saw `delay` control periods ago; before t = 0 the robot stood
@@ -485,8 +480,8 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
                 let (stamp, then, heading) = seen.pop_front().expect("the delay line is full");
                 pilot.decide(t, stamp, &then, heading)
             };
-            let decision = &pilot.control().decision();
-            let stop = match &decision.outcome {
+            cmd = decided.cmd;
+            let stop = match pilot.control().outcome() {
                 Outcome::Stopped(r) => Some(r.clone()),
                 _ => None,
             };
@@ -494,10 +489,9 @@ pub fn run_closed_loop<P: Pilot, O: Observer>(
                 t,
                 rel: &rel,
                 sin_cos,
-                decision,
-                frame: frame_stats.into_stats(),
+                frame: decided.frame.into_stats(),
                 control: pilot.control(),
-                measurement: pilot.measurement(),
+                measurement: decided.measurement.as_ref(),
             });
             if let Some(reason) = stop {
                 if params.end_on_stop {
@@ -719,8 +713,8 @@ impl Observer for RunRecorder {
 
     #[inline(always)]
     fn control(&mut self, e: ControlEvent<'_>) {
-        let d = e.decision;
-        if let Outcome::Stopped(r) = &d.outcome {
+        let c = e.control;
+        if let Outcome::Stopped(r) = c.outcome() {
             if matches!(
                 **r,
                 StopReason::NoStartMeasurement(_) | StopReason::CannotStart(_)
@@ -746,13 +740,13 @@ impl Observer for RunRecorder {
             }
         }
         if self.samples.is_some() {
-            self.held.cmd = d.cmd;
-            self.held.desired = d.desired;
-            self.held.law = d.law;
+            self.held.cmd = c.command();
+            self.held.desired = c.desired();
+            self.held.law = c.law();
             self.held.frame = e.frame;
             self.held.stage = e.control.controller().and_then(|c| c.stage());
         }
-        match &d.outcome {
+        match c.outcome() {
             Outcome::Fresh => {}
             Outcome::Held(why) => {
                 self.summary.rejected_frames += 1;
@@ -769,7 +763,7 @@ impl Observer for RunRecorder {
         if t <= self.t2 {
             self.summary.psi_t2 = self.held.psi;
         }
-        let cmd = d.cmd;
+        let cmd = c.command();
         let summary = &mut self.summary;
         summary.max_abs_v = summary.max_abs_v.max(cmd.v.abs());
         summary.max_abs_omega = summary.max_abs_omega.max(cmd.omega.abs());
@@ -788,7 +782,7 @@ impl Observer for RunRecorder {
                 duration: self.duration,
                 distance: e.rel.x.hypot(e.rel.z),
                 heading: e.rel.phi,
-                law: d.law,
+                law: c.law(),
             });
         }
     }

@@ -130,18 +130,19 @@ fn a_wrong_plane_sign_is_refused_and_a_diverging_run_is_not_ok() {
             _stamp: f64,
             _rel: &homing::Pose,
             _h: Option<(f64, f64)>,
-        ) -> (homing::robot::Command, ()) {
-            let c = homing::robot::Command {
+        ) -> homing::sim::Decided<()> {
+            let cmd = homing::robot::Command {
                 v: 7e41,
                 omega: 0.0,
             };
-            (c, ())
+            homing::sim::Decided {
+                cmd,
+                frame: (),
+                measurement: None,
+            }
         }
         fn control(&self) -> &homing::runtime::ControlLoop {
             &self.0
-        }
-        fn measurement(&self) -> Option<&homing::measurement::Measurement> {
-            None
         }
     }
     let pilot = Runaway(homing::runtime::ControlLoop::new(
