@@ -6,8 +6,12 @@ use std::path::{Path, PathBuf};
 
 use homing::app::generalisation::corner_error;
 use homing::vision::pipeline::timed_features;
-use homing::vision::{estimate_pair, FrontEndParams, FundamentalState, GrayImage};
+use homing::vision::{estimate_pair, FundamentalState, GrayImage};
+
+#[path = "common/params.rs"]
+mod params;
 use nalgebra::Matrix3;
+use params::front_end_params;
 
 fn read_h(path: &Path) -> Matrix3<f64> {
     let t = std::fs::read_to_string(path).expect("ground truth");
@@ -25,37 +29,7 @@ fn main() {
         return;
     };
     let base: serde_json::Value = serde_json::from_str(&text).expect("baseline JSON");
-    let mut params = FrontEndParams::default();
-    if std::env::var("HOMING_UPSAMPLE").is_ok_and(|v| v == "1") {
-        params.sift.scale_space.upsample = true;
-    }
-    if let Some(r) = std::env::var("HOMING_RATIO")
-        .ok()
-        .and_then(|v| v.parse().ok())
-    {
-        params.matching.ratio = r;
-    }
-    if let Some(t) = std::env::var("HOMING_THRESHOLD")
-        .ok()
-        .and_then(|v| v.parse().ok())
-    {
-        params.homography.threshold_px = t;
-    }
-    if let Some(c) = std::env::var("HOMING_CONTRAST")
-        .ok()
-        .and_then(|v| v.parse().ok())
-    {
-        params.sift.contrast_threshold = c;
-    }
-    if std::env::var("HOMING_NO_GUIDED").is_ok_and(|v| v == "1") {
-        params.guided = None;
-    }
-    if let Some(s) = std::env::var("HOMING_SEED")
-        .ok()
-        .and_then(|v| v.parse().ok())
-    {
-        params = params.with_seed(s);
-    }
+    let params = front_end_params();
     println!(
         "{:<8} {:<6} {:>7} {:>7} {:>7} {:>8} {:>9} {:>9} {:>9} {:>9}  F",
         "seq",

@@ -39,7 +39,7 @@ fn known_warps_are_recovered_to_half_a_pixel() {
         );
         assert!(e.epipole_a.is_none() && e.fundamental.is_none());
         // The support is what decides: asked for more inliers than the pair has, no estimate.
-        let support = e.n_homography_inliers();
+        let support = e.support_points(&fa, &fb);
         let strict = FrontEndParams {
             min_support: support + 1,
             ..p
@@ -47,12 +47,61 @@ fn known_warps_are_recovered_to_half_a_pixel() {
         let refused = estimate_pair(&fa, &fb, &strict).unwrap_err().to_string();
         assert!(
             refused.contains(&format!(
-                "only {support} inliers (at least {} needed)",
+                "{} inliers lie at only {support} distinct points of an image (at least {} needed)",
+                e.n_homography_inliers(),
                 support + 1
             )),
             "{refused}"
         );
+        let exact = FrontEndParams {
+            min_support: support,
+            ..p
+        };
+        assert!(estimate_pair(&fa, &fb, &exact).is_ok());
     }
+}
+
+#[test]
+fn inliers_that_repeat_a_point_are_no_more_support() {
+    // Every keypoint of the target twice (the same position and descriptor, as when one point
+    // is found at two scales): the ratio-test inliers double, the points supporting the
+    // homography do not, and the refusal rule counts the points.
+    let a = texture(640, 480, 3);
+    let p = FrontEndParams {
+        guided: None,
+        ..FrontEndParams::default()
+    };
+    let fa = detect_and_describe(&a, &p.sift);
+    let h = Matrix3::new(0.95, 0.08, 12.0, -0.06, 1.02, -8.0, 1e-4, -5e-5, 1.0);
+    let fb = detect_and_describe(&warp(&a, &h, 640, 480, 0.5), &p.sift);
+    let mut twice = fa.clone();
+    twice.keypoints.extend(fa.keypoints.iter().copied());
+    twice.descriptors.extend(fa.descriptors.iter().copied());
+    let once = estimate_pair(&fa, &fb, &p).expect("an estimate");
+    let doubled = estimate_pair(&twice, &fb, &p).expect("an estimate");
+    let points = once.support_points(&fa, &fb);
+    assert!(
+        points >= 100 && points <= once.n_homography_inliers(),
+        "{points}"
+    );
+    // Both copies of a point pass the ratio test (taken among B's keypoints) and have the same
+    // residual: every inlier comes twice, every point once.
+    let (inliers, repeated) = (
+        doubled.n_homography_inliers(),
+        doubled.support_points(&twice, &fb),
+    );
+    assert!(
+        repeated >= 100 && 2 * repeated <= inliers,
+        "{repeated} of {inliers}"
+    );
+    // Asked for one point more than there are, no estimate, though the inliers would do.
+    let strict = FrontEndParams {
+        min_support: repeated + 1,
+        ..p
+    };
+    assert!(inliers > repeated + 1);
+    let refused = estimate_pair(&twice, &fb, &strict).unwrap_err().to_string();
+    assert!(refused.contains("distinct points"), "{refused}");
 }
 
 /// Fraction of A's keypoints that, mapped by `h` into B's image, have a keypoint of B within

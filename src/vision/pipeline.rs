@@ -33,7 +33,8 @@ pub struct FrontEndParams {
     /// Fewest homography inliers of the first, ratio-test estimate for the guided rounds to
     /// start from it.
     pub min_inliers: usize,
-    /// Fewest inliers of the homography reported (after the guided rounds): below it the
+    /// Fewest points supporting the homography reported (its inliers after the guided rounds,
+    /// each distinct keypoint position once: [`PairEstimate::support_points`]): below it the
     /// consensus is too thin to tell a homography from chance, and no estimate is reported
     /// (chosen on the generalisation set, BENCHMARKS.md).
     pub min_support: usize,
@@ -99,6 +100,17 @@ pub enum VisionError {
         /// How many.
         found: usize,
         /// Needed.
+        needed: usize,
+    },
+    /// The homography's inliers lie at too few distinct points
+    /// ([`PairEstimate::support_points`]).
+    #[error("the homography's {inliers} inliers lie at only {points} distinct points of an image (at least {needed} needed)")]
+    TooFewSupportPoints {
+        /// Distinct points.
+        points: usize,
+        /// Inliers.
+        inliers: usize,
+        /// Points needed.
         needed: usize,
     },
 }
@@ -223,10 +235,11 @@ pub fn estimate_pair(
     let mut est = with_fundamental(&c, hfit, p);
     (est.guided, est.guided_inliers) = guided;
     est.matches = matches;
-    let support = est.n_homography_inliers();
-    if support < p.min_support {
-        return Err(VisionError::TooFewInliers {
-            found: support,
+    let points = est.support_points(a, b);
+    if points < p.min_support {
+        return Err(VisionError::TooFewSupportPoints {
+            points,
+            inliers: est.n_homography_inliers(),
             needed: p.min_support,
         });
     }
@@ -445,6 +458,28 @@ impl PairEstimate {
     /// Number of homography inliers among the matches it was estimated from.
     pub fn n_homography_inliers(&self) -> usize {
         self.homography_support().1.iter().filter(|&&b| b).count()
+    }
+
+    /// The points that support the homography: of its inliers ([`PairEstimate::homography_support`]
+    /// between the features `a` and `b` it was estimated from), the distinct keypoint positions
+    /// in `a` or in `b`, whichever are fewer. A keypoint with several orientations, or several
+    /// keypoints of one image matched to one of the other, count once: inliers that repeat a
+    /// point add no evidence that the homography is right.
+    pub fn support_points(&self, a: &Features, b: &Features) -> usize {
+        let (matches, inliers) = self.homography_support();
+        let distinct = |position: &dyn Fn(&Match) -> (u32, u32)| {
+            let mut seen: Vec<(u32, u32)> = matches
+                .iter()
+                .zip(inliers)
+                .filter(|(_, &inlier)| inlier)
+                .map(|(m, _)| position(m))
+                .collect();
+            seen.sort_unstable();
+            seen.dedup();
+            seen.len()
+        };
+        let at = |f: &Features, i: usize| (f.keypoints[i].x.to_bits(), f.keypoints[i].y.to_bits());
+        distinct(&|m| at(a, m.a)).min(distinct(&|m| at(b, m.b)))
     }
 }
 

@@ -1,0 +1,34 @@
+//! The front end's parameters for a bench run, with the experiment overrides read from the
+//! environment: `HOMING_UPSAMPLE=1` (the doubled first octave), `HOMING_RATIO`,
+//! `HOMING_THRESHOLD` (the homography's, px), `HOMING_CONTRAST`, `HOMING_NO_GUIDED=1`,
+//! `HOMING_SEED` (the sampler's), `HOMING_MIN_SUPPORT` (points).
+
+use homing::vision::FrontEndParams;
+
+/// The default parameters with the overrides the environment names.
+pub fn front_end_params() -> FrontEndParams {
+    let var = |k: &str| std::env::var(k).ok();
+    let mut params = FrontEndParams::default();
+    if var("HOMING_UPSAMPLE").is_some_and(|v| v == "1") {
+        params.sift.scale_space.upsample = true;
+    }
+    if let Some(r) = var("HOMING_RATIO").and_then(|v| v.parse().ok()) {
+        params.matching.ratio = r;
+    }
+    if let Some(t) = var("HOMING_THRESHOLD").and_then(|v| v.parse().ok()) {
+        params.homography.threshold_px = t;
+    }
+    if let Some(c) = var("HOMING_CONTRAST").and_then(|v| v.parse().ok()) {
+        params.sift.contrast_threshold = c;
+    }
+    if let Some(n) = var("HOMING_MIN_SUPPORT").and_then(|v| v.parse().ok()) {
+        params.min_support = n;
+    }
+    if var("HOMING_NO_GUIDED").is_some_and(|v| v == "1") {
+        params.guided = None;
+    }
+    if let Some(s) = var("HOMING_SEED").and_then(|v| v.parse().ok()) {
+        params = params.with_seed(s);
+    }
+    params
+}
