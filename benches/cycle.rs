@@ -2,15 +2,20 @@
 //! image, matching against the cached target features, robust homography and fundamental
 //! matrix — on the pairs of `../shared/data/pairs/`, with one thread and with all threads.
 //! Run beside `../shared/bench/opencv_cycle.py --pairs ../shared/data/pairs` for OpenCV's
-//! figures. `cargo bench --bench cycle` (HOMING_RUNS sets the repetitions, default 5).
+//! figures. `cargo bench --bench cycle` (HOMING_RUNS sets the repetitions, default 5; the front
+//! end's options from `benches/common/params.rs`).
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use homing::vision::matching::match_features;
 use homing::vision::pipeline::estimate_from_correspondences;
-use homing::vision::{Detector, FrontEndParams, GrayImage};
+use homing::vision::{Detector, GrayImage};
+
+#[path = "common/params.rs"]
+mod params;
 use nalgebra::Vector2;
+use params::{front_end_params, target_sift};
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
@@ -47,7 +52,7 @@ fn main() {
             pairs.push((d.join(format!("img{a}.png")), d.join(format!("img{b}.png"))));
         }
     }
-    let params = FrontEndParams::default();
+    let params = front_end_params();
     for threads in [
         1,
         std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -60,10 +65,11 @@ fn main() {
             (vec![], vec![], vec![], vec![], vec![]);
         pool.install(|| {
             let det = Detector::new(params.sift);
+            let target_det = Detector::new(target_sift(&params));
             for (pa, pb) in &pairs {
                 let a = GrayImage::load(pa).unwrap();
                 let b = GrayImage::load(pb).unwrap();
-                let fa = det.detect(&a); // the cached target
+                let fa = target_det.detect(&a); // the cached target
                 det.detect(&b); // warm the buffer pool
                 let (mut tf, mut tm, mut th, mut tff, mut tc) =
                     (vec![], vec![], vec![], vec![], vec![]);

@@ -9,8 +9,7 @@
 //! (`HOMING_OPENCV=FILE`) adds OpenCV's medians over 50 orderings of its matches for RANSAC,
 //! USAC_MAGSAC and USAC_ACCURATE, and the test: no pair worse than the best of the three
 //! by more than max(25 %, 0.1 px) where that best is under 3 px. The front end's parameters take
-//! the overrides of `benches/common/params.rs`; `HOMING_UPSAMPLE_TARGET=1` doubles the first
-//! octave of the target image only.
+//! the overrides of `benches/common/params.rs`.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -21,7 +20,7 @@ use homing::vision::{estimate_pair, GrayImage};
 
 #[path = "common/params.rs"]
 mod params;
-use params::front_end_params;
+use params::{front_end_params, target_sift};
 
 /// A corner error above this, px, reported as an estimate, is a wrong homography.
 const WRONG_PX: f64 = 10.0;
@@ -89,11 +88,7 @@ fn main() {
         std::fs::create_dir_all(d).expect("HOMING_GEN_DIR");
     }
     let set = generalisation_set(&textures(), 1);
-    // The target's features (image a of each pair) with the doubled first octave.
-    let mut target_sift = params.sift;
-    if std::env::var("HOMING_UPSAMPLE_TARGET").is_ok_and(|v| v == "1") {
-        target_sift.scale_space.upsample = true;
-    }
+    let target = target_sift(&params);
     println!(
         "{:<36} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9}",
         "pair", "kp B", "inliers", "ours px", "cv best", "cv MAGSAC", "cv ACC"
@@ -118,7 +113,7 @@ fn main() {
             std::fs::write(d.join(format!("{}-H.txt", p.name)), h.join("\n") + "\n")
                 .expect("write");
         }
-        let (fa, _) = timed_features(&a, &target_sift);
+        let (fa, _) = timed_features(&a, &target);
         let (fb, _) = timed_features(&b, &params.sift);
         let (err, inliers) = match estimate_pair(&fa, &fb, &params) {
             Ok(e) => (

@@ -11,7 +11,7 @@ use homing::vision::{estimate_pair, FundamentalState, GrayImage};
 #[path = "common/params.rs"]
 mod params;
 use nalgebra::Matrix3;
-use params::front_end_params;
+use params::{front_end_params, target_sift};
 
 fn read_h(path: &Path) -> Matrix3<f64> {
     let t = std::fs::read_to_string(path).expect("ground truth");
@@ -30,6 +30,7 @@ fn main() {
     };
     let base: serde_json::Value = serde_json::from_str(&text).expect("baseline JSON");
     let params = front_end_params();
+    let target = target_sift(&params);
     println!(
         "{:<8} {:<6} {:>7} {:>7} {:>7} {:>8} {:>9} {:>9} {:>9} {:>9}  F",
         "seq",
@@ -50,7 +51,7 @@ fn main() {
         let a = GrayImage::load(&root.join(seq).join(p["a"].as_str().unwrap())).unwrap();
         let b = GrayImage::load(&root.join(seq).join(p["b"].as_str().unwrap())).unwrap();
         let gt = read_h(&root.join(seq).join(p["ground_truth"].as_str().unwrap()));
-        let (fa, _) = timed_features(&a, &params.sift);
+        let (fa, _) = timed_features(&a, &target);
         let (fb, t_b) = timed_features(&b, &params.sift);
         let ransac = p["corner_err_px"]["opencv_ransac_3px"]
             .as_f64()

@@ -1,9 +1,10 @@
 //! The front end's parameters for a bench run, with the experiment overrides read from the
 //! environment: `HOMING_UPSAMPLE=1` (the doubled first octave), `HOMING_RATIO`,
 //! `HOMING_THRESHOLD` (the homography's, px), `HOMING_CONTRAST`, `HOMING_NO_GUIDED=1`,
-//! `HOMING_SEED` (the sampler's), `HOMING_MIN_SUPPORT` (points).
+//! `HOMING_SEED` (the sampler's), `HOMING_MIN_SUPPORT` (points); and `HOMING_UPSAMPLE_TARGET=1`,
+//! the doubled first octave for the target image only ([`target_sift`]).
 
-use homing::vision::FrontEndParams;
+use homing::vision::{FrontEndParams, SiftParams};
 
 /// The default parameters with the overrides the environment names.
 pub fn front_end_params() -> FrontEndParams {
@@ -31,4 +32,14 @@ pub fn front_end_params() -> FrontEndParams {
         params = params.with_seed(s);
     }
     params
+}
+
+/// The detector of the target image (the first of a pair): `params`' own, with the first octave
+/// doubled under `HOMING_UPSAMPLE_TARGET=1`.
+pub fn target_sift(params: &FrontEndParams) -> SiftParams {
+    let mut s = params.sift;
+    if std::env::var("HOMING_UPSAMPLE_TARGET").is_ok_and(|v| v == "1") {
+        s.scale_space.upsample = true;
+    }
+    s
 }
