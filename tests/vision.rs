@@ -39,7 +39,7 @@ fn known_warps_are_recovered_to_half_a_pixel() {
         );
         assert!(e.epipole_a.is_none() && e.fundamental.is_none());
         // The support is what decides: asked for more inliers than the pair has, no estimate.
-        let support = e.support_points(&fa, &fb);
+        let support = e.support_points;
         let strict = FrontEndParams {
             min_support: support + 1,
             ..p
@@ -79,17 +79,14 @@ fn inliers_that_repeat_a_point_are_no_more_support() {
     twice.descriptors.extend(fa.descriptors.iter().copied());
     let once = estimate_pair(&fa, &fb, &p).expect("an estimate");
     let doubled = estimate_pair(&twice, &fb, &p).expect("an estimate");
-    let points = once.support_points(&fa, &fb);
+    let points = once.support_points;
     assert!(
         points >= 100 && points <= once.n_homography_inliers(),
         "{points}"
     );
     // Both copies of a point pass the ratio test (taken among B's keypoints) and have the same
     // residual: every inlier comes twice, every point once.
-    let (inliers, repeated) = (
-        doubled.n_homography_inliers(),
-        doubled.support_points(&twice, &fb),
-    );
+    let (inliers, repeated) = (doubled.n_homography_inliers(), doubled.support_points);
     assert!(
         repeated >= 100 && 2 * repeated <= inliers,
         "{repeated} of {inliers}"

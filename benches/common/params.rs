@@ -6,6 +6,19 @@
 
 use homing::vision::{FrontEndParams, SiftParams};
 
+/// The value of the environment variable `k`, parsed; a value that does not parse stops the
+/// bench with a message naming the variable (a typo must not run the defaults).
+fn parsed<T: std::str::FromStr>(k: &str) -> Option<T> {
+    let v = std::env::var(k).ok()?;
+    match v.parse() {
+        Ok(x) => Some(x),
+        Err(_) => {
+            eprintln!("error: {k}={v:?} is not a valid value");
+            std::process::exit(2)
+        }
+    }
+}
+
 /// The default parameters with the overrides the environment names.
 pub fn front_end_params() -> FrontEndParams {
     let var = |k: &str| std::env::var(k).ok();
@@ -13,22 +26,22 @@ pub fn front_end_params() -> FrontEndParams {
     if var("HOMING_UPSAMPLE").is_some_and(|v| v == "1") {
         params.sift.scale_space.upsample = true;
     }
-    if let Some(r) = var("HOMING_RATIO").and_then(|v| v.parse().ok()) {
+    if let Some(r) = parsed("HOMING_RATIO") {
         params.matching.ratio = r;
     }
-    if let Some(t) = var("HOMING_THRESHOLD").and_then(|v| v.parse().ok()) {
+    if let Some(t) = parsed("HOMING_THRESHOLD") {
         params.homography.threshold_px = t;
     }
-    if let Some(c) = var("HOMING_CONTRAST").and_then(|v| v.parse().ok()) {
+    if let Some(c) = parsed("HOMING_CONTRAST") {
         params.sift.contrast_threshold = c;
     }
-    if let Some(n) = var("HOMING_MIN_SUPPORT").and_then(|v| v.parse().ok()) {
+    if let Some(n) = parsed("HOMING_MIN_SUPPORT") {
         params.min_support = n;
     }
     if var("HOMING_NO_GUIDED").is_some_and(|v| v == "1") {
         params.guided = None;
     }
-    if let Some(s) = var("HOMING_SEED").and_then(|v| v.parse().ok()) {
+    if let Some(s) = parsed("HOMING_SEED") {
         params = params.with_seed(s);
     }
     params

@@ -173,6 +173,11 @@ pub struct PairEstimate {
     pub guided_inliers: Vec<bool>,
     /// RMS transfer error of the inliers of the set H was estimated from, px.
     pub homography_rms_px: f64,
+    /// The points that support H: of the inliers of the set it was estimated from, the
+    /// distinct keypoint positions in A or in B, whichever are fewer. A keypoint with several
+    /// orientations, or several keypoints of one image matched to one of the other, count
+    /// once: inliers that repeat a point add no evidence that H is right.
+    pub support_points: usize,
     /// F with x_Bᵀ F x_A = 0, unit norm, when determined.
     pub fundamental: Option<Matrix3<f64>>,
     /// Inlier flag of F per match (empty when F failed).
@@ -233,9 +238,12 @@ pub fn estimate_pair(
     }
     let t_h = ms(t);
     let mut est = with_fundamental(&c, hfit, p);
+    if !guided.0.is_empty() {
+        est.support_points = distinct_points(&correspondences(a, b, &guided.0).0, &guided.1);
+    }
     (est.guided, est.guided_inliers) = guided;
     est.matches = matches;
-    let points = est.support_points(a, b);
+    let points = est.support_points;
     if points < p.min_support {
         return Err(VisionError::TooFewSupportPoints {
             points,
@@ -247,6 +255,23 @@ pub fn estimate_pair(
     est.timing.homography = t_h;
     est.timing.total = ms(start);
     Ok(est)
+}
+
+/// Of the correspondences flagged in `inliers`, the distinct positions in the first image or in
+/// the second, whichever are fewer ([`PairEstimate::support_points`]).
+fn distinct_points(c: &[Correspondence], inliers: &[bool]) -> usize {
+    let distinct = |side: fn(&Correspondence) -> &Vector2<f64>| {
+        let mut seen: Vec<(u64, u64)> = c
+            .iter()
+            .zip(inliers)
+            .filter(|(_, &inlier)| inlier)
+            .map(|(m, _)| (side(m).x.to_bits(), side(m).y.to_bits()))
+            .collect();
+        seen.sort_unstable();
+        seen.dedup();
+        seen.len()
+    };
+    distinct(|m| &m.0).min(distinct(|m| &m.1))
 }
 
 /// The pixel correspondences of `matches` and their weights 2/(σ_A² + σ_B²): a keypoint's
@@ -423,10 +448,12 @@ fn with_fundamental(c: &[Correspondence], hfit: RobustFit, p: &FrontEndParams) -
     } else {
         Vec::new()
     };
+    let support_points = distinct_points(c, &hfit.inliers);
     PairEstimate {
         matches: Vec::new(),
         homography: h,
         fundamental_points,
+        support_points,
         homography_inliers: hfit.inliers,
         guided: Vec::new(),
         guided_inliers: Vec::new(),
@@ -458,28 +485,6 @@ impl PairEstimate {
     /// Number of homography inliers among the matches it was estimated from.
     pub fn n_homography_inliers(&self) -> usize {
         self.homography_support().1.iter().filter(|&&b| b).count()
-    }
-
-    /// The points that support the homography: of its inliers ([`PairEstimate::homography_support`]
-    /// between the features `a` and `b` it was estimated from), the distinct keypoint positions
-    /// in `a` or in `b`, whichever are fewer. A keypoint with several orientations, or several
-    /// keypoints of one image matched to one of the other, count once: inliers that repeat a
-    /// point add no evidence that the homography is right.
-    pub fn support_points(&self, a: &Features, b: &Features) -> usize {
-        let (matches, inliers) = self.homography_support();
-        let distinct = |position: &dyn Fn(&Match) -> (u32, u32)| {
-            let mut seen: Vec<(u32, u32)> = matches
-                .iter()
-                .zip(inliers)
-                .filter(|(_, &inlier)| inlier)
-                .map(|(m, _)| position(m))
-                .collect();
-            seen.sort_unstable();
-            seen.dedup();
-            seen.len()
-        };
-        let at = |f: &Features, i: usize| (f.keypoints[i].x.to_bits(), f.keypoints[i].y.to_bits());
-        distinct(&|m| at(a, m.a)).min(distinct(&|m| at(b, m.b)))
     }
 }
 
