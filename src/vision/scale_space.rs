@@ -35,7 +35,9 @@ pub struct BufferPool {
 }
 
 impl BufferPool {
-    /// A zeroed buffer of `n` values, recycled when one is free.
+    /// A buffer of `n` values, recycled when one is free, for a caller that writes every value
+    /// before reading it: a recycled buffer keeps an earlier frame's values (no clearing pass
+    /// over the memory), a fresh one is zeroed.
     pub fn take(&self, n: usize) -> Vec<f32> {
         let recycled = self.free.lock().ok().and_then(|mut f| {
             let i = f.iter().position(|v| v.capacity() >= n)?;
@@ -43,7 +45,7 @@ impl BufferPool {
         });
         match recycled {
             Some(mut v) => {
-                v.clear();
+                v.truncate(n);
                 v.resize(n, 0.0);
                 v
             }

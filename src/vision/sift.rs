@@ -112,8 +112,15 @@ fn gradients(g: &[f32], w: usize, h: usize, pool: &BufferPool) -> Gradients {
         .zip(ori.par_chunks_mut(w))
         .enumerate()
         .for_each(|(y, (m, o))| {
+            // The border has no central difference; its values are set, never used.
             if y == 0 || y + 1 == h {
+                m.fill(0.0);
+                o.fill(0.0);
                 return;
+            }
+            for i in [0, w - 1] {
+                m[i] = 0.0;
+                o[i] = 0.0;
             }
             simd::gradient_row(
                 m,
@@ -222,46 +229,26 @@ fn find_extrema(oc: &Octave, l: usize, p: &SiftParams) -> Vec<Keypoint> {
     let layers = p.scale_space.layers as f32;
     let threshold = 0.5 * p.contrast_threshold / layers;
     let (prev, cur, next) = (&oc.dog[l - 1], &oc.dog[l], &oc.dog[l + 1]);
+    let (x0, x1) = (BORDER - 1, w - BORDER + 1);
+    fn rows(img: &[f32], w: usize, y: usize, x0: usize, x1: usize) -> simd::RowTriple<'_> {
+        [y - 1, y, y + 1].map(|r| &img[r * w + x0..r * w + x1])
+    }
+    let mut flags = vec![0u8; w - 2 * BORDER];
     for y in BORDER..h - BORDER {
-        for x in BORDER..w - BORDER {
-            let i = y * w + x;
-            let v = cur[i];
-            if v.abs() <= threshold {
-                continue;
-            }
-            if is_extremum(v, i, w, prev, cur, next) {
-                if let Some(kp) = refine(oc, x, y, l, p) {
-                    out.push(kp);
-                }
+        simd::extremum_flags_row(
+            &mut flags,
+            rows(prev, w, y, x0, x1),
+            rows(cur, w, y, x0, x1),
+            rows(next, w, y, x0, x1),
+            threshold,
+        );
+        for (i, _) in flags.iter().enumerate().filter(|(_, &f)| f != 0) {
+            if let Some(kp) = refine(oc, BORDER + i, y, l, p) {
+                out.push(kp);
             }
         }
     }
     out
-}
-
-#[inline]
-fn is_extremum(v: f32, i: usize, w: usize, prev: &[f32], cur: &[f32], next: &[f32]) -> bool {
-    let idx = [
-        i - w - 1,
-        i - w,
-        i - w + 1,
-        i - 1,
-        i + 1,
-        i + w - 1,
-        i + w,
-        i + w + 1,
-    ];
-    if v > 0.0 {
-        idx.iter().all(|&j| v >= cur[j])
-            && idx.iter().all(|&j| v >= prev[j] && v >= next[j])
-            && v >= prev[i]
-            && v >= next[i]
-    } else {
-        idx.iter().all(|&j| v <= cur[j])
-            && idx.iter().all(|&j| v <= prev[j] && v <= next[j])
-            && v <= prev[i]
-            && v <= next[i]
-    }
 }
 
 /// Quadratic refinement in (x, y, σ) (Lowe §4; Brown and Lowe 2002), contrast and edge tests.

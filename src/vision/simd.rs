@@ -115,6 +115,46 @@ multiversion! {
     pub fn gradient_row(mag: &mut [f32], ori: &mut [f32], up: &[f32], row: &[f32], dn: &[f32]) => gradient_row_impl / gradient_row_avx2
 }
 
+/// The rows above, at and below a row of one image.
+pub type RowTriple<'a> = [&'a [f32]; 3];
+
+#[inline(always)]
+fn extremum_flags_row_impl(
+    flags: &mut [u8],
+    prev: RowTriple,
+    cur: RowTriple,
+    next: RowTriple,
+    threshold: f32,
+) {
+    let n = flags.len();
+    // Column x of the output is column x + 1 of the rows; its 3 × 3 window starts at x.
+    let rows = [
+        prev[0], prev[1], prev[2], cur[0], cur[1], cur[2], next[0], next[1], next[2],
+    ];
+    let cols: [[&[f32]; 3]; 9] = rows.map(|r| [&r[..n], &r[1..n + 1], &r[2..n + 2]]);
+    let centre = &cur[1][1..n + 1];
+    for x in 0..n {
+        let mut hi = centre[x];
+        let mut lo = hi;
+        for r in &cols {
+            for c in r {
+                let v = c[x];
+                hi = if v > hi { v } else { hi };
+                lo = if v < lo { v } else { lo };
+            }
+        }
+        let v = centre[x];
+        flags[x] = ((v > threshold && v >= hi) || (v < -threshold && v <= lo)) as u8;
+    }
+}
+
+multiversion! {
+    /// For each pixel of a DoG row, 1 when it exceeds `threshold` in magnitude and is a maximum
+    /// (positive) or minimum (negative) of its 3 × 3 × 3 neighbourhood, ties included, else 0.
+    /// `flags[x]` is column x + 1 of the rows, which are `flags.len() + 2` long.
+    pub fn extremum_flags_row(flags: &mut [u8], prev: RowTriple, cur: RowTriple, next: RowTriple, threshold: f32) => extremum_flags_row_impl / extremum_flags_row_avx2
+}
+
 #[inline(always)]
 fn dot_impl(a: &[f32; 128], b: &[f32; 128]) -> f32 {
     let mut acc = [0.0f32; 16];
@@ -171,6 +211,64 @@ mod tests {
             .collect();
         assert_eq!(best_two(&q, &set), best_two_impl(&q, &set));
         assert_eq!(best_two(&q, &set).0, 0);
+    }
+
+    #[test]
+    fn extremum_flags_match_a_direct_neighbour_test() {
+        // Values on a coarse grid so that ties occur, both signs.
+        let (w, h) = (29, 3);
+        let img = |seed: usize| -> Vec<f32> {
+            (0..w * h)
+                .map(|i| (((i * 7919 + seed * 104_729) % 13) as f32 - 6.0) * 0.01)
+                .collect()
+        };
+        let (p, c, n) = (img(1), img(2), img(3));
+        let rows = |v: &[f32]| -> [Vec<f32>; 3] {
+            std::array::from_fn(|y| v[y * w..(y + 1) * w].to_vec())
+        };
+        let (pt, ct, nt) = (rows(&p), rows(&c), rows(&n));
+        for threshold in [0.0, 0.025] {
+            let mut flags = vec![9u8; w - 2];
+            extremum_flags_row(
+                &mut flags,
+                [&pt[0], &pt[1], &pt[2]],
+                [&ct[0], &ct[1], &ct[2]],
+                [&nt[0], &nt[1], &nt[2]],
+                threshold,
+            );
+            let mut base = vec![9u8; w - 2];
+            extremum_flags_row_impl(
+                &mut base,
+                [&pt[0], &pt[1], &pt[2]],
+                [&ct[0], &ct[1], &ct[2]],
+                [&nt[0], &nt[1], &nt[2]],
+                threshold,
+            );
+            assert_eq!(flags, base);
+            let mut found = 0;
+            for x in 1..w - 1 {
+                let v = c[w + x];
+                let neighbours = (0..3).flat_map(|dy| (0..3).map(move |dx| (dy, dx)));
+                let mut is_max = v > threshold;
+                let mut is_min = v < -threshold;
+                for (dy, dx) in neighbours {
+                    let j = dy * w + x + dx - 1;
+                    for (img, centre) in [(&p, false), (&c, true), (&n, false)] {
+                        if centre && j == w + x {
+                            continue;
+                        }
+                        is_max &= v >= img[j];
+                        is_min &= v <= img[j];
+                    }
+                }
+                assert_eq!(flags[x - 1], (is_max || is_min) as u8, "x {x}");
+                found += flags[x - 1] as usize;
+            }
+            assert!(
+                found > 0 && found < w - 2,
+                "{found} extrema: the test needs both kinds at threshold {threshold}"
+            );
+        }
     }
 
     #[test]
