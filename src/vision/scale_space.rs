@@ -39,8 +39,14 @@ impl BufferPool {
     /// before reading it: a recycled buffer keeps an earlier frame's values (no clearing pass
     /// over the memory), a fresh one is zeroed.
     pub fn take(&self, n: usize) -> Vec<f32> {
+        // The closest fit: a frame asks for the sizes the last one gave back, so each request
+        // finds a buffer already of its length (nothing to fill).
         let recycled = self.free.lock().ok().and_then(|mut f| {
-            let i = f.iter().position(|v| v.capacity() >= n)?;
+            let (i, _) = f
+                .iter()
+                .enumerate()
+                .filter(|(_, v)| v.capacity() >= n)
+                .min_by_key(|(_, v)| v.capacity())?;
             Some(f.swap_remove(i))
         });
         match recycled {

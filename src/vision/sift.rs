@@ -20,6 +20,11 @@ const DESCR_WIDTH: usize = 4;
 const DESCR_BINS: usize = 8;
 const DESCR_SCALE_FACTOR: f32 = 3.0;
 const DESCR_CLIP: f32 = 0.2;
+/// The descriptor's histogram, padded by one cell and two orientation bins: strides of a cell
+/// and of a row of cells, and the span from a bin to the far corner of its 2 × 2 × 2 block.
+const STRIDE_C: usize = DESCR_BINS + 2;
+const STRIDE_R: usize = (DESCR_WIDTH + 2) * STRIDE_C;
+const CORNER_SPAN: usize = STRIDE_R + STRIDE_C + 2;
 
 /// Detector and descriptor parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -374,26 +379,31 @@ fn orientations(kp: &Keypoint, g: &Gradients, oc: &Octave) -> Vec<Keypoint> {
     let exp_scale = -1.0 / (2.0 * sigma_w * sigma_w);
     let mut hist = [0.0f32; ORI_BINS];
     let bin_per_rad = ORI_BINS as f32 / std::f32::consts::TAU;
+    const _: () = assert!(ORI_BINS == simd::ORIENTATION_BINS);
     // The Gaussian weight is separable: exp(−dx²/2σ²) · exp(−dy²/2σ²).
     let wtab: Vec<f32> = (-radius..=radius)
         .map(|d| (((d * d) as f32) * exp_scale).exp())
         .collect();
+    // Columns inside the image's interior (where the gradient is defined).
+    let (x0, x1) = ((cx - radius).max(1), (cx + radius).min(w - 2));
+    let len = (x1 - x0 + 1).max(0) as usize;
+    let (mut bins, mut weights) = (vec![0u32; len], vec![0.0f32; len]);
     for dy in -radius..=radius {
         let y = cy + dy;
-        if y <= 0 || y >= h - 1 {
+        if y <= 0 || y >= h - 1 || len == 0 {
             continue;
         }
-        let wy = wtab[(dy + radius) as usize];
-        for dx in -radius..=radius {
-            let x = cx + dx;
-            if x <= 0 || x >= w - 1 {
-                continue;
-            }
-            let i = (y * w + x) as usize;
-            let wgt = wy * wtab[(dx + radius) as usize];
-            // ori · bins/rad ∈ (−n/2, n/2]: shift positive, then truncation rounds.
-            let b = (g.ori[i] * bin_per_rad + ORI_BINS as f32 + 0.5) as usize % ORI_BINS;
-            hist[b] += wgt * g.mag[i];
+        let row = (y * w + x0) as usize;
+        simd::orientation_samples_row(
+            &mut bins,
+            &mut weights,
+            &g.ori[row..row + len],
+            &g.mag[row..row + len],
+            wtab[(dy + radius) as usize],
+            &wtab[(x0 - cx + radius) as usize..],
+        );
+        for (&b, &v) in bins.iter().zip(&weights) {
+            hist[b as usize % ORI_BINS] += v;
         }
     }
     let n = ORI_BINS;
@@ -447,16 +457,25 @@ fn descriptor(kp: &Keypoint, g: &Gradients, oc: &Octave) -> [f32; DESCRIPTOR_LEN
         ((hist_width * std::f32::consts::SQRT_2 * (d as f32 + 1.0) * 0.5).round()).min(diag) as i64;
     let (sin_t, cos_t) = kp.angle.sin_cos();
     let (cos_t, sin_t) = (cos_t / hist_width, sin_t / hist_width);
-    let bins_per_rad = n as f32 / std::f32::consts::TAU;
     let exp_scale = -1.0 / (d as f32 * d as f32 * 0.5);
     // The Gaussian weight depends on i² + j² only: separable, tabulated per offset.
     let wtab: Vec<f32> = (-radius..=radius)
         .map(|i| (((i * i) as f32) / (hist_width * hist_width) * exp_scale).exp())
         .collect();
-    let stride_c = n + 2;
-    let stride_r = (d + 2) * stride_c;
+    let (stride_c, stride_r) = (STRIDE_C, STRIDE_R);
     let mut hist = vec![0.0f32; (d + 2) * stride_r];
-    let half = d as f32 / 2.0 - 0.5;
+    let frame = simd::DescriptorFrame {
+        cos_t,
+        sin_t,
+        cells: d,
+        bins: n,
+        angle: kp.angle,
+        stride_r,
+        stride_c,
+    };
+    let span = (2 * radius + 1) as usize;
+    let (mut slot, mut weight) = (vec![0u32; span], vec![0.0f32; span]);
+    let (mut fr, mut fc, mut fo) = (vec![0.0f32; span], vec![0.0f32; span], vec![0.0f32; span]);
     for i in -radius..=radius {
         let y = cy + i;
         if y <= 0 || y >= h - 1 {
@@ -485,53 +504,50 @@ fn descriptor(kp: &Keypoint, g: &Gradients, oc: &Octave) -> [f32; DESCRIPTOR_LEN
         }
         let j0 = (jlo.floor() as i64).max(-radius).max(1 - cx);
         let j1 = (jhi.ceil() as i64).min(radius).min(w - 2 - cx);
-        for j in j0..=j1 {
-            let x = cx + j;
-            // Offset (j, i) in the keypoint's rotated frame, in cell units.
-            let c_rot = j as f32 * cos_t + i as f32 * sin_t;
-            let r_rot = -(j as f32) * sin_t + i as f32 * cos_t;
-            let rbin = r_rot + half;
-            let cbin = c_rot + half;
-            if rbin <= -1.0 || rbin >= d as f32 || cbin <= -1.0 || cbin >= d as f32 {
-                continue;
-            }
-            let idx = (y * w + x) as usize;
-            let mag = g.mag[idx] * wi * wtab[(j + radius) as usize];
-            // ori − angle ∈ (−2π, 2π): one wrap brings the bin into [0, n).
-            let mut obin = (g.ori[idx] - kp.angle) * bins_per_rad;
-            if obin < 0.0 {
-                obin += n as f32;
-            }
-            if obin >= n as f32 {
-                obin -= n as f32;
-            }
-            // rbin, cbin > −1: truncating rbin + 1 is its floor + 1, the histogram's padded index.
-            // (min: rbin + 1 may round up to d + 1 in f32 when rbin is just below d.)
-            let r0 = ((rbin + 1.0) as usize).min(d);
-            let c0 = ((cbin + 1.0) as usize).min(d);
-            let o0 = obin as usize;
-            let (fr, fc, fo) = (
-                rbin + 1.0 - r0 as f32,
-                cbin + 1.0 - c0 as f32,
-                obin - o0 as f32,
-            );
-            let o0 = o0.min(n - 1);
+        if j1 < j0 {
+            continue;
+        }
+        let len = (j1 - j0 + 1) as usize;
+        let row = (y * w + cx + j0) as usize;
+        let mut samples = simd::DescriptorSamples {
+            slot: &mut slot[..len],
+            frac: [&mut fr[..len], &mut fc[..len], &mut fo[..len]],
+            weight: &mut weight[..len],
+        };
+        simd::descriptor_samples_row(
+            &mut samples,
+            &frame,
+            &simd::DescriptorRow {
+                i: i as f32,
+                j0,
+                wi,
+                mag: &g.mag[row..row + len],
+                ori: &g.ori[row..row + len],
+                wcol: &wtab[(j0 + radius) as usize..],
+            },
+        );
+        for k in 0..len {
+            let (mag, fr, fc, fo) = (weight[k], fr[k], fc[k], fo[k]);
+            let s0 = slot[k] as usize;
             let v_r1 = mag * fr;
             let v_r0 = mag - v_r1;
             let v_rc11 = v_r1 * fc;
             let v_rc10 = v_r1 - v_rc11;
             let v_rc01 = v_r0 * fc;
             let v_rc00 = v_r0 - v_rc01;
-            for (dr, dc, v) in [
-                (0, 0, v_rc00),
-                (0, 1, v_rc01),
-                (1, 0, v_rc10),
-                (1, 1, v_rc11),
+            // The 2 × 2 × 2 bins from (r0, c0, o0) lie in one window of the histogram.
+            let bins: &mut [f32; CORNER_SPAN] = (&mut hist[s0..s0 + CORNER_SPAN])
+                .try_into()
+                .expect("the slot leaves room for its corner");
+            for (offset, v) in [
+                (0, v_rc00),
+                (STRIDE_C, v_rc01),
+                (STRIDE_R, v_rc10),
+                (STRIDE_R + STRIDE_C, v_rc11),
             ] {
-                let base = (r0 + dr) * stride_r + (c0 + dc) * stride_c;
                 let v1 = v * fo;
-                hist[base + o0] += v - v1;
-                hist[base + o0 + 1] += v1;
+                bins[offset] += v - v1;
+                bins[offset + 1] += v1;
             }
         }
     }

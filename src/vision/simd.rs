@@ -155,6 +155,155 @@ multiversion! {
     pub fn extremum_flags_row(flags: &mut [u8], prev: RowTriple, cur: RowTriple, next: RowTriple, threshold: f32) => extremum_flags_row_impl / extremum_flags_row_avx2
 }
 
+/// Bins of the orientation histogram (method §5.1).
+pub const ORIENTATION_BINS: usize = 36;
+
+#[inline(always)]
+fn orientation_samples_row_impl(
+    bins: &mut [u32],
+    weights: &mut [f32],
+    ori: &[f32],
+    mag: &[f32],
+    wy: f32,
+    wcol: &[f32],
+) {
+    let n = bins.len();
+    let (weights, ori, mag, wcol) = (&mut weights[..n], &ori[..n], &mag[..n], &wcol[..n]);
+    let nb = ORIENTATION_BINS as f32;
+    let bin_per_rad = nb / std::f32::consts::TAU;
+    for k in 0..n {
+        // ori ∈ [−π, π], so ori · bins/rad + n + 0.5 ∈ [n/2, 3n/2 + 1): positive, and its
+        // truncation rounds ori · bins/rad to the nearest bin, n too many.
+        // SAFETY: the value is finite and between 18 and 55, inside i32's range.
+        let b = unsafe { (ori[k] * bin_per_rad + nb + 0.5).to_int_unchecked::<i32>() };
+        bins[k] = b as u32;
+        weights[k] = wy * wcol[k] * mag[k];
+    }
+}
+
+multiversion! {
+    /// One row of a keypoint's orientation window: each pixel's histogram bin plus
+    /// `ORIENTATION_BINS` (reduce it modulo the bins) and its gradient magnitude times the
+    /// Gaussian window `wy · wcol`; as many as `bins` is long.
+    pub fn orientation_samples_row(bins: &mut [u32], weights: &mut [f32], ori: &[f32], mag: &[f32], wy: f32, wcol: &[f32]) => orientation_samples_row_impl / orientation_samples_row_avx2
+}
+
+/// The rotated frame of a SIFT descriptor (method §5.1): its cells, the cosine and sine of the
+/// keypoint's angle over the cell width, and the orientation bins.
+#[derive(Debug, Clone, Copy)]
+pub struct DescriptorFrame {
+    /// cos θ / cell width.
+    pub cos_t: f32,
+    /// sin θ / cell width.
+    pub sin_t: f32,
+    /// Cells per side, d.
+    pub cells: usize,
+    /// Orientation bins, n.
+    pub bins: usize,
+    /// The keypoint's angle θ, radians.
+    pub angle: f32,
+    /// Histogram strides: of a cell row and of a cell, in bins (padded by one cell each side).
+    pub stride_r: usize,
+    /// See `stride_r`.
+    pub stride_c: usize,
+}
+
+/// Where one row of a descriptor's window falls: per pixel, the padded histogram slot of its
+/// lower corner and the trilinear fractions, and its weighted magnitude (0 outside the cells).
+pub struct DescriptorSamples<'a> {
+    /// Slot index of bin (r0, c0, o0) in the padded histogram.
+    pub slot: &'a mut [u32],
+    /// Fractions towards the next row cell, column cell and orientation bin.
+    pub frac: [&'a mut [f32]; 3],
+    /// Gradient magnitude times the Gaussian window.
+    pub weight: &'a mut [f32],
+}
+
+/// One row of a descriptor's window: its offset `i` from the keypoint, its first column `j0`,
+/// its Gaussian weight `wi`, and from `j0` on the gradient magnitudes, orientations and the
+/// columns' Gaussian weights.
+pub struct DescriptorRow<'a> {
+    /// Row offset from the keypoint, pixels.
+    pub i: f32,
+    /// Column offset of the first sample.
+    pub j0: i64,
+    /// Gaussian weight of the row.
+    pub wi: f32,
+    /// Gradient magnitudes.
+    pub mag: &'a [f32],
+    /// Gradient orientations.
+    pub ori: &'a [f32],
+    /// Gaussian weights of the columns.
+    pub wcol: &'a [f32],
+}
+
+#[inline(always)]
+fn descriptor_samples_row_impl(
+    out: &mut DescriptorSamples,
+    f: &DescriptorFrame,
+    row: &DescriptorRow,
+) {
+    let DescriptorRow {
+        i,
+        j0,
+        wi,
+        mag,
+        ori,
+        wcol,
+    } = *row;
+    let n = out.weight.len();
+    let (d, nb) = (f.cells as f32, f.bins as f32);
+    let half = d / 2.0 - 0.5;
+    let bins_per_rad = nb / std::f32::consts::TAU;
+    let (mag, ori, wcol) = (&mag[..n], &ori[..n], &wcol[..n]);
+    let [fr_out, fc_out, fo_out] = &mut out.frac;
+    let (fr_out, fc_out, fo_out) = (&mut fr_out[..n], &mut fc_out[..n], &mut fo_out[..n]);
+    let slot = &mut out.slot[..n];
+    let weight = &mut out.weight[..n];
+    // i32 counters: their conversion to f32 vectorises (i64's does not on AVX2).
+    let j0 = j0 as i32;
+    for k in 0..n {
+        let j = (j0 + k as i32) as f32;
+        // Offset (j, i) in the keypoint's rotated frame, in cell units.
+        let c_rot = j * f.cos_t + i * f.sin_t;
+        let r_rot = -j * f.sin_t + i * f.cos_t;
+        let rbin = r_rot + half;
+        let cbin = c_rot + half;
+        let inside = rbin > -1.0 && rbin < d && cbin > -1.0 && cbin < d;
+        let m = mag[k] * wi * wcol[k];
+        // ori − angle ∈ (−2π, 2π): one wrap brings the bin into [0, n).
+        let mut obin = (ori[k] - f.angle) * bins_per_rad;
+        obin = if obin < 0.0 { obin + nb } else { obin };
+        obin = if obin >= nb { obin - nb } else { obin };
+        // rbin, cbin > −1: truncating rbin + 1 is its floor + 1, the histogram's padded index.
+        // (min: rbin + 1 may round up to d + 1 in f32 when rbin is just below d.) Outside the
+        // cells the slot is clamped and the weight 0.
+        // SAFETY (the three conversions): the values are finite and far inside i32's range —
+        // |rbin|, |cbin| ≤ radius / cell width + d, obin ∈ [0, n] — so truncation is defined;
+        // the unchecked form vectorises where `as` (saturating) does not.
+        let (r0, c0, o0) = unsafe {
+            (
+                (rbin + 1.0).to_int_unchecked::<i32>(),
+                (cbin + 1.0).to_int_unchecked::<i32>(),
+                obin.to_int_unchecked::<i32>(),
+            )
+        };
+        let r0 = r0.clamp(0, f.cells as i32);
+        let c0 = c0.clamp(0, f.cells as i32);
+        fr_out[k] = rbin + 1.0 - r0 as f32;
+        fc_out[k] = cbin + 1.0 - c0 as f32;
+        fo_out[k] = obin - o0 as f32;
+        let o0 = o0.clamp(0, f.bins as i32 - 1);
+        slot[k] = (r0 as u32) * f.stride_r as u32 + (c0 as u32) * f.stride_c as u32 + o0 as u32;
+        weight[k] = if inside { m } else { 0.0 };
+    }
+}
+
+multiversion! {
+    /// One row of a descriptor's samples, as many as `out.weight` is long.
+    pub fn descriptor_samples_row(out: &mut DescriptorSamples, f: &DescriptorFrame, row: &DescriptorRow) => descriptor_samples_row_impl / descriptor_samples_row_avx2
+}
+
 #[inline(always)]
 fn dot_impl(a: &[f32; 128], b: &[f32; 128]) -> f32 {
     let mut acc = [0.0f32; 16];
@@ -268,6 +417,79 @@ mod tests {
                 found > 0 && found < w - 2,
                 "{found} extrema: the test needs both kinds at threshold {threshold}"
             );
+        }
+    }
+
+    #[test]
+    fn window_samples_agree_between_builds_and_stay_in_range() {
+        let n = 23;
+        let ori: Vec<f32> = (0..n).map(|k| -3.14159 + 0.2731 * k as f32).collect();
+        let mag: Vec<f32> = (0..n).map(|k| 0.01 * (k % 7) as f32).collect();
+        let wcol: Vec<f32> = (0..n).map(|k| (-0.01 * (k * k) as f32).exp()).collect();
+        let (mut b1, mut w1) = (vec![0u32; n], vec![0.0f32; n]);
+        let (mut b2, mut w2) = (vec![0u32; n], vec![0.0f32; n]);
+        orientation_samples_row(&mut b1, &mut w1, &ori, &mag, 0.7, &wcol);
+        orientation_samples_row_impl(&mut b2, &mut w2, &ori, &mag, 0.7, &wcol);
+        assert_eq!((&b1, &w1), (&b2, &w2));
+        for k in 0..n {
+            // The nearest bin centre to the orientation, modulo the bins.
+            let want = (ori[k] / std::f32::consts::TAU * 36.0)
+                .round()
+                .rem_euclid(36.0) as u32;
+            assert_eq!(b1[k] % 36, want, "{k}");
+        }
+        let f = DescriptorFrame {
+            cos_t: 0.8 / 5.0,
+            sin_t: 0.6 / 5.0,
+            cells: 4,
+            bins: 8,
+            angle: 0.6435,
+            stride_r: 60,
+            stride_c: 10,
+        };
+        let row = DescriptorRow {
+            i: -4.0,
+            j0: -11,
+            wi: 0.9,
+            mag: &mag,
+            ori: &ori,
+            wcol: &wcol,
+        };
+        let mut bufs = [[0.0f32; 23]; 8];
+        let [a0, a1, a2, a3, c0, c1, c2, c3] = &mut bufs;
+        let (mut s1, mut s2) = ([0u32; 23], [0u32; 23]);
+        let mut o1 = DescriptorSamples {
+            slot: &mut s1,
+            frac: [a0, a1, a2],
+            weight: a3,
+        };
+        descriptor_samples_row(&mut o1, &f, &row);
+        let mut o2 = DescriptorSamples {
+            slot: &mut s2,
+            frac: [c0, c1, c2],
+            weight: c3,
+        };
+        descriptor_samples_row_impl(&mut o2, &f, &row);
+        assert_eq!(bufs[..4], bufs[4..]);
+        assert_eq!(s1, s2);
+        let inside = bufs[3].iter().filter(|&&w| w > 0.0).count();
+        assert!(
+            inside > 0 && inside < n,
+            "{inside} of {n} samples inside the cells"
+        );
+        for k in 0..n {
+            assert!(
+                s1[k] as usize + 60 + 10 + 1 < 6 * 60,
+                "slot {} leaves its corner outside",
+                s1[k]
+            );
+            for fr in &bufs[..3] {
+                assert!(
+                    (0.0..=1.0).contains(&fr[k]) || bufs[3][k] == 0.0,
+                    "fraction {}",
+                    fr[k]
+                );
+            }
         }
     }
 
