@@ -423,7 +423,9 @@ mod tests {
     #[test]
     fn window_samples_agree_between_builds_and_stay_in_range() {
         let n = 23;
-        let ori: Vec<f32> = (0..n).map(|k| -3.14159 + 0.2731 * k as f32).collect();
+        let ori: Vec<f32> = (0..n)
+            .map(|k| -std::f32::consts::PI + 0.2731 * k as f32)
+            .collect();
         let mag: Vec<f32> = (0..n).map(|k| 0.01 * (k % 7) as f32).collect();
         let wcol: Vec<f32> = (0..n).map(|k| (-0.01 * (k * k) as f32).exp()).collect();
         let (mut b1, mut w1) = (vec![0u32; n], vec![0.0f32; n]);
