@@ -5,7 +5,7 @@ use nalgebra::Matrix3;
 use rayon::prelude::*;
 
 use super::sift::Features;
-use super::simd::best_two;
+use super::simd::{best_two_quantised, quantise, Quantised, QUANTISED_ONE};
 
 /// Matching options.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,26 +58,38 @@ fn two_distances(d1: f32, d2: f32) -> (f32, f32) {
     (distance_from_dot(d1), dist2)
 }
 
-/// Matches every descriptor of `a` against `b` (in parallel over `a`).
+/// Matches every descriptor of `a` against `b` (in parallel over `a`). The nearest two are
+/// found with the descriptors quantised to 16 bits (their dot products exact in integers, within
+/// √128 / 32767 ≈ 3.5 · 10⁻⁴ of the float ones), which halves the memory a search streams through.
 pub fn match_features(a: &Features, b: &Features, p: &MatchParams) -> Vec<Match> {
     if a.is_empty() || b.is_empty() {
         return Vec::new();
     }
+    let quantised =
+        |f: &Features| -> Vec<Quantised> { f.descriptors.par_iter().map(quantise).collect() };
+    let (qa, qb) = (quantised(a), quantised(b));
     let backward: Option<Vec<usize>> = p.mutual.then(|| {
-        b.descriptors
-            .par_iter()
-            .map(|q| best_two(q, &a.descriptors).0)
+        qb.par_iter()
+            .map(|q| best_two_quantised(q, &qa).0)
             .collect()
     });
     let cos_max = p.max_angle_deg.map(|d| d.to_radians().cos());
-    a.descriptors
-        .par_iter()
+    let dot = |v: i32| v as f32 / (QUANTISED_ONE * QUANTISED_ONE);
+    qa.par_iter()
         .enumerate()
         .filter_map(|(i, q)| {
-            let (j, d1, d2) = best_two(q, &b.descriptors);
+            let (j, d1, d2) = best_two_quantised(q, &qb);
             if j == usize::MAX {
                 return None;
             }
+            let (d1, d2) = (
+                dot(d1),
+                if d2 == i32::MIN {
+                    f32::NEG_INFINITY
+                } else {
+                    dot(d2)
+                },
+            );
             let (dist1, dist2) = two_distances(d1, d2);
             if dist1 >= p.ratio * dist2 {
                 return None;

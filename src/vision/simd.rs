@@ -304,22 +304,35 @@ multiversion! {
     pub fn descriptor_samples_row(out: &mut DescriptorSamples, f: &DescriptorFrame, row: &DescriptorRow) => descriptor_samples_row_impl / descriptor_samples_row_avx2
 }
 
-#[inline(always)]
-fn dot_impl(a: &[f32; 128], b: &[f32; 128]) -> f32 {
-    let mut acc = [0.0f32; 16];
-    for (ca, cb) in a.chunks_exact(16).zip(b.chunks_exact(16)) {
-        for k in 0..16 {
-            acc[k] += ca[k] * cb[k];
-        }
-    }
-    acc.iter().sum()
+/// Scale of the quantised descriptors: a unit descriptor's values times this, rounded, fit in
+/// i16, and the dot product of two of them in i32 (|a·b| ≤ 1, so |Σ| ≤ 32767² + rounding).
+pub const QUANTISED_ONE: f32 = 32767.0;
+
+/// A descriptor quantised to i16 for matching, `round(v · QUANTISED_ONE / max(‖v‖, 1))`:
+/// scaled down if longer than unit length, so that no dot product can overflow.
+pub type Quantised = [i16; 128];
+
+/// The quantised form of a descriptor (see [`Quantised`]).
+pub fn quantise(v: &[f32; 128]) -> Quantised {
+    let norm = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+    let scale = QUANTISED_ONE / norm.max(1.0);
+    // |x · scale| ≤ QUANTISED_ONE: in range; NaN (a broken descriptor) becomes 0.
+    v.map(|x| {
+        let y = x * scale;
+        (if y < 0.0 { y - 0.5 } else { y + 0.5 }) as i16
+    })
 }
 
 #[inline(always)]
-fn best_two_impl(q: &[f32; 128], set: &[[f32; 128]]) -> (usize, f32, f32) {
-    let (mut bi, mut b1, mut b2) = (usize::MAX, f32::NEG_INFINITY, f32::NEG_INFINITY);
+fn dot_i16(a: &Quantised, b: &Quantised) -> i32 {
+    // Exact in i32 (see QUANTISED_ONE), so every order of summation gives the same value.
+    a.iter().zip(b).map(|(&x, &y)| x as i32 * y as i32).sum()
+}
+
+fn best_two_quantised_portable(q: &Quantised, set: &[Quantised]) -> (usize, i32, i32) {
+    let (mut bi, mut b1, mut b2) = (usize::MAX, i32::MIN, i32::MIN);
     for (i, d) in set.iter().enumerate() {
-        let v = dot_impl(q, d);
+        let v = dot_i16(q, d);
         if v > b1 {
             b2 = b1;
             b1 = v;
@@ -331,10 +344,52 @@ fn best_two_impl(q: &[f32; 128], set: &[[f32; 128]]) -> (usize, f32, f32) {
     (bi, b1, b2)
 }
 
-multiversion! {
-    /// The largest and second-largest dot products of `q` with the rows of `set`:
-    /// (index of the largest, largest, second).
-    pub fn best_two(q: &[f32; 128], set: &[[f32; 128]]) -> (usize, f32, f32) => best_two_impl / best_two_avx2
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn best_two_quantised_avx2(q: &Quantised, set: &[Quantised]) -> (usize, i32, i32) {
+    use std::arch::x86_64::*;
+    // SAFETY: every load reads 16 of a descriptor's 128 i16 (8 loads each, unaligned loads).
+    let load = |d: &Quantised, c: usize| unsafe {
+        _mm256_loadu_si256(d.as_ptr().add(16 * c) as *const __m256i)
+    };
+    let qv: [__m256i; 8] = std::array::from_fn(|c| load(q, c));
+    let (mut bi, mut b1, mut b2) = (usize::MAX, i32::MIN, i32::MIN);
+    for (i, d) in set.iter().enumerate() {
+        let mut acc = _mm256_madd_epi16(qv[0], load(d, 0));
+        for (c, qc) in qv.iter().enumerate().skip(1) {
+            acc = _mm256_add_epi32(acc, _mm256_madd_epi16(*qc, load(d, c)));
+        }
+        let s = _mm_add_epi32(
+            _mm256_castsi256_si128(acc),
+            _mm256_extracti128_si256(acc, 1),
+        );
+        let s = _mm_add_epi32(s, _mm_shuffle_epi32(s, 0b01_00_11_10));
+        let s = _mm_add_epi32(s, _mm_shuffle_epi32(s, 0b10_11_00_01));
+        let v = _mm_cvtsi128_si32(s);
+        if v > b1 {
+            b2 = b1;
+            b1 = v;
+            bi = i;
+        } else if v > b2 {
+            b2 = v;
+        }
+    }
+    (bi, b1, b2)
+}
+
+/// The largest and second-largest dot products of quantised `q` with the rows of `set`, in
+/// units of `QUANTISED_ONE²`: (index of the largest, largest, second; `usize::MAX` and
+/// `i32::MIN` where there are none). Integer arithmetic, so the AVX2 build and the portable
+/// one agree exactly.
+pub fn best_two_quantised(q: &Quantised, set: &[Quantised]) -> (usize, i32, i32) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { best_two_quantised_avx2(q, set) };
+        }
+    }
+    best_two_quantised_portable(q, set)
 }
 
 #[cfg(test)]
@@ -354,12 +409,50 @@ mod tests {
             let direct: f32 = (0..5).map(|t| k[t] * padded[x + t]).sum();
             assert!((a[x] - direct).abs() < 1e-6);
         }
-        let q: [f32; 128] = std::array::from_fn(|i| (i as f32 * 0.1).cos());
-        let set: Vec<[f32; 128]> = (0..9)
-            .map(|j| std::array::from_fn(|i| ((i + j) as f32 * 0.1).cos()))
-            .collect();
-        assert_eq!(best_two(&q, &set), best_two_impl(&q, &set));
-        assert_eq!(best_two(&q, &set).0, 0);
+    }
+
+    #[test]
+    fn quantised_search_agrees_between_builds_and_with_floats() {
+        let unit = |j: usize| -> [f32; 128] {
+            let v: [f32; 128] = std::array::from_fn(|i| ((i * 7 + j * 13) % 29) as f32 + 0.1);
+            let n = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+            v.map(|x| x / n)
+        };
+        let set: Vec<[f32; 128]> = (0..29).map(unit).collect();
+        let qset: Vec<Quantised> = set.iter().map(quantise).collect();
+        for j in [0, 7, 28] {
+            let q = quantise(&set[j]);
+            let fast = best_two_quantised(&q, &qset);
+            assert_eq!(fast, best_two_quantised_portable(&q, &qset));
+            assert_eq!(fast.0, j, "a descriptor's nearest is itself");
+            let one = QUANTISED_ONE * QUANTISED_ONE;
+            // Rounding moves a dot product by at most ½ (‖a‖₁ + ‖b‖₁) / QUANTISED_ONE ≤ √128 /
+            // 32767 ≈ 3.5 · 10⁻⁴ (plus 128 / 4 in QUANTISED_ONE² units).
+            let bound = 3.5e-4;
+            assert!((fast.1 as f32 / one - 1.0).abs() < bound, "{}", fast.1);
+            // The second: within the same bound of the float search's.
+            let second = set
+                .iter()
+                .enumerate()
+                .filter(|&(i, _)| i != j)
+                .map(|(_, d)| d.iter().zip(&set[j]).map(|(a, b)| a * b).sum::<f32>())
+                .fold(f32::NEG_INFINITY, f32::max);
+            assert!(
+                (fast.2 as f32 / one - second).abs() < 1e-4,
+                "{} {second}",
+                fast.2
+            );
+        }
+        // Longer than unit, or broken: scaled into range, no overflow, NaN to 0.
+        let long = quantise(&[1000.0; 128]);
+        assert!(long.iter().all(|&v| v > 0 && v as f32 <= QUANTISED_ONE));
+        let (_, d, _) = best_two_quantised(&long, &[long]);
+        assert!(d > 0);
+        assert_eq!(quantise(&[f32::NAN; 128]), [0; 128]);
+        assert_eq!(
+            best_two_quantised(&long, &[]),
+            (usize::MAX, i32::MIN, i32::MIN)
+        );
     }
 
     #[test]
