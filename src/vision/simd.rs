@@ -329,10 +329,12 @@ fn dot_i16(a: &Quantised, b: &Quantised) -> i32 {
     a.iter().zip(b).map(|(&x, &y)| x as i32 * y as i32).sum()
 }
 
-fn best_two_quantised_portable(q: &Quantised, set: &[Quantised]) -> (usize, i32, i32) {
+/// (index of the largest, largest, second largest) of `dot` over the rows of `set`.
+#[inline(always)]
+fn best_two_by(set: &[Quantised], dot: impl Fn(&Quantised) -> i32) -> (usize, i32, i32) {
     let (mut bi, mut b1, mut b2) = (usize::MAX, i32::MIN, i32::MIN);
     for (i, d) in set.iter().enumerate() {
-        let v = dot_i16(q, d);
+        let v = dot(d);
         if v > b1 {
             b2 = b1;
             b1 = v;
@@ -344,6 +346,10 @@ fn best_two_quantised_portable(q: &Quantised, set: &[Quantised]) -> (usize, i32,
     (bi, b1, b2)
 }
 
+fn best_two_quantised_portable(q: &Quantised, set: &[Quantised]) -> (usize, i32, i32) {
+    best_two_by(set, |d| dot_i16(q, d))
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn best_two_quantised_avx2(q: &Quantised, set: &[Quantised]) -> (usize, i32, i32) {
@@ -353,8 +359,7 @@ unsafe fn best_two_quantised_avx2(q: &Quantised, set: &[Quantised]) -> (usize, i
         _mm256_loadu_si256(d.as_ptr().add(16 * c) as *const __m256i)
     };
     let qv: [__m256i; 8] = std::array::from_fn(|c| load(q, c));
-    let (mut bi, mut b1, mut b2) = (usize::MAX, i32::MIN, i32::MIN);
-    for (i, d) in set.iter().enumerate() {
+    best_two_by(set, |d| {
         let mut acc = _mm256_madd_epi16(qv[0], load(d, 0));
         for (c, qc) in qv.iter().enumerate().skip(1) {
             acc = _mm256_add_epi32(acc, _mm256_madd_epi16(*qc, load(d, c)));
@@ -365,16 +370,8 @@ unsafe fn best_two_quantised_avx2(q: &Quantised, set: &[Quantised]) -> (usize, i
         );
         let s = _mm_add_epi32(s, _mm_shuffle_epi32(s, 0b01_00_11_10));
         let s = _mm_add_epi32(s, _mm_shuffle_epi32(s, 0b10_11_00_01));
-        let v = _mm_cvtsi128_si32(s);
-        if v > b1 {
-            b2 = b1;
-            b1 = v;
-            bi = i;
-        } else if v > b2 {
-            b2 = v;
-        }
-    }
-    (bi, b1, b2)
+        _mm_cvtsi128_si32(s)
+    })
 }
 
 /// The largest and second-largest dot products of quantised `q` with the rows of `set`, in
