@@ -1,8 +1,11 @@
 //! A renderer of scenes made of textured planar quads, seen by the robot's camera (method §3),
-//! so that the closed loop can run on pixels (method §11). Textures are mip-mapped and every
-//! pixel is supersampled, so distant textures do not alias; photometric changes (gain, offset),
-//! Gaussian sensor noise and occluders are applied on request.
+//! so that the closed loop can run on pixels (method §11). Each pixel is multisampled: n × n
+//! samples say which quad it shows where (so edges do not alias), and each quad it shows is
+//! looked up once, in its mip-map at the pixel's footprint (so distant textures do not alias).
+//! Photometric changes (gain, offset), Gaussian sensor noise and occluders are applied on
+//! request.
 
+mod raster;
 pub mod world;
 
 pub use world::{Quad, World, WorldError};
@@ -14,6 +17,7 @@ use crate::camera::Camera;
 use crate::pose::Pose;
 use crate::rng::Rng;
 use crate::vision::GrayImage;
+use raster::{Cover, Row, RowSamples};
 
 /// Samples per pixel along each axis unless asked otherwise.
 pub const DEFAULT_SUPERSAMPLING: usize = 2;
@@ -23,7 +27,8 @@ pub const MAX_SUPERSAMPLING: usize = 8;
 /// How an image is rendered.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RenderOptions {
-    /// Supersampling: n × n samples per pixel.
+    /// Multisampling: n × n coverage samples per pixel (the texture is looked up once per
+    /// pixel and quad it shows).
     pub supersampling: usize,
     /// Multiplicative photometric change.
     pub gain: f32,
@@ -47,47 +52,40 @@ impl Default for RenderOptions {
     }
 }
 
-/// Per quad and frame: the homography G from pixel coordinates to texture coordinates, and the
-/// linear form whose reciprocal gives the ray depth, t(p) = k / (w · p).
+/// Per quad and frame: the homography G from pixel coordinates to texture coordinates, the
+/// coverage test, and the quad's outline in the ideal image.
 struct Projected<'a> {
     quad: &'a Quad,
     g: Matrix3<f64>,
-    w: Vector3<f64>,
-    k: f64,
-    /// The ideal image's box (u_min, u_max, v_min, v_max) around the quad's projected corners,
-    /// widened by a pixel, when all four are in front of the camera: a sample outside it cannot
-    /// hit the quad. `None` (test every sample) otherwise.
-    bounds: Option<[f64; 4]>,
+    /// `None` for a camera on the quad's plane (it sees the quad edge-on: never hit).
+    cover: Option<Cover>,
+    /// The ideal image positions of the quad's corners when all four are in front of the
+    /// camera: a sample far from this outline cannot hit the quad. `None` (test every sample)
+    /// otherwise.
+    corners_px: Option<[[f64; 2]; 4]>,
 }
 
-/// Margin of [`Projected::bounds`], px: far more than the rounding of the projection.
-const BOUNDS_MARGIN_PX: f64 = 1.0;
-
-/// The box of `corners` (world frame) in the ideal image of `camera` at `pose`, if all are in
-/// front of it.
-fn image_bounds(corners: &[Vector3<f64>; 4], pose: &Pose, camera: &Camera) -> Option<[f64; 4]> {
+/// The ideal image positions of `corners` (world frame) seen by `camera` at `pose`, if all are
+/// in front of it.
+fn image_corners(
+    corners: &[Vector3<f64>; 4],
+    pose: &Pose,
+    camera: &Camera,
+) -> Option<[[f64; 2]; 4]> {
     let r = pose.rotation();
     let c = pose.centre();
-    let mut b = [
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    ];
-    for x in corners {
+    let mut out = [[0.0; 2]; 4];
+    for (x, o) in corners.iter().zip(&mut out) {
         let p = r * (x - c);
         if p.z.is_nan() || p.z <= 1e-9 {
             return None;
         }
-        let (u, v) = (
+        *o = [
             camera.alpha_x * p.x / p.z + camera.x0,
             camera.alpha_y * p.y / p.z + camera.y0,
-        );
-        b = [b[0].min(u), b[1].max(u), b[2].min(v), b[3].max(v)];
+        ];
     }
-    let m = BOUNDS_MARGIN_PX;
-    let bounds = [b[0] - m, b[1] + m, b[2] - m, b[3] + m];
-    bounds.iter().all(|v| v.is_finite()).then_some(bounds)
+    out.iter().flatten().all(|v| v.is_finite()).then_some(out)
 }
 
 fn project_quad<'a>(q: &'a Quad, pose: &Pose, camera: &Camera) -> Option<Projected<'a>> {
@@ -106,13 +104,41 @@ fn project_quad<'a>(q: &'a Quad, pose: &Pose, camera: &Camera) -> Option<Project
         (a2 * n_m + k * e2_m).transpose(),
         n_m.transpose(),
     ]);
+    let g = q.plane_to_texture * plane;
+    // The quad's centroid in plane coordinates (along e1, e2 from corner 0).
+    let centre = q.corners.iter().fold((0.0, 0.0), |(a, b), x| {
+        let d = x - q.corners[0];
+        (a + q.e1.dot(&d) / 4.0, b + q.e2.dot(&d) / 4.0)
+    });
+    let size = (q.texture.width(), q.texture.height());
     Some(Projected {
         quad: q,
-        g: q.plane_to_texture * plane,
-        w: n_m,
-        k,
-        bounds: image_bounds(&q.corners, pose, camera),
+        g,
+        cover: Cover::new(&g, &q.plane_to_texture, centre, &n_m, k, size),
+        corners_px: image_corners(&q.corners, pose, camera),
     })
+}
+
+impl Projected<'_> {
+    /// The quad's texture at the ideal pixel (u, v), filtered from its mip-map at the footprint
+    /// of `footprint` ideal pixels.
+    #[inline(always)]
+    fn shade(&self, u: f64, v: f64, footprint: f64) -> f32 {
+        let g = &self.g;
+        let hx = g[(0, 0)] * u + g[(0, 1)] * v + g[(0, 2)];
+        let hy = g[(1, 0)] * u + g[(1, 1)] * v + g[(1, 2)];
+        let inv_hz = 1.0 / (g[(2, 0)] * u + g[(2, 1)] * v + g[(2, 2)]);
+        let (tx, ty) = (hx * inv_hz, hy * inv_hz);
+        // Footprint: the Jacobian of the pixel → texel map, scaled to the footprint.
+        let s = footprint * inv_hz;
+        let dxu = (g[(0, 0)] - tx * g[(2, 0)]) * s;
+        let dyu = (g[(1, 0)] - ty * g[(2, 0)]) * s;
+        let dxv = (g[(0, 1)] - tx * g[(2, 1)]) * s;
+        let dyv = (g[(1, 1)] - ty * g[(2, 1)]) * s;
+        // The longer of the two image axes' texel steps, squared.
+        let rho2 = (dxu * dxu + dyu * dyu).max(dxv * dxv + dyv * dyv);
+        self.quad.texture.sample_squared(tx, ty, rho2)
+    }
 }
 
 /// Renders the world as seen by `camera` at `pose` (world frame), through its lens: each
@@ -199,35 +225,20 @@ pub fn render_through(
         .collect();
     let (w, h) = (camera.width as usize, camera.height as usize);
     let ss = opts.supersampling.max(1);
-    let inv = 1.0 / (ss * ss) as f32;
     let lens = (!camera.distortion.is_none()).then_some(camera);
     let map = map.filter(|m| m.camera == *camera && m.supersampling == ss);
-    let per_pixel = ss as f64;
     let mut data = vec![0.0f32; w * h];
-    data.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (x, out) in row.iter_mut().enumerate() {
-            let mut acc = 0.0f32;
-            for s in 0..ss * ss {
-                let i = x * ss * ss + s;
-                let (u, v) = sample_position(y, i, ss);
-                let ideal = match (lens, map) {
-                    (None, _) => Some((u, v, 1.0)),
-                    (Some(_), Some(m)) => {
-                        let [ui, vi, stretch] = m.samples[y * w * ss * ss + i];
-                        (!ui.is_nan()).then_some((ui, vi, stretch))
-                    }
-                    (Some(c), None) => ideal_sample(c, u, v),
-                };
-                acc += match ideal {
-                    Some((ui, vi, stretch)) => {
-                        sample(&quads, ui, vi, per_pixel / stretch, world.background)
-                    }
-                    None => world.background,
-                };
-            }
-            *out = acc * inv;
-        }
-    });
+    let frame = Frame {
+        quads: &quads,
+        background: world.background,
+        supersampling: ss,
+        lens,
+        map,
+    };
+    data.par_chunks_mut(w).enumerate().for_each_init(
+        || Row::new(w, ss * ss),
+        |row, (y, out)| rasterise(row, &frame, y, out),
+    );
     if opts.gain != 1.0 || opts.offset != 0.0 || opts.noise_sigma > 0.0 {
         let mut rng = Rng::new(opts.noise_seed);
         for v in &mut data {
@@ -241,9 +252,81 @@ pub fn render_through(
     }
     // An 8-bit camera: clamp and quantise.
     for v in &mut data {
-        *v = (v.clamp(0.0, 1.0) * 255.0).round() / 255.0;
+        // Non-negative: adding ½ and truncating rounds (`round` is a library call on x86-64);
+        // NaN becomes 0.
+        *v = ((v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8) as f32 / 255.0;
     }
     GrayImage::new(w, h, data)
+}
+
+/// What a frame's rows are rendered from.
+struct Frame<'a> {
+    quads: &'a [Projected<'a>],
+    background: f32,
+    supersampling: usize,
+    lens: Option<&'a Camera>,
+    map: Option<&'a LensMap>,
+}
+
+#[inline(always)]
+fn rasterise_impl(row: &mut Row, frame: &Frame, y: usize, out: &mut [f32]) {
+    let ss = frame.supersampling;
+    place_samples(&mut row.samples, y, ss, frame.lens, frame.map);
+    row.cover(frame.quads);
+    row.shade(frame.quads, frame.background, out);
+}
+
+crate::vision::simd::multiversion!(
+    /// Pixel row `y` of `frame` into `out`, with `row`'s buffers.
+    fn rasterise(row: &mut Row, frame: &Frame<'_>, y: usize, out: &mut [f32]) => rasterise_impl / rasterise_avx2
+);
+
+/// Where the samples of pixel row `y` look in the ideal image: the pinhole's regular grid of
+/// `ss` × `ss` samples a pixel, or through the lens (from `map` where given).
+#[inline(always)]
+fn place_samples(
+    s: &mut RowSamples,
+    y: usize,
+    ss: usize,
+    lens: Option<&Camera>,
+    map: Option<&LensMap>,
+) {
+    (s.regular, s.row) = (lens.is_none(), y);
+    let n = s.u.len();
+    if lens.is_none() {
+        // The regular grid: sample (sy, sx) of pixel x at (x + (sx + ½)/ss − ½, y + …).
+        let mut offset = [0.0; MAX_SUPERSAMPLING];
+        for (k, o) in offset.iter_mut().enumerate().take(ss) {
+            *o = (k as f32 + 0.5) / ss as f32 - 0.5;
+        }
+        let offset = &offset[..ss];
+        let pixels = (s.u.chunks_exact_mut(ss * ss)).zip(s.v.chunks_exact_mut(ss * ss));
+        for (x, (u, v)) in pixels.enumerate() {
+            for (sy, (u, v)) in u
+                .chunks_exact_mut(ss)
+                .zip(v.chunks_exact_mut(ss))
+                .enumerate()
+            {
+                for ((u, v), o) in u.iter_mut().zip(v).zip(offset) {
+                    (*u, *v) = (x as f32 + o, y as f32 + offset[sy]);
+                }
+            }
+        }
+        s.stretch.fill(1.0);
+        return;
+    }
+    for i in 0..n {
+        let (u, v) = sample_position(y, i, ss);
+        let ideal = match map {
+            Some(m) => {
+                let [ui, vi, stretch] = m.samples[y * n + i];
+                (!ui.is_nan()).then_some((ui, vi, stretch))
+            }
+            None => lens.and_then(|c| ideal_sample(c, u, v)),
+        };
+        let (u, v, stretch) = ideal.unwrap_or((f64::NAN, f64::NAN, f64::NAN));
+        (s.u[i], s.v[i], s.stretch[i]) = (u as f32, v as f32, stretch as f32);
+    }
 }
 
 /// The ideal pinhole pixel of the distorted sample (u, v) and the inverse map's stretch there.
@@ -254,55 +337,69 @@ fn ideal_sample(camera: &Camera, u: f64, v: f64) -> Option<(f64, f64, f64)> {
     Some((p.x, p.y, stretch))
 }
 
-/// The nearest quad hit by the ray through the ideal pixel (u, v), filtered from its mip-map at
-/// the footprint of one sample (`per_pixel` samples to an ideal pixel); the background where
-/// nothing is hit.
-fn sample(quads: &[Projected], u: f64, v: f64, per_pixel: f64, background: f32) -> f32 {
-    // The nearest hit first (its texel position and the pixel → texel map's denominator), then
-    // one filtered texture lookup for it: a farther quad's texture is never read.
-    let mut best_t = f64::INFINITY;
-    let mut hit = None;
-    for p in quads {
-        if let Some([u0, u1, v0, v1]) = p.bounds {
-            if u < u0 || u > u1 || v < v0 || v > v1 {
-                continue;
-            }
-        }
-        let den = p.w.x * u + p.w.y * v + p.w.z;
-        let t = p.k / den;
-        if !(t > 1e-6 && t < best_t) {
-            continue;
-        }
-        let g = &p.g;
-        let hx = g[(0, 0)] * u + g[(0, 1)] * v + g[(0, 2)];
-        let hy = g[(1, 0)] * u + g[(1, 1)] * v + g[(1, 2)];
-        let hz = g[(2, 0)] * u + g[(2, 1)] * v + g[(2, 2)];
-        let (tx, ty) = (hx / hz, hy / hz);
-        let tex = &p.quad.texture;
-        if !(tx >= 0.0 && ty >= 0.0 && tx < tex.width() as f64 && ty < tex.height() as f64) {
-            continue;
-        }
-        best_t = t;
-        hit = Some((p, tx, ty, hz));
+/// log₂ x for x ≥ 1 (a footprint's square), within 3·10⁻⁶: a degree-6 polynomial in the
+/// mantissa reduced to [√½, √2) (a least-squares fit on Chebyshev nodes), branch-free so that a
+/// loop over pixels vectorises. An infinite x gives 128, beyond every mip level.
+#[inline(always)]
+fn log2(x: f32) -> f32 {
+    const C: [f32; 7] = [
+        -1.593_166_2e-6,
+        1.442_713_8,
+        -0.721_039_03,
+        0.479_392_3,
+        -0.368_821_7,
+        0.321_648_78,
+        -0.200_985_63,
+    ];
+    let bits = x.to_bits();
+    let e = ((bits >> 23) & 0xff) as i32 - 127;
+    let m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    // Above √2, halve the mantissa and count one more in the exponent.
+    let high = m > std::f32::consts::SQRT_2;
+    let (m, e) = if high { (m * 0.5, e + 1) } else { (m, e) };
+    let r = m - 1.0;
+    let p = C.iter().rev().fold(0.0, |acc, c| acc * r + c);
+    e as f32 + p
+}
+
+/// The mip level for a footprint of √`rho2` level-0 texels: 0 for footprints up to a texel.
+#[inline(always)]
+fn level_of_detail(rho2: f32) -> f32 {
+    if rho2 > 1.0 {
+        0.5 * log2(rho2)
+    } else {
+        0.0
     }
-    let Some((p, tx, ty, hz)) = hit else {
-        return background;
-    };
-    // Footprint: the Jacobian of the pixel → texel map, scaled to one sample.
-    let g = &p.g;
-    let dxu = (g[(0, 0)] - tx * g[(2, 0)]) / hz;
-    let dyu = (g[(1, 0)] - ty * g[(2, 0)]) / hz;
-    let dxv = (g[(0, 1)] - tx * g[(2, 1)]) / hz;
-    let dyv = (g[(1, 1)] - ty * g[(2, 1)]) / hz;
-    // The longer of the two image axes' texel steps (one square root, not two `hypot` calls).
-    let rho = (dxu * dxu + dyu * dyu).max(dxv * dxv + dyv * dyv).sqrt() / per_pixel;
-    p.quad.texture.sample(tx, ty, rho)
+}
+
+/// Bilinear sample of `img` at (x, y) (pixel centres at integers), clamped at the border, with
+/// `last` = (width − 1, height − 1) as reals.
+#[inline(always)]
+fn bilinear(img: &GrayImage, last: [f32; 2], x: f32, y: f32) -> f32 {
+    let x = x.max(0.0).min(last[0]);
+    let y = y.max(0.0).min(last[1]);
+    // Non-negative after the clamp (NaN becomes 0 in `max`): truncation is the floor.
+    // SAFETY: finite and in [0, width − 1] (or height), so inside i64's range; the saturating
+    // `as` costs more than the lookup.
+    let (x0, y0) = unsafe { (x.to_int_unchecked::<i64>(), y.to_int_unchecked::<i64>()) };
+    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+    let (x0, y0) = (x0 as usize, y0 as usize);
+    // The next texel right and down, or this one at the last column or row.
+    let dx = usize::from(x < last[0]);
+    let dy = if y < last[1] { img.width } else { 0 };
+    let i = y0 * img.width + x0;
+    let d = &img.data;
+    let top = d[i] + (d[i + dx] - d[i]) * fx;
+    let bot = d[i + dy] + (d[i + dy + dx] - d[i + dy]) * fx;
+    top + (bot - top) * fy
 }
 
 /// A texture with its mip-map (each level the 2 × 2 box average of the one before).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MipMap {
     levels: Vec<GrayImage>,
+    /// Each level's last column and row, (width − 1, height − 1), as reals.
+    last: Vec<[f32; 2]>,
 }
 
 impl MipMap {
@@ -328,7 +425,11 @@ impl MipMap {
             }
             levels.push(GrayImage::new(w, h, d));
         }
-        MipMap { levels }
+        let last = levels
+            .iter()
+            .map(|l| [(l.width - 1) as f32, (l.height - 1) as f32])
+            .collect();
+        MipMap { levels, last }
     }
 
     /// Width of level 0 in texels.
@@ -344,21 +445,37 @@ impl MipMap {
     /// Trilinear sample at level-0 texel coordinates (x, y) (texel centres at +0.5) for a
     /// footprint of `rho` level-0 texels.
     pub fn sample(&self, x: f64, y: f64, rho: f64) -> f32 {
-        let lod = if rho > 1.0 { rho.log2() } else { 0.0 };
-        let max = (self.levels.len() - 1) as f64;
-        let lod = lod.min(max);
+        self.sample_squared(x, y, rho * rho)
+    }
+
+    /// The coarsest level's number.
+    fn coarsest(&self) -> f32 {
+        (self.levels.len() - 1) as f32
+    }
+
+    /// [`MipMap::sample`] for the footprint's square `rho2` (no square root).
+    #[inline(always)]
+    fn sample_squared(&self, x: f64, y: f64, rho2: f64) -> f32 {
+        self.trilinear(x as f32, y as f32, level_of_detail(rho2 as f32))
+    }
+
+    /// Trilinear sample at level-0 texel coordinates (x, y) and mip level `lod` (clamped to
+    /// the levels there are; NaN gives level 0).
+    #[inline(always)]
+    fn trilinear(&self, x: f32, y: f32, lod: f32) -> f32 {
+        let lod = lod.max(0.0).min(self.coarsest());
         // lod ≥ 0: the cast is the floor.
         let l0 = lod as usize;
-        let f = (lod - l0 as f64) as f32;
-        let at = |l: usize| {
-            let s = (1u64 << l) as f64;
-            self.levels[l].bilinear(x / s - 0.5, y / s - 0.5)
-        };
+        let f = lod - l0 as f32;
+        // 2^-l from its bits (l < 64): the product is the quotient x / 2^l, exactly.
+        let s = f32::from_bits((127 - l0 as u32) << 23);
+        let fine = bilinear(&self.levels[l0], self.last[l0], x * s - 0.5, y * s - 0.5);
         if f == 0.0 || l0 + 1 >= self.levels.len() {
-            at(l0)
-        } else {
-            at(l0) * (1.0 - f) + at(l0 + 1) * f
+            return fine;
         }
+        let (s, l1) = (0.5 * s, l0 + 1);
+        let coarse = bilinear(&self.levels[l1], self.last[l1], x * s - 0.5, y * s - 0.5);
+        fine * (1.0 - f) + coarse * f
     }
 }
 
@@ -366,39 +483,254 @@ impl MipMap {
 mod tests {
     use super::*;
 
-    /// Every point of a quad in front of the camera projects inside its bounds; a quad with a
-    /// corner behind the camera has none (every sample is tested).
+    /// The default world and a board that reaches behind the camera from some poses.
+    fn test_world() -> World {
+        let mut world = World::default_world();
+        let board = Quad::with_texture(
+            "long",
+            [
+                [-3.0, 0.5, -8.0],
+                [-2.0, 0.5, -8.0],
+                [-2.0, 1.5, 9.0],
+                [-3.0, 1.5, 9.0],
+            ],
+            world.quads[0].texture.clone(),
+        )
+        .unwrap();
+        world.quads.push(board);
+        world
+    }
+
+    fn random_pose(rng: &mut Rng) -> Pose {
+        Pose {
+            x: rng.uniform_in(-2.0, 2.0),
+            z: rng.uniform_in(-6.0, 0.0),
+            phi: rng.uniform_in(-0.5, 0.5),
+        }
+    }
+
+    /// What each sample of pixel row `y` sees, tested against the quads `quads`.
+    fn coverage(quads: &[Projected], y: usize, camera: &Camera, ss: usize) -> Vec<u32> {
+        let mut row = Row::new(camera.width as usize, ss * ss);
+        let lens = (!camera.distortion.is_none()).then_some(camera);
+        place_samples(&mut row.samples, y, ss, lens, None);
+        row.cover(quads);
+        row.seen().to_vec()
+    }
+
+    /// The outline only prunes: with every quad tested at every sample, every sample sees the
+    /// same quad, on rows crossing every quad, for a quad partly behind the camera too.
     #[test]
-    fn quad_points_project_inside_the_bounds() {
+    fn the_outline_prunes_only_samples_that_miss() {
+        let world = test_world();
         let camera = Camera::seed();
-        let corners = [
-            Vector3::new(-3.0, -2.0, 10.0),
-            Vector3::new(3.0, -2.0, 10.0),
-            Vector3::new(3.0, 2.0, 12.0),
-            Vector3::new(-3.0, 2.0, 12.0),
-        ];
         let mut rng = Rng::new(3);
-        for _ in 0..200 {
-            let pose = Pose {
-                x: rng.uniform_in(-2.0, 2.0),
-                z: rng.uniform_in(-6.0, 0.0),
-                phi: rng.uniform_in(-0.3, 0.3),
-            };
-            let [u0, u1, v0, v1] = image_bounds(&corners, &pose, &camera).unwrap();
-            for _ in 0..50 {
-                let (a, b) = (rng.uniform_in(0.0, 1.0), rng.uniform_in(0.0, 1.0));
-                let x = (corners[0] * (1.0 - a) + corners[1] * a) * (1.0 - b)
-                    + (corners[3] * (1.0 - a) + corners[2] * a) * b;
-                let p = pose.rotation() * (x - pose.centre());
-                let (u, v) = (
-                    camera.alpha_x * p.x / p.z + camera.x0,
-                    camera.alpha_y * p.y / p.z + camera.y0,
-                );
-                assert!(u > u0 && u < u1 && v > v0 && v < v1, "{pose:?}");
+        let mut seen_quads = std::collections::BTreeSet::new();
+        for _ in 0..40 {
+            let pose = random_pose(&mut rng);
+            let pruned: Vec<Projected> = world
+                .quads
+                .iter()
+                .filter_map(|q| project_quad(q, &pose, &camera))
+                .collect();
+            let full: Vec<Projected> = world
+                .quads
+                .iter()
+                .filter_map(|q| project_quad(q, &pose, &camera))
+                .map(|p| Projected {
+                    corners_px: None,
+                    ..p
+                })
+                .collect();
+            for y in (0..camera.height as usize).step_by(7) {
+                let a = coverage(&pruned, y, &camera, 2);
+                assert_eq!(a, coverage(&full, y, &camera, 2), "{pose:?} row {y}");
+                seen_quads.extend(a);
             }
         }
-        let behind = Pose::from_degrees(0.0, 11.0, 0.0);
-        assert_eq!(image_bounds(&corners, &behind, &camera), None);
+        // Every quad and the background were seen.
+        assert_eq!(seen_quads.len(), world.quads.len() + 1, "{seen_quads:?}");
+    }
+
+    /// The nearest hit of the ray through the ideal pixel (u, v) of `camera` at `pose`, traced
+    /// on its own (the ray's intersection with each quad's plane, its plane coordinates carried
+    /// to texels): the quad's index and the texel, or `None` for the background.
+    fn traced(
+        quads: &[Quad],
+        pose: &Pose,
+        camera: &Camera,
+        u: f64,
+        v: f64,
+    ) -> Option<(usize, f64, f64)> {
+        let d = pose.rotation().transpose()
+            * camera.k().try_inverse().unwrap()
+            * Vector3::new(u, v, 1.0);
+        let c = pose.centre();
+        let mut best = (f64::INFINITY, None);
+        for (i, q) in quads.iter().enumerate() {
+            let t = (q.offset - q.normal.dot(&c)) / q.normal.dot(&d);
+            let x = c + t * d - q.corners[0];
+            let texel = q.plane_to_texture * Vector3::new(q.e1.dot(&x), q.e2.dot(&x), 1.0);
+            let (tx, ty) = (texel.x / texel.z, texel.y / texel.z);
+            let (w, h) = (q.texture.width() as f64, q.texture.height() as f64);
+            if t > 1e-6 && t < best.0 && tx >= 0.0 && ty >= 0.0 && tx < w && ty < h {
+                best = (t, Some((i, tx, ty)));
+            }
+        }
+        best.1
+    }
+
+    /// Each sample sees the quad the ray tracer finds, but for samples within the single
+    /// precision's rounding of an edge (at most one in 10⁴).
+    #[test]
+    fn coverage_is_the_traced_nearest_hit() {
+        let world = test_world();
+        let camera = Camera::seed();
+        let mut rng = Rng::new(5);
+        let (mut samples, mut differ) = (0usize, 0usize);
+        for _ in 0..10 {
+            let pose = random_pose(&mut rng);
+            let quads: Vec<Projected> = world
+                .quads
+                .iter()
+                .filter_map(|q| project_quad(q, &pose, &camera))
+                .collect();
+            assert_eq!(quads.len(), world.quads.len());
+            for y in (0..camera.height as usize).step_by(5) {
+                for (i, q) in coverage(&quads, y, &camera, 2).into_iter().enumerate() {
+                    let (u, v) = sample_position(y, i, 2);
+                    let expected = traced(&world.quads, &pose, &camera, u, v).map(|h| h.0 as u32);
+                    samples += 1;
+                    differ += usize::from(expected != (q != raster::BACKGROUND).then_some(q));
+                }
+            }
+        }
+        assert!(
+            differ * 10_000 <= samples,
+            "{differ} of {samples} samples differ"
+        );
+    }
+
+    /// The multisampled image against a supersampled ray tracing of the same view (each sample
+    /// traced and filtered at its own footprint, by finite differences): close to it, though
+    /// the texture filter differs (one lookup a pixel at the pixel's footprint, not n × n at a
+    /// sample's).
+    #[test]
+    fn the_image_is_close_to_a_supersampled_ray_tracing() {
+        let world = World::default_world();
+        let camera = Camera::seed();
+        let opts = RenderOptions::default();
+        let ss = opts.supersampling;
+        let mut rng = Rng::new(7);
+        for _ in 0..3 {
+            let pose = random_pose(&mut rng);
+            let image = render(&world, &pose, &camera, &opts, &[]);
+            let (mut sum, mut worst) = (0.0f64, 0.0f64);
+            let mut pixels = 0usize;
+            for y in (0..camera.height as usize).step_by(3) {
+                for x in (0..camera.width as usize).step_by(3) {
+                    let mut acc = 0.0;
+                    for s in 0..ss * ss {
+                        let (u, v) = sample_position(y, x * ss * ss + s, ss);
+                        let step = 0.5 / ss as f64;
+                        acc += match traced(&world.quads, &pose, &camera, u, v) {
+                            None => world.background as f64,
+                            Some((i, tx, ty)) => {
+                                let at = |du: f64, dv: f64| {
+                                    traced(&world.quads, &pose, &camera, u + du, v + dv)
+                                        .filter(|h| h.0 == i)
+                                        .map(|h| (h.1, h.2))
+                                };
+                                let rho = match (
+                                    at(step, 0.0),
+                                    at(-step, 0.0),
+                                    at(0.0, step),
+                                    at(0.0, -step),
+                                ) {
+                                    (Some(a), Some(b), Some(c), Some(d)) => {
+                                        let du = ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt();
+                                        let dv = ((c.0 - d.0).powi(2) + (c.1 - d.1).powi(2)).sqrt();
+                                        du.max(dv)
+                                    }
+                                    _ => 1.0, // at an edge
+                                };
+                                world.quads[i].texture.sample(tx, ty, rho) as f64
+                            }
+                        };
+                    }
+                    let reference = (acc / (ss * ss) as f64).clamp(0.0, 1.0);
+                    let d = (image.at(x, y) as f64 - reference).abs();
+                    (sum, worst) = (sum + d, worst.max(d));
+                    pixels += 1;
+                }
+            }
+            let mean = sum / pixels as f64;
+            eprintln!(
+                "{pose:?}: mean |difference| {:.2} levels, worst {:.1}",
+                mean * 255.0,
+                worst * 255.0
+            );
+            assert!(
+                mean * 255.0 < 2.0,
+                "mean difference {} levels",
+                mean * 255.0
+            );
+        }
+    }
+
+    /// The AVX2 build of a row (where the CPU has it) and the portable one give the same
+    /// pixels, bit for bit, through the lens too.
+    #[test]
+    fn the_dispatched_rows_are_the_portable_rows() {
+        let world = test_world();
+        let lens_camera = crate::calibration::parse_str(
+            "image_width: 640\nimage_height: 480\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [400, 0, 320, 0, 400, 240, 0, 0, 1]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [-0.3, 0.1, 0.001, -0.001, 0.0]\n",
+            "lens.yaml",
+        )
+        .expect("a valid calibration");
+        let mut rng = Rng::new(13);
+        for camera in [Camera::seed(), lens_camera] {
+            for ss in [1, 2, 3] {
+                let pose = random_pose(&mut rng);
+                let quads: Vec<Projected> = world
+                    .quads
+                    .iter()
+                    .filter_map(|q| project_quad(q, &pose, &camera))
+                    .collect();
+                let frame = Frame {
+                    quads: &quads,
+                    background: world.background,
+                    supersampling: ss,
+                    lens: (!camera.distortion.is_none()).then_some(&camera),
+                    map: None,
+                };
+                let w = camera.width as usize;
+                let mut row = Row::new(w, ss * ss);
+                for y in (0..camera.height as usize).step_by(11) {
+                    let (mut a, mut b) = (vec![0.0; w], vec![0.0; w]);
+                    rasterise(&mut row, &frame, y, &mut a);
+                    rasterise_impl(&mut row, &frame, y, &mut b);
+                    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&a), bits(&b), "row {y}, {ss} samples");
+                }
+            }
+        }
+    }
+
+    /// The polynomial log₂ against the library's, over the range of footprints.
+    #[test]
+    fn log2_is_within_its_bound() {
+        let mut rng = Rng::new(11);
+        for _ in 0..100_000 {
+            let x = 2f64.powf(rng.uniform_in(0.0, 120.0)) as f32;
+            assert!((log2(x) - x.log2()).abs() < 3e-6 * x.log2().max(1.0), "{x}");
+        }
+        for x in [1.0, 2.0, std::f32::consts::SQRT_2, 3.0, f32::MAX] {
+            assert!((log2(x) - x.log2()).abs() < 3e-6 * x.log2().max(1.0), "{x}");
+        }
+        assert_eq!(log2(f32::INFINITY), 128.0);
+        assert_eq!(level_of_detail(f32::NAN), 0.0);
+        assert_eq!(level_of_detail(0.5), 0.0);
     }
 
     #[test]

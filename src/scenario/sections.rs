@@ -950,7 +950,7 @@ impl OccluderSettings {
 pub struct ServoSettings {
     /// World file (relative to the scenario file; `"default"` or absent: the embedded world).
     pub world: Option<PathBuf>,
-    /// Supersampling per axis.
+    /// Multisampling per axis: coverage samples a pixel (the renderer's `supersampling`).
     pub supersampling: usize,
     /// σ of the sensor noise in the current images, as a fraction of the full gray range.
     pub noise_sigma: f32,

@@ -164,6 +164,7 @@ impl GrayImage {
     }
 
     /// Bilinear sample at real coordinates (pixel centres at integers), clamped at the border.
+    #[inline]
     pub fn bilinear(&self, x: f64, y: f64) -> f32 {
         let xm = (self.width - 1) as f64;
         let ym = (self.height - 1) as f64;

@@ -2,9 +2,9 @@
 //! twice on x86-64: for the baseline and, chosen at run time when the CPU has it, for AVX2.
 //! The results are the same either way (no fused multiply–add is used).
 
-/// Defines `pub fn $name(args) -> ret` that dispatches to an AVX2 build of `$imp` when available.
+/// Defines `fn $name(args) -> ret` (of the visibility given) that dispatches to an AVX2 build of `$imp` when available.
 macro_rules! multiversion {
-    ($(#[$m:meta])* pub fn $name:ident($($a:ident: $t:ty),*) $(-> $r:ty)? => $imp:ident / $avx:ident) => {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($a:ident: $t:ty),*) $(-> $r:ty)? => $imp:ident / $avx:ident) => {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2")]
         unsafe fn $avx($($a: $t),*) $(-> $r)? {
@@ -12,7 +12,7 @@ macro_rules! multiversion {
         }
 
         $(#[$m])*
-        pub fn $name($($a: $t),*) $(-> $r)? {
+        $vis fn $name($($a: $t),*) $(-> $r)? {
             #[cfg(target_arch = "x86_64")]
             {
                 if std::arch::is_x86_feature_detected!("avx2") {
@@ -24,6 +24,8 @@ macro_rules! multiversion {
         }
     };
 }
+/// The renderer's rows are built the same way.
+pub(crate) use multiversion;
 
 #[inline(always)]
 fn conv_row_impl(out: &mut [f32], padded: &[f32], k: &[f32]) {

@@ -1,0 +1,319 @@
+//! One row of pixels at a time: where its samples look in the ideal image, which quad each
+//! sample sees (coverage, n × n samples a pixel), and each pixel's value, shaded once for each
+//! quad it shows at the pixel's own footprint and weighted by that quad's share of the samples
+//! (multisample anti-aliasing: edges are resolved by the samples, textures filtered by the
+//! mip-map).
+
+use nalgebra::{Matrix3, Vector3};
+
+use super::{level_of_detail, Projected};
+
+/// Samples within this many ideal pixels of a quad's projected outline are tested against it
+/// (far more than the rounding of the projection).
+const OUTLINE_MARGIN_PX: f64 = 1.0;
+
+/// No quad: the sample sees the background.
+pub(super) const BACKGROUND: u32 = u32::MAX;
+
+/// Nearest distance along a ray that is drawn, in units of the ray's length (the viewing
+/// direction K⁻¹p has a unit third component, so this is a depth in metres).
+const NEAR: f64 = 1e-6;
+
+/// The coverage test of one quad for one frame, in single precision and without a division:
+/// a sample (u, v) of the ideal image hits the quad where its texel (hx/hz, hy/hz) is on the
+/// texture and the ray meets the quad's plane in front of the camera; the larger the inverse
+/// depth, the nearer the hit.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Cover {
+    /// The rows of the pixel → texel homography, scaled so that hz > 0 where the ray meets the
+    /// quad in front of the camera.
+    pub(super) g: [[f32; 3]; 3],
+    /// The linear form of the inverse depth: 1/t(p) = (w · p) / k.
+    inverse_depth: [f32; 3],
+    /// The texture's width and height in texels.
+    size: [f32; 2],
+}
+
+impl Cover {
+    /// The test for the quad whose pixel → texel homography is `g`, with `plane_to_texture` its
+    /// plane → texel map, `centre` a point of the quad in plane coordinates, and (w, k) the
+    /// depth form t(p) = k / (w · p). `None` for a camera on the quad's plane (k = 0).
+    pub(super) fn new(
+        g: &Matrix3<f64>,
+        plane_to_texture: &Matrix3<f64>,
+        centre: (f64, f64),
+        w: &Vector3<f64>,
+        k: f64,
+        size: (usize, usize),
+    ) -> Option<Cover> {
+        // In front of the camera, hz = (w · p) · (third row of plane_to_texture at the plane
+        // point); the homogeneous plane coordinates carry the factor (w · p), whose sign is k's.
+        let third = plane_to_texture[(2, 0)] * centre.0
+            + plane_to_texture[(2, 1)] * centre.1
+            + plane_to_texture[(2, 2)];
+        if k == 0.0 || !k.is_finite() || third == 0.0 || !third.is_finite() {
+            return None;
+        }
+        let s = (k * third).signum();
+        let row = |r: usize| [0, 1, 2].map(|c| (s * g[(r, c)]) as f32);
+        Some(Cover {
+            g: [row(0), row(1), row(2)],
+            inverse_depth: [w.x / k, w.y / k, w.z / k].map(|v| v as f32),
+            size: [size.0 as f32, size.1 as f32],
+        })
+    }
+
+    /// The inverse depth of the hit of sample (u, v) on the quad, 0 where it misses.
+    #[inline(always)]
+    fn hit(&self, u: f32, v: f32) -> f32 {
+        let g = &self.g;
+        let hx = g[0][0] * u + g[0][1] * v + g[0][2];
+        let hy = g[1][0] * u + g[1][1] * v + g[1][2];
+        let hz = g[2][0] * u + g[2][1] * v + g[2][2];
+        let d = &self.inverse_depth;
+        let inv_t = d[0] * u + d[1] * v + d[2];
+        // A texel on the texture has hz > 0 (the quad is the texture's only preimage), so these
+        // four comparisons are 0 ≤ hx/hz < W and 0 ≤ hy/hz < H.
+        // `&`, not `&&`: no branches, so that the loop over samples vectorises.
+        let on_texture =
+            (hx >= 0.0) & (hx < self.size[0] * hz) & (hy >= 0.0) & (hy < self.size[1] * hz);
+        let in_front = (inv_t > 0.0) & (inv_t < (1.0 / NEAR) as f32);
+        if on_texture & in_front {
+            inv_t
+        } else {
+            0.0
+        }
+    }
+}
+
+/// The u-extent of the convex polygon `corners` (ideal pixels) within the band v0 ≤ v ≤ v1:
+/// its corners inside the band and its edges' crossings of the band's two lines.
+pub(super) fn band_extent(corners: &[[f64; 2]; 4], v0: f64, v1: f64) -> Option<(f64, f64)> {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for i in 0..4 {
+        let (a, b) = (corners[i], corners[(i + 1) % 4]);
+        if a[1] >= v0 && a[1] <= v1 {
+            (lo, hi) = (lo.min(a[0]), hi.max(a[0]));
+        }
+        for line in [v0, v1] {
+            if (a[1] - line) * (b[1] - line) < 0.0 {
+                let u = a[0] + (line - a[1]) / (b[1] - a[1]) * (b[0] - a[0]);
+                (lo, hi) = (lo.min(u), hi.max(u));
+            }
+        }
+    }
+    (lo <= hi).then_some((lo, hi))
+}
+
+/// Where a row's samples look: the ideal image position of each and the footprint of one
+/// distorted pixel there, in ideal pixels; NaN where the lens has no inverse.
+pub(super) struct RowSamples {
+    /// Samples a pixel (n × n).
+    pub(super) per_pixel: usize,
+    /// Whether the samples are the pinhole's regular grid (a pixel's samples within half a
+    /// pixel of its centre), so that a quad's outline bounds the pixels it can cover.
+    pub(super) regular: bool,
+    /// The pixel row.
+    pub(super) row: usize,
+    /// Ideal u of each sample, pixel by pixel (single precision: 10⁻⁴ px at 4 000 px).
+    pub(super) u: Vec<f32>,
+    /// Ideal v of each sample.
+    pub(super) v: Vec<f32>,
+    /// Footprint of a distorted pixel at each sample, ideal pixels (1 for the pinhole).
+    pub(super) stretch: Vec<f32>,
+}
+
+/// A row's buffers, reused from row to row by a thread.
+pub(super) struct Row {
+    pub(super) samples: RowSamples,
+    nearest: Vec<f32>,
+    quad: Vec<u32>,
+}
+
+impl Row {
+    /// Buffers for rows of `width` pixels of `per_pixel` samples each.
+    pub(super) fn new(width: usize, per_pixel: usize) -> Row {
+        let n = width * per_pixel;
+        Row {
+            samples: RowSamples {
+                per_pixel,
+                regular: true,
+                row: 0,
+                u: vec![0.0; n],
+                v: vec![0.0; n],
+                stretch: vec![1.0; n],
+            },
+            nearest: vec![0.0; n],
+            quad: vec![BACKGROUND; n],
+        }
+    }
+
+    /// What each sample saw at the last [`Row::cover`]: a quad's index or [`BACKGROUND`].
+    #[cfg(test)]
+    pub(super) fn seen(&self) -> &[u32] {
+        &self.quad
+    }
+
+    /// Which quad each sample sees: the nearest hit, the first of `quads` on a tie.
+    #[inline(always)]
+    pub(super) fn cover(&mut self, quads: &[Projected]) {
+        let s = &self.samples;
+        self.nearest.fill(0.0);
+        self.quad.fill(BACKGROUND);
+        let (v_lo, v_hi) = if s.regular {
+            // The first pixel's first and last samples: the band is the same for every pixel.
+            (s.v[0] as f64, s.v[s.per_pixel - 1] as f64)
+        } else {
+            s.v.iter()
+                .filter(|v| !v.is_nan())
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                    (a.min(v as f64), b.max(v as f64))
+                })
+        };
+        let pixels = s.u.len() / s.per_pixel;
+        let m = OUTLINE_MARGIN_PX;
+        for (q, p) in quads.iter().enumerate() {
+            let Some(cover) = &p.cover else { continue };
+            let range = match &p.corners_px {
+                Some(c) => match band_extent(c, v_lo - m, v_hi + m) {
+                    None => continue,
+                    Some(_) if !s.regular => 0..pixels,
+                    Some((lo, hi)) => {
+                        // Pixel x's samples lie within (x − ½, x + ½).
+                        let first = (lo - m - 0.5).ceil().max(0.0);
+                        let last = (hi + m + 0.5).floor().min(pixels as f64 - 1.0);
+                        if first > last {
+                            continue;
+                        }
+                        first as usize..last as usize + 1
+                    }
+                },
+                None => 0..pixels,
+            };
+            let samples = range.start * s.per_pixel..range.end * s.per_pixel;
+            // A sample without an ideal point (NaN) hits nothing: every comparison is false.
+            cover_span(
+                cover,
+                q as u32,
+                &s.u[samples.clone()],
+                &s.v[samples.clone()],
+                &mut self.nearest[samples.clone()],
+                &mut self.quad[samples],
+            );
+        }
+    }
+
+    /// The row's pixel values: each pixel the mean of its samples, where the samples that see
+    /// one quad share one texture lookup at their mean position and the pixel's footprint.
+    #[inline(always)]
+    pub(super) fn shade(&self, quads: &[Projected], background: f32, out: &mut [f32]) {
+        let s = &self.samples;
+        let n = s.per_pixel;
+        // Branch-free: most pixels are uniform, and the test runs on every one.
+        let uniform = |x: usize| {
+            let seen = &self.quad[x * n..(x + 1) * n];
+            let same = seen.iter().fold(true, |all, &q| all & (q == seen[0]));
+            same.then_some(seen[0])
+        };
+        let mut x = 0;
+        while x < out.len() {
+            if s.regular {
+                if let Some(q) = uniform(x) {
+                    // A run of pinhole pixels that each show one quad (or none) and only it.
+                    let end = (x + 1..out.len())
+                        .find(|&e| uniform(e) != Some(q))
+                        .unwrap_or(out.len());
+                    match quads.get(q as usize) {
+                        Some(p) => shade_run(p, s.row as f32, x, &mut out[x..end]),
+                        None => out[x..end].fill(background),
+                    }
+                    x = end;
+                    continue;
+                }
+            }
+            out[x] = self.shade_pixel(quads, background, x);
+            x += 1;
+        }
+    }
+
+    /// Pixel `x`: each quad it shows shaded once, at the mean of its samples there, weighted by
+    /// their number.
+    #[inline(always)]
+    fn shade_pixel(&self, quads: &[Projected], background: f32, x: usize) -> f32 {
+        let s = &self.samples;
+        let n = s.per_pixel;
+        let seen = &self.quad[x * n..(x + 1) * n];
+        let mut acc = 0.0f32;
+        let mut done = 0u64; // samples already counted, one bit each (n ≤ 64)
+        for (j, &q) in seen.iter().enumerate() {
+            if done & (1 << j) != 0 {
+                continue;
+            }
+            let (mut count, mut u, mut v, mut stretch) = (0usize, 0.0, 0.0, 0.0);
+            for (k, &other) in seen.iter().enumerate().skip(j) {
+                if other == q {
+                    done |= 1 << k;
+                    let i = x * n + k;
+                    count += 1;
+                    (u, v) = (u + s.u[i] as f64, v + s.v[i] as f64);
+                    stretch += s.stretch[i] as f64;
+                }
+            }
+            let c = count as f64;
+            let shaded = if q == BACKGROUND {
+                background
+            } else {
+                quads[q as usize].shade(u / c, v / c, stretch / c)
+            };
+            acc += count as f32 * shaded;
+        }
+        acc / n as f32
+    }
+}
+
+/// Pixels computed together: their texels and mip levels lane by lane (a loop the compiler
+/// vectorises), then each pixel's texture lookups.
+const LANES: usize = 8;
+
+/// Pinhole pixels (`first`.., `row`), each of which shows the quad `p` and only it: the
+/// texture at the pixel's centre, filtered at the pixel's footprint.
+#[inline(always)]
+fn shade_run(p: &Projected, row: f32, first: usize, out: &mut [f32]) {
+    let Some(cover) = &p.cover else {
+        return; // never hit, so never called for it
+    };
+    let g = &cover.g;
+    let texture = &p.quad.texture;
+    for (b, block) in out.chunks_mut(LANES).enumerate() {
+        let x0 = (first + b * LANES) as f32;
+        let (mut tx, mut ty, mut lod) = ([0.0f32; LANES], [0.0f32; LANES], [0.0f32; LANES]);
+        for l in 0..LANES {
+            let (u, v) = (x0 + l as f32, row);
+            let hx = g[0][0] * u + g[0][1] * v + g[0][2];
+            let hy = g[1][0] * u + g[1][1] * v + g[1][2];
+            let inv_hz = 1.0 / (g[2][0] * u + g[2][1] * v + g[2][2]);
+            (tx[l], ty[l]) = (hx * inv_hz, hy * inv_hz);
+            // The Jacobian of the pixel → texel map: the texel steps of the two image axes.
+            let dxu = (g[0][0] - tx[l] * g[2][0]) * inv_hz;
+            let dyu = (g[1][0] - ty[l] * g[2][0]) * inv_hz;
+            let dxv = (g[0][1] - tx[l] * g[2][1]) * inv_hz;
+            let dyv = (g[1][1] - ty[l] * g[2][1]) * inv_hz;
+            lod[l] = level_of_detail((dxu * dxu + dyu * dyu).max(dxv * dxv + dyv * dyv));
+        }
+        for (l, value) in block.iter_mut().enumerate() {
+            *value = texture.trilinear(tx[l], ty[l], lod[l]);
+        }
+    }
+}
+
+/// The coverage test of one quad over a span of samples: where it is hit nearer than what the
+/// samples saw so far, it becomes what they see.
+#[inline(always)]
+fn cover_span(cover: &Cover, q: u32, u: &[f32], v: &[f32], nearest: &mut [f32], quad: &mut [u32]) {
+    for (((&u, &v), nearest), quad) in u.iter().zip(v).zip(nearest).zip(quad) {
+        let d = cover.hit(u, v);
+        let nearer = d > *nearest;
+        *nearest = if nearer { d } else { *nearest };
+        *quad = if nearer { q } else { *quad };
+    }
+}
