@@ -252,9 +252,11 @@ pub fn render_through(
     }
     // An 8-bit camera: clamp and quantise.
     for v in &mut data {
-        // Non-negative: adding ½ and truncating rounds (`round` is a library call on x86-64);
-        // NaN becomes 0.
-        *v = ((v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8) as f32 / 255.0;
+        // Non-negative: adding ½ and truncating rounds (`round` is a library call on x86-64).
+        // `max` makes NaN 0.
+        let level = v.max(0.0).min(1.0) * 255.0 + 0.5;
+        // SAFETY: finite and in [0.5, 255.5], inside i32's range.
+        *v = unsafe { level.to_int_unchecked::<i32>() } as f32 / 255.0;
     }
     GrayImage::new(w, h, data)
 }
@@ -294,27 +296,24 @@ fn place_samples(
     (s.regular, s.row) = (lens.is_none(), y);
     let n = s.u.len();
     if lens.is_none() {
-        // The regular grid: sample (sy, sx) of pixel x at (x + (sx + ½)/ss − ½, y + …).
-        let mut offset = [0.0; MAX_SUPERSAMPLING];
-        for (k, o) in offset.iter_mut().enumerate().take(ss) {
-            *o = (k as f32 + 0.5) / ss as f32 - 0.5;
-        }
-        let offset = &offset[..ss];
-        let pixels = (s.u.chunks_exact_mut(ss * ss)).zip(s.v.chunks_exact_mut(ss * ss));
-        for (x, (u, v)) in pixels.enumerate() {
-            for (sy, (u, v)) in u
-                .chunks_exact_mut(ss)
-                .zip(v.chunks_exact_mut(ss))
-                .enumerate()
-            {
-                for ((u, v), o) in u.iter_mut().zip(v).zip(offset) {
-                    (*u, *v) = (x as f32 + o, y as f32 + offset[sy]);
-                }
+        if s.grid != Some(ss) {
+            // The regular grid, the same on every row: sample (sy, sx) of pixel x at
+            // (x + (sx + ½)/ss − ½, y + (sy + ½)/ss − ½).
+            let offset = |k: usize| (k as f32 + 0.5) / ss as f32 - 0.5;
+            for i in 0..n {
+                let (x, k) = (i / (ss * ss), i % (ss * ss));
+                (s.u[i], s.v_offset[i]) = (x as f32 + offset(k % ss), offset(k / ss));
             }
+            s.stretch.fill(1.0);
+            s.grid = Some(ss);
         }
-        s.stretch.fill(1.0);
+        let y = y as f32;
+        for (v, o) in s.v.iter_mut().zip(&s.v_offset) {
+            *v = y + o;
+        }
         return;
     }
+    s.grid = None;
     for i in 0..n {
         let (u, v) = sample_position(y, i, ss);
         let ideal = match map {
@@ -463,10 +462,12 @@ impl MipMap {
     /// the levels there are; NaN gives level 0).
     #[inline(always)]
     fn trilinear(&self, x: f32, y: f32, lod: f32) -> f32 {
+        // `max` makes NaN 0.
         let lod = lod.max(0.0).min(self.coarsest());
-        // lod ≥ 0: the cast is the floor.
-        let l0 = lod as usize;
+        // SAFETY: finite and in [0, levels − 1], inside i32's range; truncation is the floor.
+        let l0 = unsafe { lod.to_int_unchecked::<i32>() };
         let f = lod - l0 as f32;
+        let l0 = l0 as usize;
         // 2^-l from its bits (l < 64): the product is the quotient x / 2^l, exactly.
         let s = f32::from_bits((127 - l0 as u32) << 23);
         let fine = bilinear(&self.levels[l0], self.last[l0], x * s - 0.5, y * s - 0.5);

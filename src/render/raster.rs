@@ -15,6 +15,9 @@ const OUTLINE_MARGIN_PX: f64 = 1.0;
 /// No quad: the sample sees the background.
 pub(super) const BACKGROUND: u32 = u32::MAX;
 
+/// A pixel whose samples see more than one quad (or a quad and the background).
+const MIXED: u32 = u32::MAX - 1;
+
 /// Nearest distance along a ray that is drawn, in units of the ray's length (the viewing
 /// direction K⁻¹p has a unit third component, so this is a depth in metres).
 const NEAR: f64 = 1e-6;
@@ -121,6 +124,11 @@ pub(super) struct RowSamples {
     pub(super) v: Vec<f32>,
     /// Footprint of a distorted pixel at each sample, ideal pixels (1 for the pinhole).
     pub(super) stretch: Vec<f32>,
+    /// The supersampling of the regular grid that `u`, `v_offset` and `stretch` hold, if they
+    /// hold one (each row then sets only `v`).
+    pub(super) grid: Option<usize>,
+    /// Per sample of the regular grid, its v less the row's.
+    pub(super) v_offset: Vec<f32>,
 }
 
 /// A row's buffers, reused from row to row by a thread.
@@ -128,6 +136,8 @@ pub(super) struct Row {
     pub(super) samples: RowSamples,
     nearest: Vec<f32>,
     quad: Vec<u32>,
+    /// Per pixel: see [`Row::pixel_quads`].
+    uniform: Vec<u32>,
 }
 
 impl Row {
@@ -142,9 +152,12 @@ impl Row {
                 u: vec![0.0; n],
                 v: vec![0.0; n],
                 stretch: vec![1.0; n],
+                grid: None,
+                v_offset: vec![0.0; n],
             },
             nearest: vec![0.0; n],
             quad: vec![BACKGROUND; n],
+            uniform: vec![BACKGROUND; width],
         }
     }
 
@@ -206,33 +219,47 @@ impl Row {
     /// The row's pixel values: each pixel the mean of its samples, where the samples that see
     /// one quad share one texture lookup at their mean position and the pixel's footprint.
     #[inline(always)]
-    pub(super) fn shade(&self, quads: &[Projected], background: f32, out: &mut [f32]) {
+    pub(super) fn shade(&mut self, quads: &[Projected], background: f32, out: &mut [f32]) {
+        self.pixel_quads();
         let s = &self.samples;
-        let n = s.per_pixel;
-        // Branch-free: most pixels are uniform, and the test runs on every one.
-        let uniform = |x: usize| {
-            let seen = &self.quad[x * n..(x + 1) * n];
-            let same = seen.iter().fold(true, |all, &q| all & (q == seen[0]));
-            same.then_some(seen[0])
-        };
+        let uniform = &self.uniform;
         let mut x = 0;
         while x < out.len() {
-            if s.regular {
-                if let Some(q) = uniform(x) {
-                    // A run of pinhole pixels that each show one quad (or none) and only it.
-                    let end = (x + 1..out.len())
-                        .find(|&e| uniform(e) != Some(q))
-                        .unwrap_or(out.len());
-                    match quads.get(q as usize) {
-                        Some(p) => shade_run(p, s.row as f32, x, &mut out[x..end]),
-                        None => out[x..end].fill(background),
-                    }
-                    x = end;
-                    continue;
+            let q = uniform[x];
+            if s.regular && q != MIXED {
+                // A run of pinhole pixels that each show one quad (or none) and only it.
+                let end = uniform[x + 1..]
+                    .iter()
+                    .position(|&e| e != q)
+                    .map_or(out.len(), |k| x + 1 + k);
+                match quads.get(q as usize) {
+                    Some(p) => shade_run(p, s.row as f32, x, &mut out[x..end]),
+                    None => out[x..end].fill(background),
                 }
+                x = end;
+                continue;
             }
             out[x] = self.shade_pixel(quads, background, x);
             x += 1;
+        }
+    }
+
+    /// Per pixel, the quad all its samples see ([`BACKGROUND`] for none), or [`MIXED`].
+    #[inline(always)]
+    fn pixel_quads(&mut self) {
+        let n = self.samples.per_pixel;
+        let pixels = self.uniform.iter_mut().zip(self.quad.chunks_exact(n));
+        if n == 4 {
+            // The default 2 × 2, without a loop of unknown length.
+            for (u, c) in pixels {
+                let same = (c[0] == c[1]) & (c[0] == c[2]) & (c[0] == c[3]);
+                *u = if same { c[0] } else { MIXED };
+            }
+        } else {
+            for (u, c) in pixels {
+                let same = c.iter().fold(true, |all, &q| all & (q == c[0]));
+                *u = if same { c[0] } else { MIXED };
+            }
         }
     }
 
