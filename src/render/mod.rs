@@ -253,8 +253,8 @@ pub fn render_through(
     // An 8-bit camera: clamp and quantise.
     for v in &mut data {
         // Non-negative: adding ½ and truncating rounds (`round` is a library call on x86-64).
-        // `max` makes NaN 0.
-        let level = v.max(0.0).min(1.0) * 255.0 + 0.5;
+        // `clamp` keeps NaN, `max` makes it 0.
+        let level = v.clamp(0.0, 1.0).max(0.0) * 255.0 + 0.5;
         // SAFETY: finite and in [0.5, 255.5], inside i32's range.
         *v = unsafe { level.to_int_unchecked::<i32>() } as f32 / 255.0;
     }
