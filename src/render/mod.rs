@@ -119,6 +119,18 @@ fn project_quad<'a>(q: &'a Quad, pose: &Pose, camera: &Camera) -> Option<Project
     })
 }
 
+/// The quads seen by `camera` at `pose` (all but those it cannot project).
+fn project_quads<'a>(
+    quads: impl IntoIterator<Item = &'a Quad>,
+    pose: &Pose,
+    camera: &Camera,
+) -> Vec<Projected<'a>> {
+    quads
+        .into_iter()
+        .filter_map(|q| project_quad(q, pose, camera))
+        .collect()
+}
+
 impl Projected<'_> {
     /// The quad's texture at the ideal pixel (u, v), filtered from its mip-map at the footprint
     /// of `footprint` ideal pixels.
@@ -217,12 +229,7 @@ pub fn render_through(
     extra: &[Quad],
     map: Option<&LensMap>,
 ) -> GrayImage {
-    let quads: Vec<Projected> = world
-        .quads
-        .iter()
-        .chain(extra)
-        .filter_map(|q| project_quad(q, pose, camera))
-        .collect();
+    let quads = project_quads(world.quads.iter().chain(extra), pose, camera);
     let (w, h) = (camera.width as usize, camera.height as usize);
     let ss = opts.supersampling.max(1);
     let lens = (!camera.distortion.is_none()).then_some(camera);
@@ -529,15 +536,9 @@ mod tests {
         let mut seen_quads = std::collections::BTreeSet::new();
         for _ in 0..40 {
             let pose = random_pose(&mut rng);
-            let pruned: Vec<Projected> = world
-                .quads
-                .iter()
-                .filter_map(|q| project_quad(q, &pose, &camera))
-                .collect();
-            let full: Vec<Projected> = world
-                .quads
-                .iter()
-                .filter_map(|q| project_quad(q, &pose, &camera))
+            let pruned = project_quads(&world.quads, &pose, &camera);
+            let full: Vec<Projected> = project_quads(&world.quads, &pose, &camera)
+                .into_iter()
                 .map(|p| Projected {
                     corners_px: None,
                     ..p
@@ -591,11 +592,7 @@ mod tests {
         let (mut samples, mut differ) = (0usize, 0usize);
         for _ in 0..10 {
             let pose = random_pose(&mut rng);
-            let quads: Vec<Projected> = world
-                .quads
-                .iter()
-                .filter_map(|q| project_quad(q, &pose, &camera))
-                .collect();
+            let quads = project_quads(&world.quads, &pose, &camera);
             assert_eq!(quads.len(), world.quads.len());
             for y in (0..camera.height as usize).step_by(5) {
                 for (i, q) in coverage(&quads, y, &camera, 2).into_iter().enumerate() {
@@ -693,11 +690,7 @@ mod tests {
         for camera in [Camera::seed(), lens_camera] {
             for ss in [1, 2, 3] {
                 let pose = random_pose(&mut rng);
-                let quads: Vec<Projected> = world
-                    .quads
-                    .iter()
-                    .filter_map(|q| project_quad(q, &pose, &camera))
-                    .collect();
+                let quads = project_quads(&world.quads, &pose, &camera);
                 let frame = Frame {
                     quads: &quads,
                     background: world.background,
