@@ -241,6 +241,7 @@ pub fn render_through(
         supersampling: ss,
         lens,
         map,
+        gathers: has_avx2(),
     };
     data.par_chunks_mut(w).enumerate().for_each_init(
         || Row::new(w, ss * ss),
@@ -268,6 +269,18 @@ pub fn render_through(
     GrayImage::new(w, h, data)
 }
 
+/// Whether this CPU has AVX2.
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// What a frame's rows are rendered from.
 struct Frame<'a> {
     quads: &'a [Projected<'a>],
@@ -275,6 +288,8 @@ struct Frame<'a> {
     supersampling: usize,
     lens: Option<&'a Camera>,
     map: Option<&'a LensMap>,
+    /// Whether texture lookups may use AVX2's gathers (the CPU has AVX2).
+    gathers: bool,
 }
 
 #[inline(always)]
@@ -282,7 +297,7 @@ fn rasterise_impl(row: &mut Row, frame: &Frame, y: usize, out: &mut [f32]) {
     let ss = frame.supersampling;
     place_samples(&mut row.samples, y, ss, frame.lens, frame.map);
     row.cover(frame.quads);
-    row.shade(frame.quads, frame.background, out);
+    row.shade(frame.quads, frame.background, out, frame.gathers);
 }
 
 crate::vision::simd::multiversion!(
@@ -697,13 +712,18 @@ mod tests {
                     supersampling: ss,
                     lens: (!camera.distortion.is_none()).then_some(&camera),
                     map: None,
+                    gathers: has_avx2(),
                 };
                 let w = camera.width as usize;
                 let mut row = Row::new(w, ss * ss);
                 for y in (0..camera.height as usize).step_by(11) {
                     let (mut a, mut b) = (vec![0.0; w], vec![0.0; w]);
                     rasterise(&mut row, &frame, y, &mut a);
-                    rasterise_impl(&mut row, &frame, y, &mut b);
+                    let portable = Frame {
+                        gathers: false,
+                        ..frame
+                    };
+                    rasterise_impl(&mut row, &portable, y, &mut b);
                     let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                     assert_eq!(bits(&a), bits(&b), "row {y}, {ss} samples");
                 }

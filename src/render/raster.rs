@@ -219,7 +219,13 @@ impl Row {
     /// The row's pixel values: each pixel the mean of its samples, where the samples that see
     /// one quad share one texture lookup at their mean position and the pixel's footprint.
     #[inline(always)]
-    pub(super) fn shade(&mut self, quads: &[Projected], background: f32, out: &mut [f32]) {
+    pub(super) fn shade(
+        &mut self,
+        quads: &[Projected],
+        background: f32,
+        out: &mut [f32],
+        gathers: bool,
+    ) {
         self.pixel_quads();
         let s = &self.samples;
         let uniform = &self.uniform;
@@ -233,7 +239,7 @@ impl Row {
                     .position(|&e| e != q)
                     .map_or(out.len(), |k| x + 1 + k);
                 match quads.get(q as usize) {
-                    Some(p) => shade_run(p, s.row as f32, x, &mut out[x..end]),
+                    Some(p) => shade_run(p, s.row as f32, x, &mut out[x..end], gathers),
                     None => out[x..end].fill(background),
                 }
                 x = end;
@@ -305,7 +311,7 @@ const LANES: usize = 8;
 /// Pinhole pixels (`first`.., `row`), each of which shows the quad `p` and only it: the
 /// texture at the pixel's centre, filtered at the pixel's footprint.
 #[inline(always)]
-fn shade_run(p: &Projected, row: f32, first: usize, out: &mut [f32]) {
+fn shade_run(p: &Projected, row: f32, first: usize, out: &mut [f32], gathers: bool) {
     let Some(cover) = &p.cover else {
         return; // never hit, so never called for it
     };
@@ -327,10 +333,117 @@ fn shade_run(p: &Projected, row: f32, first: usize, out: &mut [f32]) {
             let dyv = (g[1][1] - ty[l] * g[2][1]) * inv_hz;
             lod[l] = level_of_detail((dxu * dxu + dyu * dyu).max(dxv * dxv + dyv * dyv));
         }
+        #[cfg(target_arch = "x86_64")]
+        if gathers && block.len() == LANES {
+            // SAFETY: `gathers` is set only where the CPU has AVX2.
+            if let Some(v) = unsafe { trilinear_gathered(texture, &tx, &ty, &lod) } {
+                block.copy_from_slice(&v);
+                continue;
+            }
+        }
         for (l, value) in block.iter_mut().enumerate() {
             *value = texture.trilinear(tx[l], ty[l], lod[l]);
         }
     }
+}
+
+/// [`MipMap::trilinear`] of eight pixels whose mip levels have one integer part, with AVX2's
+/// gathers: the same operations in the same order, so the same values bit for bit. `None`
+/// where the levels differ or a level is too large for 32-bit indices (the caller then looks
+/// up pixel by pixel).
+///
+/// [`MipMap::trilinear`]: super::MipMap::trilinear
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn trilinear_gathered(
+    texture: &super::MipMap,
+    tx: &[f32; LANES],
+    ty: &[f32; LANES],
+    lod: &[f32; LANES],
+) -> Option<[f32; LANES]> {
+    use std::arch::x86_64::*;
+    let zero = _mm256_setzero_ps();
+    // As in `trilinear`: `max` first (NaN becomes 0), then the coarsest level.
+    let lod = _mm256_min_ps(
+        _mm256_max_ps(_mm256_loadu_ps(lod.as_ptr()), zero),
+        _mm256_set1_ps(texture.coarsest()),
+    );
+    let l0 = _mm256_cvttps_epi32(lod);
+    let first = _mm256_cvtsi256_si32(l0);
+    let same = _mm256_cmpeq_epi32(l0, _mm256_set1_epi32(first));
+    if _mm256_movemask_epi8(same) != -1 {
+        return None;
+    }
+    let l0 = first as usize;
+    let f = _mm256_sub_ps(lod, _mm256_cvtepi32_ps(_mm256_set1_epi32(first)));
+    let (x, y) = (_mm256_loadu_ps(tx.as_ptr()), _mm256_loadu_ps(ty.as_ptr()));
+    let s = f32::from_bits((127 - l0 as u32) << 23);
+    let fine = bilinear_gathered(texture, l0, x, y, s)?;
+    let mut out = [0.0f32; LANES];
+    if l0 + 1 >= texture.levels.len() {
+        _mm256_storeu_ps(out.as_mut_ptr(), fine);
+        return Some(out);
+    }
+    let coarse = bilinear_gathered(texture, l0 + 1, x, y, 0.5 * s)?;
+    let one = _mm256_set1_ps(1.0);
+    let blend = _mm256_add_ps(
+        _mm256_mul_ps(fine, _mm256_sub_ps(one, f)),
+        _mm256_mul_ps(coarse, f),
+    );
+    // f = 0: the fine level alone, as `trilinear` returns it.
+    let only_fine = _mm256_cmp_ps::<_CMP_EQ_OQ>(f, zero);
+    _mm256_storeu_ps(out.as_mut_ptr(), _mm256_blendv_ps(blend, fine, only_fine));
+    Some(out)
+}
+
+/// The bilinear lookups of eight pixels at level `l` (`s` = 2^-l), as [`bilinear`] makes them.
+///
+/// [`bilinear`]: super::bilinear
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn bilinear_gathered(
+    texture: &super::MipMap,
+    l: usize,
+    x: std::arch::x86_64::__m256,
+    y: std::arch::x86_64::__m256,
+    s: f32,
+) -> Option<std::arch::x86_64::__m256> {
+    use std::arch::x86_64::*;
+    let img = &texture.levels[l];
+    if img.data.len() > i32::MAX as usize {
+        return None;
+    }
+    let [last_x, last_y] = texture.last[l];
+    let (s, half, zero) = (_mm256_set1_ps(s), _mm256_set1_ps(0.5), _mm256_setzero_ps());
+    let x = _mm256_sub_ps(_mm256_mul_ps(x, s), half);
+    let y = _mm256_sub_ps(_mm256_mul_ps(y, s), half);
+    let (lx, ly) = (_mm256_set1_ps(last_x), _mm256_set1_ps(last_y));
+    let x = _mm256_min_ps(_mm256_max_ps(x, zero), lx);
+    let y = _mm256_min_ps(_mm256_max_ps(y, zero), ly);
+    let (x0, y0) = (_mm256_cvttps_epi32(x), _mm256_cvttps_epi32(y));
+    let fx = _mm256_sub_ps(x, _mm256_cvtepi32_ps(x0));
+    let fy = _mm256_sub_ps(y, _mm256_cvtepi32_ps(y0));
+    let width = _mm256_set1_epi32(img.width as i32);
+    let one = _mm256_set1_epi32(1);
+    let dx = _mm256_and_si256(_mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(x, lx)), one);
+    let dy = _mm256_and_si256(
+        _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(y, ly)),
+        width,
+    );
+    let i = _mm256_add_epi32(_mm256_mullo_epi32(y0, width), x0);
+    let base = img.data.as_ptr();
+    // SAFETY (of the gathers): x0 + dx ≤ width − 1 and y0 + dy/width ≤ height − 1, so every
+    // index is inside the level's texels.
+    let at = |k: __m256i| _mm256_i32gather_ps::<4>(base, k);
+    let (a, b) = (at(i), at(_mm256_add_epi32(i, dx)));
+    let i1 = _mm256_add_epi32(i, dy);
+    let (c, d) = (at(i1), at(_mm256_add_epi32(i1, dx)));
+    let top = _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), fx));
+    let bot = _mm256_add_ps(c, _mm256_mul_ps(_mm256_sub_ps(d, c), fx));
+    Some(_mm256_add_ps(
+        top,
+        _mm256_mul_ps(_mm256_sub_ps(bot, top), fy),
+    ))
 }
 
 /// The coverage test of one quad over a span of samples: where it is hit nearer than what the
