@@ -692,7 +692,7 @@ mod tests {
     }
 
     /// The AVX2 build of a row (where the CPU has it) and the portable one give the same
-    /// pixels, bit for bit, through the lens too.
+    /// pixels, bit for bit, through the lens too (and beyond 64 samples a pixel).
     #[test]
     fn the_dispatched_rows_are_the_portable_rows() {
         let world = test_world();
@@ -703,7 +703,7 @@ mod tests {
         .expect("a valid calibration");
         let mut rng = Rng::new(13);
         for camera in [Camera::seed(), lens_camera] {
-            for ss in [1, 2, 3] {
+            for ss in [1, 2, 3, 9] {
                 let pose = random_pose(&mut rng);
                 let quads = project_quads(&world.quads, &pose, &camera);
                 let frame = Frame {

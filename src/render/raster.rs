@@ -277,15 +277,13 @@ impl Row {
         let n = s.per_pixel;
         let seen = &self.quad[x * n..(x + 1) * n];
         let mut acc = 0.0f32;
-        let mut done = 0u64; // samples already counted, one bit each (n ≤ 64)
         for (j, &q) in seen.iter().enumerate() {
-            if done & (1 << j) != 0 {
-                continue;
+            if seen[..j].contains(&q) {
+                continue; // counted with its first sample
             }
             let (mut count, mut u, mut v, mut stretch) = (0usize, 0.0, 0.0, 0.0);
             for (k, &other) in seen.iter().enumerate().skip(j) {
                 if other == q {
-                    done |= 1 << k;
                     let i = x * n + k;
                     count += 1;
                     (u, v) = (u + s.u[i] as f64, v + s.v[i] as f64);
