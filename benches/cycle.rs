@@ -26,10 +26,7 @@ fn main() {
     let root = PathBuf::from(
         std::env::var("HOMING_PAIRS").unwrap_or_else(|_| "../shared/data/pairs".into()),
     );
-    let runs: usize = std::env::var("HOMING_RUNS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(5);
+    let runs = params::runs(5);
     let mut pairs = Vec::new();
     let Ok(seqs) = std::fs::read_dir(&root) else {
         println!("skipped: {} not found", root.display());

@@ -12,6 +12,11 @@ use homing::pose::Pose;
 use homing::scenario::Scenario;
 use homing::servo::{image_sensor, PoseCamera};
 
+// Only the environment's readers are used here, not the front end's overrides.
+#[allow(dead_code)]
+#[path = "common/params.rs"]
+mod params;
+
 /// Poses on the straight line from the start to the goal (the goal itself left out).
 const POSES: usize = 12;
 
@@ -24,10 +29,7 @@ fn main() {
     let path = PathBuf::from(
         std::env::var("HOMING_SCENARIO").unwrap_or_else(|_| "scenarios/servo-default.toml".into()),
     );
-    let runs: usize = std::env::var("HOMING_RUNS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(3);
+    let runs = params::runs(3);
     let scenario = match Scenario::load(&path) {
         Ok(s) => s,
         Err(e) => {
@@ -47,16 +49,13 @@ fn main() {
         })
         .collect();
     let all = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let counts = match std::env::var("HOMING_THREADS")
-        .ok()
-        .map(|v| v.parse::<usize>())
-    {
+    let counts = match params::parsed::<usize>("HOMING_THREADS") {
         None => vec![1, all],
-        Some(Ok(n)) if n > 0 => vec![n],
-        Some(_) => {
-            eprintln!("error: HOMING_THREADS is not a positive count of threads");
+        Some(0) => {
+            eprintln!("error: HOMING_THREADS=0: at least one thread is needed");
             std::process::exit(2);
         }
+        Some(n) => vec![n],
     };
     for threads in counts {
         let pool = rayon::ThreadPoolBuilder::new()

@@ -2,13 +2,13 @@
 //! environment: `HOMING_UPSAMPLE=1` (the doubled first octave), `HOMING_RATIO`,
 //! `HOMING_THRESHOLD` (the homography's, px), `HOMING_CONTRAST`, `HOMING_NO_GUIDED=1`,
 //! `HOMING_SEED` (the sampler's), `HOMING_MIN_SUPPORT` (points); and `HOMING_UPSAMPLE_TARGET=1`,
-//! the doubled first octave for the target image only ([`target_sift`]).
+//! the doubled first octave for the target image only ([`target_sift`]); `HOMING_RUNS` ([`runs`]).
 
 use homing::vision::{FrontEndParams, SiftParams};
 
 /// The value of the environment variable `k`, parsed; a value that does not parse stops the
 /// bench with a message naming the variable (a typo must not run the defaults).
-fn parsed<T: std::str::FromStr>(k: &str) -> Option<T> {
+pub fn parsed<T: std::str::FromStr>(k: &str) -> Option<T> {
     let v = std::env::var(k).ok()?;
     match v.parse() {
         Ok(x) => Some(x),
@@ -16,6 +16,19 @@ fn parsed<T: std::str::FromStr>(k: &str) -> Option<T> {
             eprintln!("error: {k}={v:?} is not a valid value");
             std::process::exit(2)
         }
+    }
+}
+
+/// The repetitions a bench makes (`HOMING_RUNS`, at least 1), `default` if unset.
+#[allow(dead_code)] // not every bench repeats its measurements
+pub fn runs(default: usize) -> usize {
+    match parsed("HOMING_RUNS") {
+        Some(0) => {
+            eprintln!("error: HOMING_RUNS=0: at least one run is needed");
+            std::process::exit(2)
+        }
+        Some(n) => n,
+        None => default,
     }
 }
 
