@@ -16,15 +16,11 @@ const MAX_REFINE_STEPS: usize = 5;
 const ORI_BINS: usize = 36;
 const ORI_PEAK_RATIO: f32 = 0.8;
 const ORI_SIGMA_FACTOR: f32 = 1.5;
-const DESCR_WIDTH: usize = 4;
-const DESCR_BINS: usize = 8;
+const DESCR_WIDTH: usize = simd::DESCRIPTOR_CELLS;
 const DESCR_SCALE_FACTOR: f32 = 3.0;
 const DESCR_CLIP: f32 = 0.2;
-/// The descriptor's histogram, padded by one cell and two orientation bins: strides of a cell
-/// and of a row of cells, and the span from a bin to the far corner of its 2 × 2 × 2 block.
-const STRIDE_C: usize = DESCR_BINS + 2;
-const STRIDE_R: usize = (DESCR_WIDTH + 2) * STRIDE_C;
-const CORNER_SPAN: usize = STRIDE_R + STRIDE_C + 2;
+/// How many rows ahead of its use a descriptor window's row is prefetched.
+const PREFETCH_ROWS: i64 = 4;
 
 /// Detector and descriptor parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -446,7 +442,6 @@ fn orientations(kp: &Keypoint, g: &Gradients, oc: &Octave) -> Vec<Keypoint> {
 /// normalised, clipped at 0.2 and renormalised.
 fn descriptor(kp: &Keypoint, g: &Gradients, oc: &Octave) -> [f32; DESCRIPTOR_LEN] {
     let d = DESCR_WIDTH;
-    let n = DESCR_BINS;
     let (w, h) = (oc.width as i64, oc.height as i64);
     let scale = oc.scale();
     let cx = (kp.x / scale).round() as i64;
@@ -459,117 +454,107 @@ fn descriptor(kp: &Keypoint, g: &Gradients, oc: &Octave) -> [f32; DESCRIPTOR_LEN
     let (cos_t, sin_t) = (cos_t / hist_width, sin_t / hist_width);
     let exp_scale = -1.0 / (d as f32 * d as f32 * 0.5);
     // The Gaussian weight depends on i² + j² only: separable, tabulated per offset.
+    // Padded with zeros to a whole vector past the window (see `padded` below).
     let wtab: Vec<f32> = (-radius..=radius)
         .map(|i| (((i * i) as f32) / (hist_width * hist_width) * exp_scale).exp())
+        .chain([0.0; simd::LANES])
         .collect();
-    let (stride_c, stride_r) = (STRIDE_C, STRIDE_R);
-    let mut hist = vec![0.0f32; (d + 2) * stride_r];
+    let mut hist = simd::AnchorHistogram::default();
     let frame = simd::DescriptorFrame {
         cos_t,
         sin_t,
-        cells: d,
-        bins: n,
         angle: kp.angle,
-        stride_r,
-        stride_c,
     };
-    let span = (2 * radius + 1) as usize;
-    let (mut slot, mut weight) = (vec![0u32; span], vec![0.0f32; span]);
-    let (mut fr, mut fc, mut fo) = (vec![0.0f32; span], vec![0.0f32; span], vec![0.0f32; span]);
+    let span = (2 * radius + 1) as usize + simd::LANES;
+    let (mut at0, mut at1) = (vec![0u32; span], vec![0u32; span]);
+    let mut fo = vec![0.0f32; span];
+    let mut corner = vec![[0.0f32; 4]; span];
     for i in -radius..=radius {
         let y = cy + i;
+        prefetch_row(g, cx, y + PREFETCH_ROWS, radius, (w, h));
         if y <= 0 || y >= h - 1 {
             continue;
         }
-        let wi = wtab[(i + radius) as usize];
-        // The j for which both rotated coordinates stay inside the 4 × 4 cells (|·| < d/2 + 0.5):
-        // an interval per constraint, intersected with the window and the image.
-        let lim = d as f32 / 2.0 + 0.5;
-        let (mut jlo, mut jhi) = (-radius as f32, radius as f32);
-        for (a, b) in [(cos_t, i as f32 * sin_t), (-sin_t, i as f32 * cos_t)] {
-            // Need |a j + b| < lim.
-            if a.abs() < 1e-12 {
-                if b.abs() >= lim {
-                    jlo = 1.0;
-                    jhi = 0.0;
-                }
-            } else {
-                let (p, q) = ((-lim - b) / a, (lim - b) / a);
-                jlo = jlo.max(p.min(q));
-                jhi = jhi.min(p.max(q));
-            }
-        }
-        if jlo > jhi {
+        let Some((j0, j1)) = window_columns(i, cx, radius, (cos_t, sin_t), w) else {
             continue;
-        }
-        let j0 = (jlo.floor() as i64).max(-radius).max(1 - cx);
-        let j1 = (jhi.ceil() as i64).min(radius).min(w - 2 - cx);
-        if j1 < j0 {
-            continue;
-        }
-        let len = (j1 - j0 + 1) as usize;
-        let row = (y * w + cx + j0) as usize;
-        let mut samples = simd::DescriptorSamples {
-            slot: &mut slot[..len],
-            frac: [&mut fr[..len], &mut fc[..len], &mut fo[..len]],
-            weight: &mut weight[..len],
         };
+        let valid = (j1 - j0 + 1) as usize;
+        // A whole number of vectors, the samples past `valid` weighted 0: no scalar remainder.
+        // They read the gradients further along the image (y < h − 1: inside it).
+        let len = valid.next_multiple_of(simd::LANES);
+        let row = (y * w + cx + j0) as usize;
         simd::descriptor_samples_row(
-            &mut samples,
+            &mut simd::DescriptorSamples {
+                at: [&mut at0[..len], &mut at1[..len]],
+                fo: &mut fo[..len],
+                corner: &mut corner[..len],
+            },
             &frame,
             &simd::DescriptorRow {
                 i: i as f32,
                 j0,
-                wi,
+                valid,
+                wi: wtab[(i + radius) as usize],
                 mag: &g.mag[row..row + len],
                 ori: &g.ori[row..row + len],
                 wcol: &wtab[(j0 + radius) as usize..],
             },
         );
-        for k in 0..len {
-            let (mag, fr, fc, fo) = (weight[k], fr[k], fc[k], fo[k]);
-            let s0 = slot[k] as usize;
-            let v_r1 = mag * fr;
-            let v_r0 = mag - v_r1;
-            let v_rc11 = v_r1 * fc;
-            let v_rc10 = v_r1 - v_rc11;
-            let v_rc01 = v_r0 * fc;
-            let v_rc00 = v_r0 - v_rc01;
-            // The 2 × 2 × 2 bins from (r0, c0, o0) lie in one window of the histogram.
-            let bins: &mut [f32; CORNER_SPAN] = (&mut hist[s0..s0 + CORNER_SPAN])
-                .try_into()
-                .expect("the slot leaves room for its corner");
-            for (offset, v) in [
-                (0, v_rc00),
-                (STRIDE_C, v_rc01),
-                (STRIDE_R, v_rc10),
-                (STRIDE_R + STRIDE_C, v_rc11),
-            ] {
-                let v1 = v * fo;
-                bins[offset] += v - v1;
-                bins[offset + 1] += v1;
-            }
-        }
+        simd::descriptor_scatter(
+            &mut hist,
+            &simd::DescriptorSamples {
+                at: [&mut at0[..valid], &mut at1[..valid]],
+                fo: &mut fo[..valid],
+                corner: &mut corner[..valid],
+            },
+        );
     }
-    let mut out = [0.0f32; DESCRIPTOR_LEN];
-    for r in 0..d {
-        for c in 0..d {
-            let base = (r + 1) * stride_r + (c + 1) * stride_c;
-            // Orientation bins wrap: bin n folds onto 0 (and n + 1 onto 1).
-            for o in 0..n {
-                let mut v = hist[base + o];
-                if o == 0 {
-                    v += hist[base + n];
-                }
-                if o == 1 {
-                    v += hist[base + n + 1];
-                }
-                out[(r * d + c) * n + o] = v;
-            }
-        }
-    }
+    let mut out = hist.fold();
     normalise_clip(&mut out);
     out
+}
+
+/// Asks for window row `y`'s gradients ahead of their use (rows far apart in memory, which the
+/// CPU's own prefetching does not foresee).
+fn prefetch_row(g: &Gradients, cx: i64, y: i64, radius: i64, (w, h): (i64, i64)) {
+    if y > 0 && y < h - 1 {
+        let (x0, x1) = ((cx - radius).max(0), (cx + radius + 1).min(w));
+        let range = (y * w + x0) as usize..(y * w + x1) as usize;
+        simd::prefetch(&g.mag[range.clone()]);
+        simd::prefetch(&g.ori[range]);
+    }
+}
+
+/// The columns j of window row `i` whose rotated coordinates both stay inside the d × d cells
+/// (|·| < d/2 + 0.5): an interval per constraint, intersected with the window and the image's
+/// interior (where gradients are defined). None when empty.
+fn window_columns(
+    i: i64,
+    cx: i64,
+    radius: i64,
+    (cos_t, sin_t): (f32, f32),
+    w: i64,
+) -> Option<(i64, i64)> {
+    let lim = DESCR_WIDTH as f32 / 2.0 + 0.5;
+    let (mut jlo, mut jhi) = (-radius as f32, radius as f32);
+    for (a, b) in [(cos_t, i as f32 * sin_t), (-sin_t, i as f32 * cos_t)] {
+        // Need |a j + b| < lim.
+        if a.abs() < 1e-12 {
+            if b.abs() >= lim {
+                return None;
+            }
+        } else {
+            let (p, q) = ((-lim - b) / a, (lim - b) / a);
+            jlo = jlo.max(p.min(q));
+            jhi = jhi.min(p.max(q));
+        }
+    }
+    if jlo > jhi {
+        return None;
+    }
+    let j0 = (jlo.floor() as i64).max(-radius).max(1 - cx);
+    let j1 = (jhi.ceil() as i64).min(radius).min(w - 2 - cx);
+    (j0 <= j1).then_some((j0, j1))
 }
 
 /// Unit length, clip at 0.2, unit length again (Lowe §6.1).
@@ -592,6 +577,107 @@ fn normalise_clip(v: &mut [f32; DESCRIPTOR_LEN]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Lowe's descriptor as written (Lowe §6, OpenCV's calcSIFTDescriptor), in f64, sample by
+    /// sample over the whole square window, with its own gradients and `atan2`.
+    fn reference_descriptor(g: &[f32], w: usize, h: usize, kp: &Keypoint) -> Vec<f64> {
+        let (d, n) = (DESCR_WIDTH as i64, simd::CELL_BINS as i64);
+        let hw = 3.0 * kp.octave_sigma as f64;
+        let radius = (hw * std::f64::consts::SQRT_2 * (d as f64 + 1.0) * 0.5).round() as i64;
+        let (cx, cy) = (kp.x.round() as i64, kp.y.round() as i64);
+        let (sin_t, cos_t) = (kp.angle as f64).sin_cos();
+        let at = |x: i64, y: i64| g[y as usize * w + x as usize] as f64;
+        let mut hist = vec![0.0f64; (d * d * n) as usize];
+        for i in -radius..=radius {
+            for j in -radius..=radius {
+                let (x, y) = (cx + j, cy + i);
+                if x < 1 || y < 1 || x >= w as i64 - 1 || y >= h as i64 - 1 {
+                    continue;
+                }
+                let c_rot = (j as f64 * cos_t + i as f64 * sin_t) / hw;
+                let r_rot = (-(j as f64) * sin_t + i as f64 * cos_t) / hw;
+                let (rbin, cbin) = (r_rot + d as f64 / 2.0 - 0.5, c_rot + d as f64 / 2.0 - 0.5);
+                if !(rbin > -1.0 && rbin < d as f64 && cbin > -1.0 && cbin < d as f64) {
+                    continue;
+                }
+                let (dx, dy) = (at(x + 1, y) - at(x - 1, y), at(x, y + 1) - at(x, y - 1));
+                let mag = dx.hypot(dy);
+                let weight =
+                    (-(c_rot * c_rot + r_rot * r_rot) / (2.0 * (d as f64 / 2.0).powi(2))).exp();
+                let obin = (dy.atan2(dx) - kp.angle as f64).rem_euclid(std::f64::consts::TAU)
+                    * n as f64
+                    / std::f64::consts::TAU;
+                let (r0, c0, o0) = (rbin.floor(), cbin.floor(), obin.floor());
+                let (fr, fc, fo) = (rbin - r0, cbin - c0, obin - o0);
+                for (dr, wr) in [(0, 1.0 - fr), (1, fr)] {
+                    for (dc, wc) in [(0, 1.0 - fc), (1, fc)] {
+                        for (dn, wo) in [(0, 1.0 - fo), (1, fo)] {
+                            let (r, c) = (r0 as i64 + dr, c0 as i64 + dc);
+                            if (0..d).contains(&r) && (0..d).contains(&c) {
+                                let o = (o0 as i64 + dn).rem_euclid(n);
+                                hist[((r * d + c) * n + o) as usize] += mag * weight * wr * wc * wo;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let norm = hist.iter().map(|v| v * v).sum::<f64>().sqrt();
+        hist.iter_mut()
+            .for_each(|v| *v = v.min(DESCR_CLIP as f64 * norm));
+        let norm = hist.iter().map(|v| v * v).sum::<f64>().sqrt();
+        hist.iter().map(|v| v / norm).collect()
+    }
+
+    #[test]
+    fn descriptor_agrees_with_the_textbook_computation() {
+        let (w, h) = (120usize, 100usize);
+        // A smooth texture with detail at several scales (deterministic).
+        let g: Vec<f32> = (0..w * h)
+            .map(|k| {
+                let (x, y) = ((k % w) as f32, (k / w) as f32);
+                0.5 + 0.2 * (0.31 * x + 0.17 * y).sin()
+                    + 0.15 * (0.09 * x - 0.23 * y + 1.0).cos()
+                    + 0.1 * (0.7 * x * 0.13 + 0.05 * y * y * 0.01).sin()
+                    + 0.05 * ((x * 12.9898 + y * 78.233).sin() * 43758.545).fract()
+            })
+            .collect();
+        let pool = BufferPool::default();
+        let grads = gradients(&g, w, h, &pool);
+        let oc = Octave {
+            index: 0,
+            width: w,
+            height: h,
+            gauss: Vec::new(),
+            dog: Vec::new(),
+        };
+        let mut worst: f64 = 0.0;
+        // Centred and clipped by the border; angles on and off the axes; small and large σ.
+        for (x, y) in [(60.0, 50.0), (8.0, 50.0), (113.0, 94.0), (40.0, 3.0)] {
+            for angle in [0.0f32, 0.7, -1.9, std::f32::consts::FRAC_PI_2, 3.1] {
+                for octave_sigma in [1.6f32, 2.3, 3.2] {
+                    let kp = Keypoint {
+                        x,
+                        y,
+                        sigma: octave_sigma,
+                        angle,
+                        response: 0.0,
+                        octave: 0,
+                        layer: 1,
+                        octave_sigma,
+                    };
+                    let ours = descriptor(&kp, &grads, &oc);
+                    let want = reference_descriptor(&g, w, h, &kp);
+                    for (a, b) in ours.iter().zip(&want) {
+                        worst = worst.max((*a as f64 - b).abs());
+                    }
+                }
+            }
+        }
+        // Values are up to 0.2 (the clip) in a unit vector; single precision, a polynomial
+        // atan2 and sums in another order differ by far less than this.
+        assert!(worst < 1e-5, "largest difference {worst}");
+    }
 
     #[test]
     fn solve3_solves() {

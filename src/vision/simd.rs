@@ -190,35 +190,29 @@ multiversion! {
     pub fn orientation_samples_row(bins: &mut [u32], weights: &mut [f32], ori: &[f32], mag: &[f32], wy: f32, wcol: &[f32]) => orientation_samples_row_impl / orientation_samples_row_avx2
 }
 
-/// The rotated frame of a SIFT descriptor (method §5.1): its cells, the cosine and sine of the
-/// keypoint's angle over the cell width, and the orientation bins.
+/// The rotated frame of a SIFT descriptor (method §5.1): the cosine and sine of the keypoint's
+/// angle over the cell width, and the angle.
 #[derive(Debug, Clone, Copy)]
 pub struct DescriptorFrame {
     /// cos θ / cell width.
     pub cos_t: f32,
     /// sin θ / cell width.
     pub sin_t: f32,
-    /// Cells per side, d.
-    pub cells: usize,
-    /// Orientation bins, n.
-    pub bins: usize,
     /// The keypoint's angle θ, radians.
     pub angle: f32,
-    /// Histogram strides: of a cell row and of a cell, in bins (padded by one cell each side).
-    pub stride_r: usize,
-    /// See `stride_r`.
-    pub stride_c: usize,
 }
 
-/// Where one row of a descriptor's window falls: per pixel, the padded histogram slot of its
-/// lower corner and the trilinear fractions, and its weighted magnitude (0 outside the cells).
+/// Where one row of a descriptor's window falls, per pixel: the weights of the 2 × 2 cells
+/// whose centres surround it (gradient magnitude times the Gaussian window times the spatial
+/// interpolation; 0 outside the cells), its fraction between its two orientation bins, and
+/// where in the [`AnchorHistogram`] its block for each of them is.
 pub struct DescriptorSamples<'a> {
-    /// Slot index of bin (r0, c0, o0) in the padded histogram.
-    pub slot: &'a mut [u32],
-    /// Fractions towards the next row cell, column cell and orientation bin.
-    pub frac: [&'a mut [f32]; 3],
-    /// Gradient magnitude times the Gaussian window.
-    pub weight: &'a mut [f32],
+    /// Block index for bin o0 and for bin o0 + 1 (mod n).
+    pub at: [&'a mut [u32]; 2],
+    /// Fraction towards bin o0 + 1.
+    pub fo: &'a mut [f32],
+    /// Weights of cells (r0, c0), (r0, c0 + 1), (r0 + 1, c0), (r0 + 1, c0 + 1).
+    pub corner: &'a mut [[f32; 4]],
 }
 
 /// One row of a descriptor's window: its offset `i` from the keypoint, its first column `j0`,
@@ -229,6 +223,8 @@ pub struct DescriptorRow<'a> {
     pub i: f32,
     /// Column offset of the first sample.
     pub j0: i64,
+    /// How many samples are real; those after them get weight 0.
+    pub valid: usize,
     /// Gaussian weight of the row.
     pub wi: f32,
     /// Gradient magnitudes.
@@ -248,22 +244,22 @@ fn descriptor_samples_row_impl(
     let DescriptorRow {
         i,
         j0,
+        valid,
         wi,
         mag,
         ori,
         wcol,
     } = *row;
-    let n = out.weight.len();
-    let (d, nb) = (f.cells as f32, f.bins as f32);
+    let n = out.fo.len();
+    let (d, nb) = (DESCRIPTOR_CELLS as f32, CELL_BINS as f32);
     let half = d / 2.0 - 0.5;
     let bins_per_rad = nb / std::f32::consts::TAU;
     let (mag, ori, wcol) = (&mag[..n], &ori[..n], &wcol[..n]);
-    let [fr_out, fc_out, fo_out] = &mut out.frac;
-    let (fr_out, fc_out, fo_out) = (&mut fr_out[..n], &mut fc_out[..n], &mut fo_out[..n]);
-    let slot = &mut out.slot[..n];
-    let weight = &mut out.weight[..n];
+    let [at0, at1] = &mut out.at;
+    let (at0, at1) = (&mut at0[..n], &mut at1[..n]);
+    let (fo_out, corner) = (&mut out.fo[..n], &mut out.corner[..n]);
     // i32 counters: their conversion to f32 vectorises (i64's does not on AVX2).
-    let j0 = j0 as i32;
+    let (j0, valid) = (j0 as i32, valid as i32);
     for k in 0..n {
         let j = (j0 + k as i32) as f32;
         // Offset (j, i) in the keypoint's rotated frame, in cell units.
@@ -273,13 +269,14 @@ fn descriptor_samples_row_impl(
         let cbin = c_rot + half;
         let inside = rbin > -1.0 && rbin < d && cbin > -1.0 && cbin < d;
         let m = mag[k] * wi * wcol[k];
-        // ori − angle ∈ (−2π, 2π): one wrap brings the bin into [0, n).
+        let m = if inside && (k as i32) < valid { m } else { 0.0 };
+        // ori − angle ∈ (−2π, 2π): one wrap brings the bin into [0, n].
         let mut obin = (ori[k] - f.angle) * bins_per_rad;
         obin = if obin < 0.0 { obin + nb } else { obin };
         obin = if obin >= nb { obin - nb } else { obin };
-        // rbin, cbin > −1: truncating rbin + 1 is its floor + 1, the histogram's padded index.
+        // rbin, cbin > −1: truncating rbin + 1 is its floor + 1, the padded cell index.
         // (min: rbin + 1 may round up to d + 1 in f32 when rbin is just below d.) Outside the
-        // cells the slot is clamped and the weight 0.
+        // cells the anchor is clamped and the weights 0.
         // SAFETY (the three conversions): the values are finite and far inside i32's range —
         // |rbin|, |cbin| ≤ radius / cell width + d, obin ∈ [0, n] — so truncation is defined;
         // the unchecked form vectorises where `as` (saturating) does not.
@@ -290,20 +287,123 @@ fn descriptor_samples_row_impl(
                 obin.to_int_unchecked::<i32>(),
             )
         };
-        let r0 = r0.clamp(0, f.cells as i32);
-        let c0 = c0.clamp(0, f.cells as i32);
-        fr_out[k] = rbin + 1.0 - r0 as f32;
-        fc_out[k] = cbin + 1.0 - c0 as f32;
+        let r0 = r0.clamp(0, DESCRIPTOR_CELLS as i32);
+        let c0 = c0.clamp(0, DESCRIPTOR_CELLS as i32);
+        let (fr, fc) = (rbin + 1.0 - r0 as f32, cbin + 1.0 - c0 as f32);
+        // obin = n (rounding) is bin n − 1 with all of its weight on the next, bin 0.
+        let o0 = o0.min(CELL_BINS as i32 - 1);
         fo_out[k] = obin - o0 as f32;
-        let o0 = o0.clamp(0, f.bins as i32 - 1);
-        slot[k] = (r0 as u32) * f.stride_r as u32 + (c0 as u32) * f.stride_c as u32 + o0 as u32;
-        weight[k] = if inside { m } else { 0.0 };
+        let o1 = (o0 + 1) % CELL_BINS as i32;
+        let block = (r0 * ANCHOR_SIDE as i32 + c0) as u32 * 4 + (k as u32 % 2) * ANCHOR_COPY as u32;
+        at0[k] = block + (o0 as u32) * ANCHOR_PLANE as u32;
+        at1[k] = block + (o1 as u32) * ANCHOR_PLANE as u32;
+        let v_r1 = m * fr;
+        let v_r0 = m - v_r1;
+        let (w11, w01) = (v_r1 * fc, v_r0 * fc);
+        corner[k] = [v_r0 - w01, w01, v_r1 - w11, w11];
     }
 }
 
 multiversion! {
     /// One row of a descriptor's samples, as many as `out.weight` is long.
     pub fn descriptor_samples_row(out: &mut DescriptorSamples, f: &DescriptorFrame, row: &DescriptorRow) => descriptor_samples_row_impl / descriptor_samples_row_avx2
+}
+
+/// f32 lanes of an AVX2 vector: buffers padded to a multiple of it leave no scalar remainder.
+pub const LANES: usize = 8;
+
+/// Asks the CPU to bring `data`'s cache lines towards L1 (a hint; no effect on results).
+#[inline(always)]
+pub fn prefetch(data: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    for line in data.chunks(16) {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        // SAFETY: SSE is part of x86_64; a prefetch reads nothing and faults on no address.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(line.as_ptr() as *const i8) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = data;
+}
+
+/// Bins of a descriptor cell; a cell's bins are contiguous and start at a multiple of this.
+pub const CELL_BINS: usize = 8;
+
+/// Cells per side of the descriptor, d.
+pub const DESCRIPTOR_CELLS: usize = 4;
+/// Anchors per side: the padded index (0 ..= d) of the first of a sample's two cell rows (and
+/// columns).
+const ANCHOR_SIDE: usize = DESCRIPTOR_CELLS + 1;
+/// One orientation bin's blocks: four sums (one per cell of the 2 × 2) per anchor.
+const ANCHOR_PLANE: usize = ANCHOR_SIDE * ANCHOR_SIDE * 4;
+/// One copy of the histogram; consecutive samples alternate between two (a sample's
+/// read-modify-write then waits on the one two samples back, not on the last).
+const ANCHOR_COPY: usize = CELL_BINS * ANCHOR_PLANE;
+
+/// A descriptor's histogram as its samples fill it: per orientation bin and anchor (the 2 × 2
+/// cells a sample's interpolation reaches), the sums for those four cells. A sample so adds
+/// two blocks of four, one per orientation bin; [`AnchorHistogram::fold`] gives the cells.
+pub struct AnchorHistogram(pub [f32; 2 * ANCHOR_COPY]);
+
+impl Default for AnchorHistogram {
+    fn default() -> Self {
+        AnchorHistogram([0.0; 2 * ANCHOR_COPY])
+    }
+}
+
+impl AnchorHistogram {
+    /// The d × d × n histogram, cell-major then orientation: cell (r, c) gathers its share
+    /// from the four anchors whose 2 × 2 cells include it.
+    pub fn fold(&self) -> [f32; DESCRIPTOR_CELLS * DESCRIPTOR_CELLS * CELL_BINS] {
+        let mut out = [0.0; DESCRIPTOR_CELLS * DESCRIPTOR_CELLS * CELL_BINS];
+        let h = &self.0;
+        for r in 0..DESCRIPTOR_CELLS {
+            for c in 0..DESCRIPTOR_CELLS {
+                // Padded (r + 1, c + 1) is corner 0 of anchor (r + 1, c + 1), corner 1 of
+                // (r + 1, c), corner 2 of (r, c + 1) and corner 3 of (r, c).
+                let anchor = |ar: usize, ac: usize| (ar * ANCHOR_SIDE + ac) * 4;
+                let parts = [
+                    anchor(r + 1, c + 1),
+                    anchor(r + 1, c) + 1,
+                    anchor(r, c + 1) + 2,
+                    anchor(r, c) + 3,
+                ];
+                for o in 0..CELL_BINS {
+                    let mut v = 0.0;
+                    for copy in 0..2 {
+                        for p in parts {
+                            v += h[copy * ANCHOR_COPY + o * ANCHOR_PLANE + p];
+                        }
+                    }
+                    out[(r * DESCRIPTOR_CELLS + c) * CELL_BINS + o] = v;
+                }
+            }
+        }
+        out
+    }
+}
+
+#[inline(always)]
+fn descriptor_scatter_impl(hist: &mut AnchorHistogram, s: &DescriptorSamples) {
+    let n = s.fo.len();
+    let [at0, at1] = &s.at;
+    let (at0, at1, fo, corner) = (&at0[..n], &at1[..n], &s.fo[..n], &s.corner[..n]);
+    for k in 0..n {
+        let f1 = fo[k];
+        let f0 = 1.0 - f1;
+        for (at, f) in [(at0[k], f0), (at1[k], f1)] {
+            let block: &mut [f32; 4] = (&mut hist.0[at as usize..at as usize + 4])
+                .try_into()
+                .expect("a block of four");
+            for (b, w) in block.iter_mut().zip(corner[k]) {
+                *b += w * f;
+            }
+        }
+    }
+}
+
+multiversion! {
+    /// Adds a row of samples into a descriptor's histogram.
+    pub fn descriptor_scatter(hist: &mut AnchorHistogram, s: &DescriptorSamples) => descriptor_scatter_impl / descriptor_scatter_avx2
 }
 
 /// Scale of the quantised descriptors: a unit descriptor's values times this, rounded, fit in
@@ -535,55 +635,63 @@ mod tests {
         let f = DescriptorFrame {
             cos_t: 0.8 / 5.0,
             sin_t: 0.6 / 5.0,
-            cells: 4,
-            bins: 8,
             angle: 0.6435,
-            stride_r: 60,
-            stride_c: 10,
         };
+        let valid = 21;
         let row = DescriptorRow {
             i: -4.0,
             j0: -11,
+            valid,
             wi: 0.9,
             mag: &mag,
             ori: &ori,
             wcol: &wcol,
         };
-        let mut bufs = [[0.0f32; 23]; 8];
-        let [a0, a1, a2, a3, c0, c1, c2, c3] = &mut bufs;
-        let (mut s1, mut s2) = ([0u32; 23], [0u32; 23]);
-        let mut o1 = DescriptorSamples {
-            slot: &mut s1,
-            frac: [a0, a1, a2],
-            weight: a3,
+        let run = |avx: bool| {
+            let (mut at0, mut at1, mut fo) = ([0u32; 23], [0u32; 23], [0.0f32; 23]);
+            let mut corner = [[0.0f32; 4]; 23];
+            let mut out = DescriptorSamples {
+                at: [&mut at0, &mut at1],
+                fo: &mut fo,
+                corner: &mut corner,
+            };
+            if avx {
+                descriptor_samples_row(&mut out, &f, &row);
+            } else {
+                descriptor_samples_row_impl(&mut out, &f, &row);
+            }
+            (at0, at1, fo, corner)
         };
-        descriptor_samples_row(&mut o1, &f, &row);
-        let mut o2 = DescriptorSamples {
-            slot: &mut s2,
-            frac: [c0, c1, c2],
-            weight: c3,
-        };
-        descriptor_samples_row_impl(&mut o2, &f, &row);
-        assert_eq!(bufs[..4], bufs[4..]);
-        assert_eq!(s1, s2);
-        let inside = bufs[3].iter().filter(|&&w| w > 0.0).count();
+        let (at0, at1, fo, corner) = run(true);
+        assert_eq!((at0, at1, fo, corner), run(false));
+        let inside = corner
+            .iter()
+            .filter(|c| c.iter().sum::<f32>() > 0.0)
+            .count();
         assert!(
-            inside > 0 && inside < n,
-            "{inside} of {n} samples inside the cells"
+            inside > 0 && inside < valid,
+            "{inside} of {valid} samples inside the cells"
         );
         for k in 0..n {
-            assert!(
-                s1[k] as usize + 60 + 10 + 1 < 6 * 60,
-                "slot {} leaves its corner outside",
-                s1[k]
-            );
-            for fr in &bufs[..3] {
-                assert!(
-                    (0.0..=1.0).contains(&fr[k]) || bufs[3][k] == 0.0,
-                    "fraction {}",
-                    fr[k]
-                );
+            if k >= valid {
+                assert_eq!(corner[k], [0.0; 4], "sample {k} is past the valid ones");
             }
+            for at in [at0[k], at1[k]] {
+                assert!(at as usize + 4 <= 2 * ANCHOR_COPY, "block {at} outside");
+            }
+            // The two blocks are one anchor in neighbouring orientation planes.
+            let plane = |at: u32| (at as usize % ANCHOR_COPY) / ANCHOR_PLANE;
+            assert_eq!((plane(at0[k]) + 1) % CELL_BINS, plane(at1[k]));
+            assert_eq!(
+                at0[k] as usize % ANCHOR_PLANE,
+                at1[k] as usize % ANCHOR_PLANE
+            );
+            assert!((0.0..=1.0).contains(&fo[k]), "fraction {}", fo[k]);
+            assert!(
+                corner[k].iter().all(|&c| c >= 0.0),
+                "weights {:?}",
+                corner[k]
+            );
         }
     }
 
