@@ -542,6 +542,19 @@ mod tests {
                 fast.2
             );
         }
+        // Sets of every length from 0 to 41, with repeated rows (ties): the AVX2 search gives
+        // the portable one's index, largest and second exactly.
+        for len in 0..=41 {
+            let rows: Vec<Quantised> = (0..len).map(|i| qset[(i * 5) % 11]).collect();
+            for j in [0, 3, 10, 20] {
+                let q = qset[j];
+                assert_eq!(
+                    best_two_quantised(&q, &rows),
+                    best_two_quantised_portable(&q, &rows),
+                    "length {len}, query {j}"
+                );
+            }
+        }
         // Longer than unit, or broken: scaled into range, no overflow, NaN to 0.
         let long = quantise(&[1000.0; 128]);
         assert!(long.iter().all(|&v| v > 0 && v as f32 <= QUANTISED_ONE));
