@@ -454,7 +454,7 @@ fn descriptor(kp: &Keypoint, g: &Gradients, oc: &Octave) -> [f32; DESCRIPTOR_LEN
     let (cos_t, sin_t) = (cos_t / hist_width, sin_t / hist_width);
     let exp_scale = -1.0 / (d as f32 * d as f32 * 0.5);
     // The Gaussian weight depends on i² + j² only: separable, tabulated per offset.
-    // Padded with zeros to a whole vector past the window (see `padded` below).
+    // Padded with zeros to a whole vector past the window: rows are padded to whole vectors.
     let wtab: Vec<f32> = (-radius..=radius)
         .map(|i| (((i * i) as f32) / (hist_width * hist_width) * exp_scale).exp())
         .chain([0.0; simd::LANES])

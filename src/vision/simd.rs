@@ -325,7 +325,7 @@ pub fn prefetch(data: &[f32]) {
     let _ = data;
 }
 
-/// Bins of a descriptor cell; a cell's bins are contiguous and start at a multiple of this.
+/// Orientation bins of a descriptor cell, n.
 pub const CELL_BINS: usize = 8;
 
 /// Cells per side of the descriptor, d.
@@ -342,7 +342,7 @@ const ANCHOR_COPY: usize = CELL_BINS * ANCHOR_PLANE;
 /// A descriptor's histogram as its samples fill it: per orientation bin and anchor (the 2 × 2
 /// cells a sample's interpolation reaches), the sums for those four cells. A sample so adds
 /// two blocks of four, one per orientation bin; [`AnchorHistogram::fold`] gives the cells.
-pub struct AnchorHistogram(pub [f32; 2 * ANCHOR_COPY]);
+pub struct AnchorHistogram([f32; 2 * ANCHOR_COPY]);
 
 impl Default for AnchorHistogram {
     fn default() -> Self {
