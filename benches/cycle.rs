@@ -1,6 +1,8 @@
 //! Bench binary (issue 3): time of the homing vision cycle at 640×480 — features of the current
-//! image, matching against the cached target features, robust homography and fundamental
-//! matrix — on the pairs of `../shared/data/pairs/`, with one thread and with all threads.
+//! image, then `estimate_pair` as the runtime calls it: matching against the cached target
+//! features, robust homography with the guided rounds and the photometric refinement, and
+//! fundamental matrix — on the pairs of `../shared/data/pairs/`, with one thread and with all
+//! threads. Matching, homography and fundamental are medians over the pairs with an estimate.
 //! Run beside `../shared/bench/opencv_cycle.py --pairs ../shared/data/pairs` for OpenCV's
 //! figures. `cargo bench --bench cycle` (HOMING_RUNS sets the repetitions, default 5; the front
 //! end's options from `benches/common/params.rs`).
@@ -8,13 +10,10 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use homing::vision::matching::match_features;
-use homing::vision::pipeline::estimate_from_correspondences;
-use homing::vision::{Detector, GrayImage};
+use homing::vision::{estimate_pair, Detector, GrayImage};
 
 #[path = "common/params.rs"]
 mod params;
-use nalgebra::Vector2;
 use params::{front_end_params, target_sift};
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -74,32 +73,20 @@ fn main() {
                     let t0 = Instant::now();
                     let fb = det.detect(&b);
                     let t1 = Instant::now();
-                    let m = match_features(&fa, &fb, &params.matching);
-                    let t2 = Instant::now();
-                    let c: Vec<_> = m
-                        .iter()
-                        .map(|m| {
-                            let (ka, kb) = (&fa.keypoints[m.a], &fb.keypoints[m.b]);
-                            (
-                                Vector2::new(ka.x as f64, ka.y as f64),
-                                Vector2::new(kb.x as f64, kb.y as f64),
-                            )
-                        })
-                        .collect();
-                    let e = estimate_from_correspondences(&c, &params);
+                    let e = estimate_pair(&fa, &fb, &params);
                     let t3 = Instant::now();
                     let ms = |x: Instant, y: Instant| (y - x).as_secs_f64() * 1e3;
                     tf.push(ms(t0, t1));
-                    tm.push(ms(t1, t2));
                     if let Ok(e) = &e {
+                        tm.push(e.timing.matching);
                         th.push(e.timing.homography);
                         tff.push(e.timing.fundamental);
                     }
                     tc.push(ms(t0, t3));
                 }
                 feat.push(median(tf));
-                mat.push(median(tm));
                 if !th.is_empty() {
+                    mat.push(median(tm));
                     hom.push(median(th));
                     fun.push(median(tff));
                 }

@@ -302,6 +302,38 @@ fn match_reports_json_and_draws_matches() {
         assert!(v["timing_ms"][k].as_f64().is_some(), "{k}");
     }
     assert!(out.join("matches.png").exists() && out.join("match.json").exists());
+    // Refined from the inliers' patches, the shift (whole pixels here) is found to a
+    // hundredth of a pixel.
+    let o = homing(&[
+        "match",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--json",
+        "--photometric",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let refined: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    // The largest error of H at the image's corners against the true shift, px.
+    let corner_error = |h: &serde_json::Value| {
+        let m = |r: usize, c: usize| h[r][c].as_f64().unwrap();
+        [(0.0, 0.0), (319.0, 0.0), (319.0, 239.0), (0.0, 239.0)]
+            .iter()
+            .map(|&(x, y)| {
+                let w = m(2, 0) * x + m(2, 1) * y + m(2, 2);
+                let u = (m(0, 0) * x + m(0, 1) * y + m(0, 2)) / w;
+                let v = (m(1, 0) * x + m(1, 1) * y + m(1, 2)) / w;
+                (u - x - 7.0).hypot(v - y - 4.0)
+            })
+            .fold(0.0, f64::max)
+    };
+    let (keypoints_only, photometric) = (
+        corner_error(&v["homography"]),
+        corner_error(&refined["homography"]),
+    );
+    assert!(
+        photometric < 0.01 && photometric < keypoints_only / 2.0,
+        "{photometric} px refined against {keypoints_only} px"
+    );
     // Without the guided rounds the homography comes from the ratio-test matches alone.
     let o = homing(&[
         "match",

@@ -286,6 +286,22 @@ fn match_with_the_camera_file_gives_the_ideal_homography() {
         without > 2.0 * with,
         "without: {without} px, with: {with} px"
     );
+    // The photometric refinement reads the lens's image, H lives in the ideal one: refused.
+    let o = common::homing(&[
+        "match",
+        dir.join("a.png").to_str().unwrap(),
+        dir.join("b.png").to_str().unwrap(),
+        "--photometric",
+        "--camera",
+        cam.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--photometric") && err.contains("--camera"),
+        "{err}"
+    );
+    assert!(o.stdout.is_empty());
     // `features --camera`: each keypoint also in the ideal image, where the lens forms it back
     // at the detected position.
     let o = common::homing(&[

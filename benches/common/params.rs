@@ -1,7 +1,8 @@
 //! The front end's parameters for a bench run, with the experiment overrides read from the
 //! environment: `HOMING_UPSAMPLE=1` (the doubled first octave), `HOMING_RATIO`,
 //! `HOMING_THRESHOLD` (the homography's, px), `HOMING_CONTRAST`, `HOMING_NO_GUIDED=1`,
-//! `HOMING_SEED` (the sampler's), `HOMING_MIN_SUPPORT` (points); and `HOMING_UPSAMPLE_TARGET=1`,
+//! `HOMING_SEED` (the sampler's), `HOMING_MIN_SUPPORT` (points), `HOMING_PHOTOMETRIC=1` (the
+//! photometric refinement of the homography); and `HOMING_UPSAMPLE_TARGET=1`,
 //! the doubled first octave for the target image only ([`target_sift`]); `HOMING_RUNS` ([`runs`]).
 
 use homing::vision::{FrontEndParams, SiftParams};
@@ -50,6 +51,9 @@ pub fn front_end_params() -> FrontEndParams {
     }
     if let Some(n) = parsed("HOMING_MIN_SUPPORT") {
         params.min_support = n;
+    }
+    if var("HOMING_PHOTOMETRIC").is_some_and(|v| v == "1") {
+        params.photometric = Some(homing::vision::refine::PhotometricParams::default());
     }
     if var("HOMING_NO_GUIDED").is_some_and(|v| v == "1") {
         params.guided = None;

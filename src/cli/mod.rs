@@ -210,6 +210,11 @@ struct VisionArgs {
     /// guided matching.
     #[arg(long)]
     no_guided: bool,
+    /// Refine the homography from its inliers' image patches (aligned under it, shift and
+    /// brightness): more accurate under noise, blur and compression, several ms slower. Not with
+    /// --camera (the patches are in the lens's image, the homography in the ideal one).
+    #[arg(long)]
+    photometric: bool,
 }
 
 impl DetectArgs {
@@ -230,6 +235,7 @@ impl VisionArgs {
             seed: self.seed,
             mutual: self.mutual,
             guided: !self.no_guided,
+            photometric: self.photometric,
             ..self.detect.options()
         }
     }

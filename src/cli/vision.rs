@@ -41,6 +41,8 @@ pub struct VisionOptions {
     pub upsample: bool,
     /// Rounds of guided matching for the homography.
     pub guided: bool,
+    /// Photometric refinement of the homography from its inliers' patches.
+    pub photometric: bool,
     /// The camera's calibration file (`--camera`): keypoints are undistorted before
     /// estimation, and the images must be of its size.
     pub camera: Option<PathBuf>,
@@ -57,6 +59,7 @@ impl Default for VisionOptions {
             mutual: p.matching.mutual,
             upsample: p.sift.scale_space.upsample,
             guided: p.guided.is_some(),
+            photometric: p.photometric.is_some(),
             camera: None,
         }
     }
@@ -77,6 +80,14 @@ impl VisionOptions {
         p.sift.scale_space.upsample = self.upsample;
         if !self.guided {
             p.guided = None;
+        }
+        if self.photometric && self.camera.is_some() {
+            return Err(VisionFailure::BadInput(
+                "--photometric with --camera: the patches are in the lens's image and the homography in the ideal one, so the refinement does not apply; drop one of the two".into(),
+            ));
+        }
+        if self.photometric {
+            p.photometric = Some(homing::vision::refine::PhotometricParams::default());
         }
         Ok(p)
     }

@@ -317,6 +317,7 @@ mod tests {
             height: 480,
             keypoints: k,
             descriptors: d,
+            base: None,
         };
         (f(a, da), f(b, db))
     }

@@ -11,6 +11,7 @@ pub use image::{GrayImage, ImageError};
 pub use sift::{detect_and_describe, Detector, Features, Keypoint, SiftParams};
 pub mod draw;
 pub mod pipeline;
+pub mod refine;
 pub mod synthetic;
 pub mod undistort;
 

@@ -9,6 +9,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::Serialize;
 
 use super::matching::{guided_matches, match_features, GuidedParams, Match, MatchParams};
+use super::refine::{refine_homography_photometric, PhotometricParams};
 use super::sift::{Features, SiftParams};
 use crate::estimate::ransac::{estimate_homography_weighted, RobustFit};
 use crate::estimate::{estimate_fundamental, transfer_error, Correspondence, RansacParams};
@@ -24,6 +25,11 @@ pub struct FrontEndParams {
     /// ([`guided_matches`]); `None`: the homography is estimated from the ratio-test matches
     /// alone.
     pub guided: Option<GuidedParams>,
+    /// Photometric refinement of the homography from its inliers' image patches
+    /// ([`super::refine`]), where both images' features carry their base image; `None` (the
+    /// default, for its cost: BENCHMARKS.md): the homography is fitted to the keypoint
+    /// positions alone.
+    pub photometric: Option<PhotometricParams>,
     /// Robust homography (threshold 3 px).
     pub homography: RansacParams,
     /// Robust fundamental matrix (threshold 1 px Sampson).
@@ -53,6 +59,7 @@ impl Default for FrontEndParams {
             sift: SiftParams::default(),
             matching: MatchParams::default(),
             guided: Some(GuidedParams::default()),
+            photometric: None,
             homography: RansacParams::homography(),
             fundamental: RansacParams::fundamental(),
             min_matches: 12,
@@ -236,6 +243,23 @@ pub fn estimate_pair(
             guided = (set, fit.inliers);
         }
     }
+    if let Some(refined) = photometric(a, b, &hfit.model, &matches, &hfit.inliers, &guided, p) {
+        let t2 = p.homography.threshold_px.powi(2);
+        hfit.model = refined;
+        hfit.inliers = c.iter().map(|m| transfer_error(&refined, m) < t2).collect();
+        let set = if guided.0.is_empty() {
+            c.clone()
+        } else {
+            correspondences(a, b, &guided.0).0
+        };
+        let errors: Vec<f64> = set.iter().map(|m| transfer_error(&refined, m)).collect();
+        if !guided.0.is_empty() {
+            guided.1 = errors.iter().map(|&e| e < t2).collect();
+        }
+        let inlier_errors: Vec<f64> = errors.into_iter().filter(|&e| e < t2).collect();
+        hfit.rms_px =
+            (inlier_errors.iter().sum::<f64>() / inlier_errors.len().max(1) as f64).sqrt();
+    }
     let t_h = ms(t);
     let mut est = with_fundamental(&c, hfit, p);
     if !guided.0.is_empty() {
@@ -255,6 +279,56 @@ pub fn estimate_pair(
     est.timing.homography = t_h;
     est.timing.total = ms(start);
     Ok(est)
+}
+
+/// The homography `h` refined photometrically ([`refine_homography_photometric`]) from the
+/// inliers of the set it was estimated from (the guided matches when there are, else the
+/// ratio-test `matches`), when `p` asks for it and both features carry their base image; the
+/// refined model is taken only if it keeps at least nine tenths of those inliers within the
+/// threshold (a refinement gone astray is dropped). `None`: keep `h`.
+fn photometric(
+    a: &Features,
+    b: &Features,
+    h: &Matrix3<f64>,
+    matches: &[Match],
+    inliers: &[bool],
+    guided: &(Vec<Match>, Vec<bool>),
+    p: &FrontEndParams,
+) -> Option<Matrix3<f64>> {
+    let (params, ia, ib) = (p.photometric.as_ref()?, a.base.as_ref()?, b.base.as_ref()?);
+    let (set, flags) = if guided.0.is_empty() {
+        (matches, inliers)
+    } else {
+        (&guided.0[..], &guided.1[..])
+    };
+    let chosen: Vec<&Match> = set
+        .iter()
+        .zip(flags)
+        .filter(|(_, &f)| f)
+        .map(|(m, _)| m)
+        .collect();
+    let points: Vec<(Vector2<f64>, f64)> = chosen
+        .iter()
+        .map(|m| {
+            let k = &a.keypoints[m.a];
+            (
+                Vector2::new(f64::from(k.x), f64::from(k.y)),
+                f64::from(k.sigma),
+            )
+        })
+        .collect();
+    let refined = refine_homography_photometric(ia, ib, h, &points, params)?;
+    if !refined.iter().all(|v| v.is_finite()) || refined[(2, 2)].abs() <= 1e-12 {
+        return None;
+    }
+    let refined = refined / refined[(2, 2)];
+    let t2 = p.homography.threshold_px.powi(2);
+    let c = correspondences(a, b, &chosen.into_iter().copied().collect::<Vec<_>>()).0;
+    let kept = c
+        .iter()
+        .filter(|m| transfer_error(&refined, m) < t2)
+        .count();
+    (10 * kept >= 9 * c.len()).then_some(refined)
 }
 
 /// Of the correspondences flagged in `inliers`, the distinct positions in the first image or in

@@ -86,6 +86,10 @@ pub struct Features {
     pub keypoints: Vec<Keypoint>,
     /// Unit-length descriptors, `DESCRIPTOR_LEN` values each.
     pub descriptors: Vec<[f32; DESCRIPTOR_LEN]>,
+    /// The image at the first octave's base blur (σ0 = 1.6 input pixels, the input's size),
+    /// which the photometric refinement of the homography reads ([`super::refine`]); `None`
+    /// when the keypoints are not in this image's pixels (undistorted, or made up in a test).
+    pub base: Option<std::sync::Arc<GrayImage>>,
 }
 
 impl Features {
@@ -207,12 +211,18 @@ fn detect_with_pool(img: &GrayImage, params: &SiftParams, pool: &BufferPool) -> 
         pool.give(g.mag);
         pool.give(g.ori);
     }
+    let base = octaves.iter().find(|o| o.index == 0).map(|o| {
+        let mut data = Vec::with_capacity(o.width * o.height);
+        data.extend_from_slice(&o.gauss[0]);
+        std::sync::Arc::new(GrayImage::new(o.width, o.height, data))
+    });
     recycle(octaves, pool);
     Features {
         width: img.width,
         height: img.height,
         keypoints: oriented,
         descriptors,
+        base,
     }
 }
 

@@ -19,7 +19,11 @@ pub fn undistort_features(features: Features, camera: &Camera) -> (Features, Fea
         descriptors: Vec::with_capacity(features.len()),
         ..features.clone()
     };
-    let mut ideal = raw.clone();
+    // The ideal keypoints are no longer in the image's pixels: no photometric refinement.
+    let mut ideal = Features {
+        base: None,
+        ..raw.clone()
+    };
     for (k, d) in features.keypoints.iter().zip(&features.descriptors) {
         let p = Vector2::new(f64::from(k.x), f64::from(k.y));
         if let Some(q) = camera.undistort_pixel(&p) {
@@ -70,6 +74,7 @@ mod tests {
                 [0.2; crate::vision::sift::DESCRIPTOR_LEN],
                 [0.3; crate::vision::sift::DESCRIPTOR_LEN],
             ],
+            base: None,
         };
         let (raw, ideal) = undistort_features(f, &cam);
         assert_eq!(

@@ -1,0 +1,414 @@
+//! Photometric refinement of the homography (method §5, item 5). A keypoint is located to a fraction
+//! of its scale, and under sensor noise or compression to less; the image patch around it holds
+//! far more evidence of where it went. For each inlier, A's patch around the keypoint, mapped by
+//! the homography, is aligned with B by Gauss–Newton on a shift and an affine change of
+//! brightness (gain and offset). A's point then has a B position measured from the whole
+//! patch, and the homography is fitted again to those positions with Huber weights.
+//!
+//! Both images are taken at the first octave's base blur (σ0 in input pixels,
+//! [`Features::base`](super::Features::base)). Where H enlarges (or shrinks) by a factor s, the
+//! image that is the sharper in the other's pixels is blurred to the same scale first, so
+//! that the two patches compare like with like.
+
+use nalgebra::{Matrix2, Matrix3, Matrix4, Vector2, Vector4};
+
+use super::image::GrayImage;
+use super::scale_space::{blur, BufferPool};
+use crate::estimate::homography::refine_homography_weighted;
+use crate::estimate::{apply, transfer_error, Correspondence};
+
+/// Parameters of the photometric refinement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhotometricParams {
+    /// A patch's radius per unit of its keypoint's scale σ, in A's pixels.
+    pub radius_per_sigma: f64,
+    /// Smallest patch radius, px.
+    pub min_radius: i32,
+    /// Largest patch radius, px.
+    pub max_radius: i32,
+    /// Largest shift from H's prediction that an alignment may find, px (beyond it the point
+    /// is dropped).
+    pub max_shift_px: f64,
+    /// Gauss–Newton iterations at most per point.
+    pub iterations: usize,
+    /// Fewest aligned points with which the homography is fitted again (else it is kept).
+    pub min_points: usize,
+    /// Huber's constant in units of the residuals' robust scale.
+    pub huber: f64,
+}
+
+impl Default for PhotometricParams {
+    fn default() -> Self {
+        PhotometricParams {
+            radius_per_sigma: 2.0,
+            min_radius: 4,
+            max_radius: 12,
+            max_shift_px: 3.0,
+            iterations: 10,
+            min_points: 20,
+            huber: 1.5,
+        }
+    }
+}
+
+/// Blur σ (in input pixels) of the images the refinement reads: the first octave's base.
+pub(crate) const BASE_SIGMA: f64 = 1.6;
+
+/// A step of the shift below which the bilinear iterations hand over to cubic ones, px.
+const COARSE_PX: f64 = 0.01;
+/// A step of the shift below which the alignment has settled, px.
+const SETTLED_PX: f64 = 1e-3;
+
+/// Scale change from which the sharper image is blurred to match (2^¼: a quarter octave).
+const BLUR_FROM: f64 = 1.189_207_115;
+
+/// Largest scale change between the images (either way) at which the patches are compared:
+/// beyond it the blur that matches them would cost more than the cycle, and a homography that
+/// scales this much is no estimate to refine.
+const MAX_SCALE: f64 = 4.0;
+
+/// The local Jacobian of x ↦ H x (inhomogeneous) at `x`.
+fn jacobian(h: &Matrix3<f64>, x: &Vector2<f64>) -> Matrix2<f64> {
+    let w = h[(2, 0)] * x.x + h[(2, 1)] * x.y + h[(2, 2)];
+    let p = apply(h, x);
+    Matrix2::new(
+        (h[(0, 0)] - p.x * h[(2, 0)]) / w,
+        (h[(0, 1)] - p.x * h[(2, 1)]) / w,
+        (h[(1, 0)] - p.y * h[(2, 0)]) / w,
+        (h[(1, 1)] - p.y * h[(2, 1)]) / w,
+    )
+}
+
+/// One sample of a patch: A's value, its gradient carried into B's pixels, where H maps it in
+/// B, and its window weight.
+struct Sample {
+    value: f64,
+    gradient: Vector2<f64>,
+    at_b: Vector2<f64>,
+    weight: f64,
+}
+
+/// Whether `p` lies inside `img` with the pixels to spare that [`cubic`] reads.
+fn inside(img: &GrayImage, p: &Vector2<f64>) -> bool {
+    p.x >= 1.0 && p.y >= 1.0 && p.x <= (img.width - 3) as f64 && p.y <= (img.height - 3) as f64
+}
+
+/// Keys' cubic convolution weights (a = −½) of the four samples around a point at fraction
+/// `t` ∈ [0, 1) past the second.
+fn cubic_weights(t: f64) -> [f64; 4] {
+    let (t2, t3) = (t * t, t * t * t);
+    [
+        0.5 * (-t3 + 2.0 * t2 - t),
+        0.5 * (3.0 * t3 - 5.0 * t2 + 2.0),
+        0.5 * (-3.0 * t3 + 4.0 * t2 + t),
+        0.5 * (t3 - t2),
+    ]
+}
+
+/// `img` at `p` by cubic convolution (Keys 1981): unlike bilinear interpolation, whose
+/// smoothing varies with the sub-pixel phase and pulls alignments towards whole pixels, it
+/// is exact on quadratics. `p` must be [`inside`].
+fn cubic(img: &GrayImage, p: &Vector2<f64>) -> f64 {
+    let (x0, y0) = (p.x.floor(), p.y.floor());
+    let (wx, wy) = (cubic_weights(p.x - x0), cubic_weights(p.y - y0));
+    let (x0, y0) = (x0 as usize - 1, y0 as usize - 1);
+    let mut v = 0.0;
+    for (j, wyj) in wy.iter().enumerate() {
+        let row = &img.data[(y0 + j) * img.width + x0..][..4];
+        let r: f64 = row.iter().zip(&wx).map(|(&a, w)| f64::from(a) * w).sum();
+        v += wyj * r;
+    }
+    v
+}
+
+/// B's position of A's point `xa`: A's patch of radius `radius` (on A's pixel grid, around the
+/// pixel nearest `xa`), mapped by `h`, aligned with B by Gauss–Newton on a shift δ (B's pixels)
+/// and B ≈ gain · A + offset; `xa` then lies at H(xa) + δ. The Jacobian is A's gradient carried
+/// into B by H's local Jacobian, so the normal matrix is summed once and only scaled by the
+/// gain over the iterations. `None` when the patch leaves an image, the system is singular,
+/// the iterations do not settle, the shift exceeds `max_shift`, or the gain is not positive.
+pub fn align_point(
+    a: &GrayImage,
+    b: &GrayImage,
+    h: &Matrix3<f64>,
+    xa: &Vector2<f64>,
+    radius: i32,
+    max_shift: f64,
+    iterations: usize,
+) -> Option<Vector2<f64>> {
+    let to_b = jacobian(h, xa).try_inverse()?.transpose();
+    let spread = 2.0 * (f64::from(radius) / 2.0).powi(2);
+    let (cx, cy) = (xa.x.round() as i64, xa.y.round() as i64);
+    let (w, ht) = (a.width as i64, a.height as i64);
+    if cx - i64::from(radius) < 1
+        || cy - i64::from(radius) < 1
+        || cx + i64::from(radius) > w - 2
+        || cy + i64::from(radius) > ht - 2
+    {
+        return None;
+    }
+    let at = |x: i64, y: i64| f64::from(a.data[(y * w + x) as usize]);
+    let mut samples = Vec::with_capacity(((2 * radius + 1) * (2 * radius + 1)) as usize);
+    // The normal matrix at gain 1: Σ w jjᵀ with j = (g_x, g_y, −A, −1); the shift's rows scale
+    // with the gain.
+    let mut normal = Matrix4::zeros();
+    for dy in -i64::from(radius)..=i64::from(radius) {
+        for dx in -i64::from(radius)..=i64::from(radius) {
+            let (x, y) = (cx + dx, cy + dy);
+            let grad_a = Vector2::new(
+                0.5 * (at(x + 1, y) - at(x - 1, y)),
+                0.5 * (at(x, y + 1) - at(x, y - 1)),
+            );
+            let p = Vector2::new(x as f64, y as f64);
+            let weight = (-(p - xa).norm_squared() / spread).exp();
+            let s = Sample {
+                value: at(x, y),
+                gradient: to_b * grad_a,
+                at_b: apply(h, &p),
+                weight,
+            };
+            let j = Vector4::new(s.gradient.x, s.gradient.y, -s.value, -1.0);
+            normal += weight * j * j.transpose();
+            samples.push(s);
+        }
+    }
+    let (mut shift, mut gain, mut offset) = (Vector2::zeros(), 1.0, 0.0);
+    // Bilinear samples (cheap) until the shift settles to a hundredth of a pixel, then cubic
+    // ones (exact on quadratics) to the end.
+    let mut precise = false;
+    for _ in 0..iterations {
+        let mut jtr = Vector4::zeros();
+        for s in &samples {
+            let q = s.at_b + shift;
+            if !inside(b, &q) {
+                return None;
+            }
+            let value = if precise {
+                cubic(b, &q)
+            } else {
+                f64::from(b.bilinear(q.x, q.y))
+            };
+            let r = value - gain * s.value - offset;
+            let wr = s.weight * r;
+            jtr += Vector4::new(
+                wr * gain * s.gradient.x,
+                wr * gain * s.gradient.y,
+                -wr * s.value,
+                -wr,
+            );
+        }
+        let mut jtj = normal;
+        for i in 0..4 {
+            for k in 0..4 {
+                jtj[(i, k)] *= if i < 2 { gain } else { 1.0 } * if k < 2 { gain } else { 1.0 };
+            }
+        }
+        let step = jtj.cholesky()?.solve(&jtr);
+        shift -= Vector2::new(step[0], step[1]);
+        gain -= step[2];
+        offset -= step[3];
+        let moved = shift.norm();
+        if moved.is_nan() || moved > max_shift || gain.is_nan() || gain <= 0.0 {
+            return None;
+        }
+        let moved = step[0].hypot(step[1]);
+        if precise && moved < SETTLED_PX {
+            return Some(apply(h, xa) + shift);
+        }
+        precise |= moved < COARSE_PX;
+    }
+    None
+}
+
+/// `img` blurred from σ0 to σ0 · `factor` (`factor` ≥ 1), or `None` when there is nothing to
+/// add.
+fn blurred_to(img: &GrayImage, factor: f64) -> Option<GrayImage> {
+    (factor > BLUR_FROM).then(|| {
+        let extra = BASE_SIGMA * (factor * factor - 1.0).sqrt();
+        let data = blur(
+            &img.data,
+            img.width,
+            img.height,
+            extra as f32,
+            &BufferPool::default(),
+        );
+        GrayImage::new(img.width, img.height, data)
+    })
+}
+
+/// The homography refined from `points` (A's keypoint positions and scales σ, inliers of `h`),
+/// between the images `a` and `b` at the base blur: each point aligned ([`align_point`]), then
+/// Levenberg–Marquardt from `h` on the aligned pairs, three times reweighted by Huber's rule
+/// (scale: the median residual). `None` when fewer than `p.min_points` points align.
+pub fn refine_homography_photometric(
+    a: &GrayImage,
+    b: &GrayImage,
+    h: &Matrix3<f64>,
+    points: &[(Vector2<f64>, f64)],
+    p: &PhotometricParams,
+) -> Option<Matrix3<f64>> {
+    if points.len() < p.min_points {
+        return None;
+    }
+    // H's scale at the median point: the sharper image (in the other's pixels) is blurred to
+    // match.
+    let mut scales: Vec<f64> = points
+        .iter()
+        .map(|(x, _)| jacobian(h, x).determinant().abs().sqrt())
+        .filter(|s| s.is_finite() && *s > 0.0)
+        .collect();
+    if scales.is_empty() {
+        return None;
+    }
+    scales.sort_by(f64::total_cmp);
+    let scale = scales[scales.len() / 2];
+    if !(1.0 / MAX_SCALE..=MAX_SCALE).contains(&scale) {
+        return None;
+    }
+    let (a_blurred, b_blurred) = (blurred_to(a, 1.0 / scale), blurred_to(b, scale));
+    let (a, b) = (
+        a_blurred.as_ref().unwrap_or(a),
+        b_blurred.as_ref().unwrap_or(b),
+    );
+    let aligned: Vec<Correspondence> = points
+        .iter()
+        .filter_map(|(xa, sigma)| {
+            let radius = (p.radius_per_sigma * sigma)
+                .round()
+                .clamp(f64::from(p.min_radius), f64::from(p.max_radius))
+                as i32;
+            align_point(a, b, h, xa, radius, p.max_shift_px, p.iterations).map(|xb| (*xa, xb))
+        })
+        .collect();
+    if aligned.len() < p.min_points {
+        return None;
+    }
+    Some(huber_fit(h, &aligned, p.huber))
+}
+
+/// Levenberg–Marquardt from `h` on `c`, then three rounds reweighted by Huber's rule: weight 1
+/// up to `k` robust scales of the transfer error, k s / e beyond. The robust scale is the
+/// median error over 1.177 (a 2-D Gaussian error's median in units of its σ per axis).
+fn huber_fit(h: &Matrix3<f64>, c: &[Correspondence], k: f64) -> Matrix3<f64> {
+    let mut model = refine_homography_weighted(h, c, None, 30);
+    for _ in 0..3 {
+        let errors: Vec<f64> = c.iter().map(|m| transfer_error(&model, m).sqrt()).collect();
+        let mut sorted = errors.clone();
+        sorted.sort_by(f64::total_cmp);
+        let cut = k * sorted[sorted.len() / 2] / 1.177;
+        if cut.is_nan() || cut <= 0.0 {
+            break;
+        }
+        let weights: Vec<f64> = errors
+            .iter()
+            .map(|&e| if e <= cut { 1.0 } else { cut / e })
+            .collect();
+        model = refine_homography_weighted(&model, c, Some(&weights), 30);
+    }
+    model
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    /// A smooth texture known everywhere: a sum of Gaussian blobs, so that a warped view of it
+    /// can be made exactly, with no interpolation.
+    struct Texture(Vec<(f64, f64, f64)>);
+
+    impl Texture {
+        fn new(seed: u64, w: f64, h: f64) -> Self {
+            let mut rng = Rng::new(seed);
+            Texture(
+                (0..400)
+                    .map(|_| {
+                        (
+                            rng.uniform_in(-10.0, w + 10.0),
+                            rng.uniform_in(-10.0, h + 10.0),
+                            rng.uniform_in(-0.3, 0.3),
+                        )
+                    })
+                    .collect(),
+            )
+        }
+
+        fn at(&self, p: &Vector2<f64>) -> f64 {
+            0.5 + self
+                .0
+                .iter()
+                .map(|(x, y, a)| a * (-((p.x - x).powi(2) + (p.y - y).powi(2)) / 18.0).exp())
+                .sum::<f64>()
+        }
+
+        /// The image whose pixel x shows the texture at `warp⁻¹ x`, times `gain`, plus
+        /// `offset` and Gaussian noise of `noise`.
+        fn image(&self, warp: &Matrix3<f64>, gain: f64, offset: f64, noise: f64) -> GrayImage {
+            let (w, h) = (160, 120);
+            let inv = warp.try_inverse().unwrap();
+            // The noise's own seed per view (a fixed pattern shared by both would pull the
+            // alignment towards no motion).
+            let mut rng = Rng::new(7 + (1e4 * (gain + offset)) as u64);
+            let data = (0..w * h)
+                .map(|i| {
+                    let p = Vector2::new((i % w) as f64, (i / w) as f64);
+                    (gain * self.at(&apply(&inv, &p)) + offset + noise * rng.gaussian()) as f32
+                })
+                .collect();
+            GrayImage::new(w, h, data)
+        }
+    }
+
+    fn corner_error(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+        [(0.0, 0.0), (159.0, 0.0), (159.0, 119.0), (0.0, 119.0)]
+            .iter()
+            .map(|&(x, y)| {
+                let p = Vector2::new(x, y);
+                (apply(a, &p) - apply(b, &p)).norm()
+            })
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn a_shift_and_a_change_of_brightness_are_recovered() {
+        let tex = Texture::new(3, 160.0, 120.0);
+        let a = tex.image(&Matrix3::identity(), 1.0, 0.0, 0.0);
+        let shift = Vector2::new(0.37, -0.21);
+        let moved = Matrix3::new(1.0, 0.0, shift.x, 0.0, 1.0, shift.y, 0.0, 0.0, 1.0);
+        let b = tex.image(&moved, 0.7, 0.1, 0.0);
+        let mut worst: f64 = 0.0;
+        for (x, y) in [(40.3, 50.8), (80.0, 60.0), (120.6, 70.2)] {
+            let xa = Vector2::new(x, y);
+            let xb = align_point(&a, &b, &Matrix3::identity(), &xa, 8, 3.0, 20).unwrap();
+            worst = worst.max((xb - (xa + shift)).norm());
+        }
+        assert!(worst < 0.02, "{worst}");
+        // A blank image gives no alignment (the system is singular), not a made-up point.
+        let blank = GrayImage::filled(160, 120, 0.5);
+        let xa = Vector2::new(80.0, 60.0);
+        assert!(align_point(&blank, &b, &Matrix3::identity(), &xa, 8, 3.0, 20).is_none());
+    }
+
+    #[test]
+    fn a_perturbed_homography_is_brought_to_the_truth() {
+        let tex = Texture::new(5, 160.0, 120.0);
+        let truth = Matrix3::new(1.05, 0.03, 2.0, -0.02, 0.98, 1.5, 1e-4, -5e-5, 1.0);
+        // Sensor noise of 0.3 % of the range in both views, B darker and offset.
+        let a = tex.image(&Matrix3::identity(), 1.0, 0.0, 0.003);
+        let b = tex.image(&truth, 0.8, 0.05, 0.003);
+        let start = Matrix3::new(1.0, 0.0, 0.6, 0.0, 1.0, -0.4, 0.0, 0.0, 1.0) * truth;
+        let points: Vec<(Vector2<f64>, f64)> = (0..8)
+            .flat_map(|i| (0..6).map(move |j| (20.0 + 17.0 * i as f64, 15.0 + 17.0 * j as f64)))
+            .map(|(x, y)| (Vector2::new(x + 0.3, y - 0.2), 2.5))
+            .collect();
+        let p = PhotometricParams::default();
+        let refined = refine_homography_photometric(&a, &b, &start, &points, &p).unwrap();
+        let (before, after) = (
+            corner_error(&start, &truth),
+            corner_error(&(refined / refined[(2, 2)]), &truth),
+        );
+        assert!(after < 0.1 && after < before / 5.0, "{before} → {after}");
+        // Too few points for a fit: no refinement.
+        assert!(refine_homography_photometric(&a, &b, &start, &points[..10], &p).is_none());
+    }
+}
