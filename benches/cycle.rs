@@ -1,6 +1,7 @@
 //! Bench binary (issue 3): time of the homing vision cycle at 640×480 — features of the current
 //! image, then `estimate_pair` as the runtime calls it: matching against the cached target
-//! features, robust homography with the guided rounds and the photometric refinement, and
+//! features, robust homography with the guided rounds (and the photometric refinement with
+//! `HOMING_PHOTOMETRIC=1`), and
 //! fundamental matrix — on the pairs of `../shared/data/pairs/`, with one thread and with all
 //! threads. Matching, homography and fundamental are medians over the pairs with an estimate.
 //! Run beside `../shared/bench/opencv_cycle.py --pairs ../shared/data/pairs` for OpenCV's

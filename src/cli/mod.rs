@@ -211,7 +211,7 @@ struct VisionArgs {
     #[arg(long)]
     no_guided: bool,
     /// Refine the homography from its inliers' image patches (aligned under it, shift and
-    /// brightness): more accurate under noise, blur and compression, several ms slower. Not with
+    /// brightness): more accurate under noise, blur and compression, 15-20 ms slower. Not with
     /// --camera (the patches are in the lens's image, the homography in the ideal one).
     #[arg(long)]
     photometric: bool,
