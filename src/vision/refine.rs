@@ -54,8 +54,6 @@ impl Default for PhotometricParams {
 /// Blur σ (in input pixels) of the images the refinement reads: the first octave's base.
 pub(crate) const BASE_SIGMA: f64 = 1.6;
 
-/// A step of the shift below which the bilinear iterations hand over to cubic ones, px.
-const COARSE_PX: f64 = 0.01;
 /// A step of the shift below which the alignment has settled, px.
 const SETTLED_PX: f64 = 1e-3;
 
@@ -79,13 +77,17 @@ fn jacobian(h: &Matrix3<f64>, x: &Vector2<f64>) -> Matrix2<f64> {
     )
 }
 
-/// One sample of a patch: A's value, its gradient carried into B's pixels, where H maps it in
-/// B, and its window weight.
-struct Sample {
-    value: f64,
-    gradient: Vector2<f64>,
-    at_b: Vector2<f64>,
-    weight: f64,
+/// A's patch mapped into B: per sample A's value, its gradient carried into B's pixels, where H
+/// maps it in B and its window weight (one vector each), with the box in B that holds the
+/// mapped samples.
+struct Patch {
+    value: Vec<f64>,
+    gradient: Vec<Vector2<f64>>,
+    at_b: Vec<Vector2<f64>>,
+    weight: Vec<f64>,
+    /// The smallest and largest mapped coordinates.
+    low: Vector2<f64>,
+    high: Vector2<f64>,
 }
 
 /// Whether `p` lies inside `img` with the pixels to spare that [`cubic`] reads.
@@ -95,7 +97,7 @@ fn inside(img: &GrayImage, p: &Vector2<f64>) -> bool {
 
 /// Keys' cubic convolution weights (a = −½) of the four samples around a point at fraction
 /// `t` ∈ [0, 1) past the second.
-fn cubic_weights(t: f64) -> [f64; 4] {
+fn cubic_weights(t: f32) -> [f32; 4] {
     let (t2, t3) = (t * t, t * t * t);
     [
         0.5 * (-t3 + 2.0 * t2 - t),
@@ -107,18 +109,98 @@ fn cubic_weights(t: f64) -> [f64; 4] {
 
 /// `img` at `p` by cubic convolution (Keys 1981): unlike bilinear interpolation, whose
 /// smoothing varies with the sub-pixel phase and pulls alignments towards whole pixels, it
-/// is exact on quadratics. `p` must be [`inside`].
+/// is exact on quadratics. `p` must be [`inside`] (so the cast to an index is the floor).
 fn cubic(img: &GrayImage, p: &Vector2<f64>) -> f64 {
-    let (x0, y0) = (p.x.floor(), p.y.floor());
-    let (wx, wy) = (cubic_weights(p.x - x0), cubic_weights(p.y - y0));
-    let (x0, y0) = (x0 as usize - 1, y0 as usize - 1);
-    let mut v = 0.0;
-    for (j, wyj) in wy.iter().enumerate() {
-        let row = &img.data[(y0 + j) * img.width + x0..][..4];
-        let r: f64 = row.iter().zip(&wx).map(|(&a, w)| f64::from(a) * w).sum();
-        v += wyj * r;
+    let (x0, y0) = (p.x as usize, p.y as usize);
+    let (wx, wy) = (
+        cubic_weights((p.x - x0 as f64) as f32),
+        cubic_weights((p.y - y0 as f64) as f32),
+    );
+    let at = (y0 - 1) * img.width + x0 - 1;
+    let rows = &img.data[at..at + 3 * img.width + 4];
+    let row = |j: usize| -> [f32; 4] { rows[j * img.width..][..4].try_into().unwrap() };
+    let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
+    // The four rows weighted by wy, lane by lane, then the columns by wx.
+    let column: [f32; 4] =
+        std::array::from_fn(|k| wy[0] * r0[k] + wy[1] * r1[k] + wy[2] * r2[k] + wy[3] * r3[k]);
+    f64::from(column[0] * wx[0] + column[1] * wx[1] + column[2] * wx[2] + column[3] * wx[3])
+}
+
+/// A's patch of radius `radius` around the pixel nearest `xa`, mapped into B by `h`
+/// (`to_b`: the transpose of the inverse of H's local Jacobian, which carries A's gradient into
+/// B's pixels), with the Gaussian window centred on `xa`; `None` when it leaves A.
+fn patch(
+    a: &GrayImage,
+    h: &Matrix3<f64>,
+    to_b: &Matrix2<f64>,
+    xa: &Vector2<f64>,
+    radius: i32,
+) -> Option<Patch> {
+    let r = i64::from(radius);
+    let (cx, cy) = (xa.x.round() as i64, xa.y.round() as i64);
+    let (w, ht) = (a.width as i64, a.height as i64);
+    if cx - r < 1 || cy - r < 1 || cx + r > w - 2 || cy + r > ht - 2 {
+        return None;
     }
-    v
+    // The window is separable: exp(−d²/s) = exp(−dx²/s) · exp(−dy²/s).
+    let spread = 2.0 * (f64::from(radius) / 2.0).powi(2);
+    let window = |c: i64, x: f64| -> Vec<f64> {
+        (c - r..=c + r)
+            .map(|i| (-(i as f64 - x).powi(2) / spread).exp())
+            .collect()
+    };
+    let (wx, wy) = (window(cx, xa.x), window(cy, xa.y));
+    let n = ((2 * r + 1) * (2 * r + 1)) as usize;
+    let mut p = Patch {
+        value: Vec::with_capacity(n),
+        gradient: Vec::with_capacity(n),
+        at_b: Vec::with_capacity(n),
+        weight: Vec::with_capacity(n),
+        low: Vector2::repeat(f64::INFINITY),
+        high: Vector2::repeat(f64::NEG_INFINITY),
+    };
+    let at = |x: i64, y: i64| f64::from(a.data[(y * w + x) as usize]);
+    for (y, wyj) in (cy - r..=cy + r).zip(&wy) {
+        for (x, wxi) in (cx - r..=cx + r).zip(&wx) {
+            let grad_a = Vector2::new(
+                0.5 * (at(x + 1, y) - at(x - 1, y)),
+                0.5 * (at(x, y + 1) - at(x, y - 1)),
+            );
+            let q = apply(h, &Vector2::new(x as f64, y as f64));
+            p.low = p.low.inf(&q);
+            p.high = p.high.sup(&q);
+            p.value.push(at(x, y));
+            p.gradient.push(to_b * grad_a);
+            p.at_b.push(q);
+            p.weight.push(wyj * wxi);
+        }
+    }
+    Some(p)
+}
+
+/// Σ w j jᵀ over the patch's samples, j = (g_x, g_y, −A, −1): the Gauss–Newton normal matrix
+/// at gain 1, its ten distinct sums kept in registers.
+fn normal_matrix(p: &Patch) -> Matrix4<f64> {
+    let mut s = [0.0; 10];
+    for ((g, &v), &w) in p.gradient.iter().zip(&p.value).zip(&p.weight) {
+        let (wx, wy, wv) = (w * g.x, w * g.y, w * v);
+        s[0] += wx * g.x;
+        s[1] += wx * g.y;
+        s[2] += wy * g.y;
+        s[3] += wx * v;
+        s[4] += wy * v;
+        s[5] += wv * v;
+        s[6] += wx;
+        s[7] += wy;
+        s[8] += wv;
+        s[9] += w;
+    }
+    Matrix4::new(
+        s[0], s[1], -s[3], -s[6], //
+        s[1], s[2], -s[4], -s[7], //
+        -s[3], -s[4], s[5], s[8], //
+        -s[6], -s[7], s[8], s[9],
+    )
 }
 
 /// B's position of A's point `xa`: A's patch of radius `radius` (on A's pixel grid, around the
@@ -137,66 +219,33 @@ pub fn align_point(
     iterations: usize,
 ) -> Option<Vector2<f64>> {
     let to_b = jacobian(h, xa).try_inverse()?.transpose();
-    let spread = 2.0 * (f64::from(radius) / 2.0).powi(2);
-    let (cx, cy) = (xa.x.round() as i64, xa.y.round() as i64);
-    let (w, ht) = (a.width as i64, a.height as i64);
-    if cx - i64::from(radius) < 1
-        || cy - i64::from(radius) < 1
-        || cx + i64::from(radius) > w - 2
-        || cy + i64::from(radius) > ht - 2
-    {
-        return None;
-    }
-    let at = |x: i64, y: i64| f64::from(a.data[(y * w + x) as usize]);
-    let mut samples = Vec::with_capacity(((2 * radius + 1) * (2 * radius + 1)) as usize);
+    let patch = patch(a, h, &to_b, xa, radius)?;
     // The normal matrix at gain 1: Σ w jjᵀ with j = (g_x, g_y, −A, −1); the shift's rows scale
     // with the gain.
-    let mut normal = Matrix4::zeros();
-    for dy in -i64::from(radius)..=i64::from(radius) {
-        for dx in -i64::from(radius)..=i64::from(radius) {
-            let (x, y) = (cx + dx, cy + dy);
-            let grad_a = Vector2::new(
-                0.5 * (at(x + 1, y) - at(x - 1, y)),
-                0.5 * (at(x, y + 1) - at(x, y - 1)),
-            );
-            let p = Vector2::new(x as f64, y as f64);
-            let weight = (-(p - xa).norm_squared() / spread).exp();
-            let s = Sample {
-                value: at(x, y),
-                gradient: to_b * grad_a,
-                at_b: apply(h, &p),
-                weight,
-            };
-            let j = Vector4::new(s.gradient.x, s.gradient.y, -s.value, -1.0);
-            normal += weight * j * j.transpose();
-            samples.push(s);
-        }
-    }
+    let normal = normal_matrix(&patch);
     let (mut shift, mut gain, mut offset) = (Vector2::zeros(), 1.0, 0.0);
-    // Bilinear samples (cheap) until the shift settles to a hundredth of a pixel, then cubic
-    // ones (exact on quadratics) to the end.
-    let mut precise = false;
     for _ in 0..iterations {
-        let mut jtr = Vector4::zeros();
-        for s in &samples {
-            let q = s.at_b + shift;
-            if !inside(b, &q) {
-                return None;
-            }
-            let value = if precise {
-                cubic(b, &q)
-            } else {
-                f64::from(b.bilinear(q.x, q.y))
-            };
-            let r = value - gain * s.value - offset;
-            let wr = s.weight * r;
-            jtr += Vector4::new(
-                wr * gain * s.gradient.x,
-                wr * gain * s.gradient.y,
-                -wr * s.value,
-                -wr,
-            );
+        // The mapped samples are inside B when their box is.
+        if !inside(b, &(patch.low + shift)) || !inside(b, &(patch.high + shift)) {
+            return None;
         }
+        // Σ w r j, with r = B(q + δ) − gain · A − offset, in four sums kept in registers.
+        let (mut sx, mut sy, mut sv, mut s1) = (0.0, 0.0, 0.0, 0.0);
+        for (((q, g), &v), &w) in patch
+            .at_b
+            .iter()
+            .zip(&patch.gradient)
+            .zip(&patch.value)
+            .zip(&patch.weight)
+        {
+            let q = q + shift;
+            let wr = w * (cubic(b, &q) - gain * v - offset);
+            sx += wr * g.x;
+            sy += wr * g.y;
+            sv += wr * v;
+            s1 += wr;
+        }
+        let jtr = Vector4::new(gain * sx, gain * sy, -sv, -s1);
         let mut jtj = normal;
         for i in 0..4 {
             for k in 0..4 {
@@ -212,10 +261,9 @@ pub fn align_point(
             return None;
         }
         let moved = step[0].hypot(step[1]);
-        if precise && moved < SETTLED_PX {
+        if moved < SETTLED_PX {
             return Some(apply(h, xa) + shift);
         }
-        precise |= moved < COARSE_PX;
     }
     None
 }
