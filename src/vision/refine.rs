@@ -14,6 +14,7 @@ use nalgebra::{Matrix2, Matrix3, Matrix4, Vector2, Vector4};
 
 use super::image::GrayImage;
 use super::scale_space::{blur, BufferPool};
+use super::simd::{cubic_sample, multiversion, LANES};
 use crate::estimate::homography::refine_homography_weighted;
 use crate::estimate::{apply, transfer_error, Correspondence};
 
@@ -77,14 +78,20 @@ fn jacobian(h: &Matrix3<f64>, x: &Vector2<f64>) -> Matrix2<f64> {
     )
 }
 
-/// A's patch mapped into B: per sample A's value, its gradient carried into B's pixels, where H
-/// maps it in B and its window weight (one vector each), with the box in B that holds the
-/// mapped samples.
+/// A's patch mapped into B, sample by sample in lanes of [`LANES`] (the last lane group padded
+/// with samples of zero weight): where H maps each sample in B, relative to `origin`, A's value,
+/// its gradient carried into B's pixels and its window weight; with the box in B (absolute)
+/// that holds the mapped samples.
 struct Patch {
-    value: Vec<f64>,
-    gradient: Vec<Vector2<f64>>,
-    at_b: Vec<Vector2<f64>>,
-    weight: Vec<f64>,
+    x: Vec<f32>,
+    y: Vec<f32>,
+    value: Vec<f32>,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+    weight: Vec<f32>,
+    /// The pixel of B that `x` and `y` are measured from: far enough above and left of the
+    /// box that every position read, shifted by up to the largest shift, is at least 1.
+    origin: (usize, usize),
     /// The smallest and largest mapped coordinates.
     low: Vector2<f64>,
     high: Vector2<f64>,
@@ -95,35 +102,48 @@ fn inside(img: &GrayImage, p: &Vector2<f64>) -> bool {
     p.x >= 1.0 && p.y >= 1.0 && p.x <= (img.width - 3) as f64 && p.y <= (img.height - 3) as f64
 }
 
-/// Keys' cubic convolution weights (a = −½) of the four samples around a point at fraction
-/// `t` ∈ [0, 1) past the second.
-fn cubic_weights(t: f32) -> [f32; 4] {
-    let (t2, t3) = (t * t, t * t * t);
-    [
-        0.5 * (-t3 + 2.0 * t2 - t),
-        0.5 * (3.0 * t3 - 5.0 * t2 + 2.0),
-        0.5 * (-3.0 * t3 + 4.0 * t2 + t),
-        0.5 * (t3 - t2),
-    ]
+/// Σ w r (g_x, g_y, A, 1) over the patch's samples, r = B(q + δ) − gain · A − offset, with B read
+/// at q + δ by cubic convolution (Keys 1981): unlike bilinear interpolation, whose smoothing
+/// varies with the sub-pixel phase and pulls alignments towards whole pixels, it is exact on
+/// quadratics. `b` must hold every position read (the patch's box, shifted, [`inside`] B).
+/// Lane by lane in fixed groups, so that the sums are the same in either build.
+#[inline(always)]
+fn residual_sums_impl(b: &GrayImage, patch: &Patch, shift: [f32; 2], model: [f32; 2]) -> [f64; 4] {
+    let (width, [gain, offset]) = (b.width, model);
+    let base = patch.origin.1 * width + patch.origin.0;
+    let mut sums = [[0f32; LANES]; 4];
+    let group =
+        |v: &[f32], g: usize| -> [f32; LANES] { v[g * LANES..][..LANES].try_into().unwrap() };
+    for g in 0..patch.x.len() / LANES {
+        let (xs, ys) = (group(&patch.x, g), group(&patch.y, g));
+        let mut sampled = [0f32; LANES];
+        for l in 0..LANES {
+            let (qx, qy) = (xs[l] + shift[0], ys[l] + shift[1]);
+            // Positions are at least 1 (the origin's margin): the cast is the floor.
+            let (ix, iy) = (qx as usize, qy as usize);
+            let first = base + (iy - 1) * width + ix - 1;
+            sampled[l] = cubic_sample(&b.data, width, first, [qx - ix as f32, qy - iy as f32]);
+        }
+        let (v, gx, gy, w) = (
+            group(&patch.value, g),
+            group(&patch.gx, g),
+            group(&patch.gy, g),
+            group(&patch.weight, g),
+        );
+        for l in 0..LANES {
+            let wr = w[l] * (sampled[l] - gain * v[l] - offset);
+            sums[0][l] += wr * gx[l];
+            sums[1][l] += wr * gy[l];
+            sums[2][l] += wr * v[l];
+            sums[3][l] += wr;
+        }
+    }
+    sums.map(|s| s.iter().map(|&v| f64::from(v)).sum())
 }
 
-/// `img` at `p` by cubic convolution (Keys 1981): unlike bilinear interpolation, whose
-/// smoothing varies with the sub-pixel phase and pulls alignments towards whole pixels, it
-/// is exact on quadratics. `p` must be [`inside`] (so the cast to an index is the floor).
-fn cubic(img: &GrayImage, p: &Vector2<f64>) -> f64 {
-    let (x0, y0) = (p.x as usize, p.y as usize);
-    let (wx, wy) = (
-        cubic_weights((p.x - x0 as f64) as f32),
-        cubic_weights((p.y - y0 as f64) as f32),
-    );
-    let at = (y0 - 1) * img.width + x0 - 1;
-    let rows = &img.data[at..at + 3 * img.width + 4];
-    let row = |j: usize| -> [f32; 4] { rows[j * img.width..][..4].try_into().unwrap() };
-    let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
-    // The four rows weighted by wy, lane by lane, then the columns by wx.
-    let column: [f32; 4] =
-        std::array::from_fn(|k| wy[0] * r0[k] + wy[1] * r1[k] + wy[2] * r2[k] + wy[3] * r3[k]);
-    f64::from(column[0] * wx[0] + column[1] * wx[1] + column[2] * wx[2] + column[3] * wx[3])
+multiversion! {
+    fn residual_sums(b: &GrayImage, patch: &Patch, shift: [f32; 2], model: [f32; 2]) -> [f64; 4]
+        => residual_sums_impl / residual_sums_avx2
 }
 
 /// A's patch of radius `radius` around the pixel nearest `xa`, mapped into B by `h`
@@ -135,6 +155,7 @@ fn patch(
     to_b: &Matrix2<f64>,
     xa: &Vector2<f64>,
     radius: i32,
+    max_shift: f64,
 ) -> Option<Patch> {
     let r = i64::from(radius);
     let (cx, cy) = (xa.x.round() as i64, xa.y.round() as i64);
@@ -150,30 +171,53 @@ fn patch(
             .collect()
     };
     let (wx, wy) = (window(cx, xa.x), window(cy, xa.y));
-    let n = ((2 * r + 1) * (2 * r + 1)) as usize;
-    let mut p = Patch {
-        value: Vec::with_capacity(n),
-        gradient: Vec::with_capacity(n),
-        at_b: Vec::with_capacity(n),
-        weight: Vec::with_capacity(n),
-        low: Vector2::repeat(f64::INFINITY),
-        high: Vector2::repeat(f64::NEG_INFINITY),
-    };
     let at = |x: i64, y: i64| f64::from(a.data[(y * w + x) as usize]);
-    for (y, wyj) in (cy - r..=cy + r).zip(&wy) {
-        for (x, wxi) in (cx - r..=cx + r).zip(&wx) {
+    let mut mapped = Vec::with_capacity(((2 * r + 1) * (2 * r + 1)) as usize);
+    for (y, &wyj) in (cy - r..=cy + r).zip(&wy) {
+        for (x, &wxi) in (cx - r..=cx + r).zip(&wx) {
             let grad_a = Vector2::new(
                 0.5 * (at(x + 1, y) - at(x - 1, y)),
                 0.5 * (at(x, y + 1) - at(x, y - 1)),
             );
             let q = apply(h, &Vector2::new(x as f64, y as f64));
-            p.low = p.low.inf(&q);
-            p.high = p.high.sup(&q);
-            p.value.push(at(x, y));
-            p.gradient.push(to_b * grad_a);
-            p.at_b.push(q);
-            p.weight.push(wyj * wxi);
+            mapped.push((q, at(x, y), to_b * grad_a, wyj * wxi));
         }
+    }
+    let (low, high) = mapped.iter().fold(
+        (
+            Vector2::repeat(f64::INFINITY),
+            Vector2::repeat(f64::NEG_INFINITY),
+        ),
+        |(lo, hi), (q, ..)| (lo.inf(q), hi.sup(q)),
+    );
+    // A box that is not finite (a point at infinity under H) is no patch to align.
+    let margin = max_shift.ceil() + 2.0;
+    let (ox, oy) = (low.x - margin, low.y - margin);
+    if !(ox.is_finite() && oy.is_finite() && high.x.is_finite() && high.y.is_finite()) {
+        return None;
+    }
+    let origin = (ox.max(0.0) as usize, oy.max(0.0) as usize);
+    let n = mapped.len().div_ceil(LANES) * LANES;
+    let mut p = Patch {
+        x: Vec::with_capacity(n),
+        y: Vec::with_capacity(n),
+        value: Vec::with_capacity(n),
+        gx: Vec::with_capacity(n),
+        gy: Vec::with_capacity(n),
+        weight: Vec::with_capacity(n),
+        origin,
+        low,
+        high,
+    };
+    // The padding repeats the first sample's position with zero weight.
+    let pad = (mapped[0].0, 0.0, Vector2::zeros(), 0.0);
+    for (q, value, g, weight) in mapped.iter().chain(std::iter::repeat(&pad)).take(n) {
+        p.x.push((q.x - origin.0 as f64) as f32);
+        p.y.push((q.y - origin.1 as f64) as f32);
+        p.value.push(*value as f32);
+        p.gx.push(g.x as f32);
+        p.gy.push(g.y as f32);
+        p.weight.push(*weight as f32);
     }
     Some(p)
 }
@@ -182,11 +226,12 @@ fn patch(
 /// at gain 1, its ten distinct sums kept in registers.
 fn normal_matrix(p: &Patch) -> Matrix4<f64> {
     let mut s = [0.0; 10];
-    for ((g, &v), &w) in p.gradient.iter().zip(&p.value).zip(&p.weight) {
-        let (wx, wy, wv) = (w * g.x, w * g.y, w * v);
-        s[0] += wx * g.x;
-        s[1] += wx * g.y;
-        s[2] += wy * g.y;
+    for (((&gx, &gy), &v), &w) in p.gx.iter().zip(&p.gy).zip(&p.value).zip(&p.weight) {
+        let (gx, gy, v, w) = (f64::from(gx), f64::from(gy), f64::from(v), f64::from(w));
+        let (wx, wy, wv) = (w * gx, w * gy, w * v);
+        s[0] += wx * gx;
+        s[1] += wx * gy;
+        s[2] += wy * gy;
         s[3] += wx * v;
         s[4] += wy * v;
         s[5] += wv * v;
@@ -219,7 +264,7 @@ pub fn align_point(
     iterations: usize,
 ) -> Option<Vector2<f64>> {
     let to_b = jacobian(h, xa).try_inverse()?.transpose();
-    let patch = patch(a, h, &to_b, xa, radius)?;
+    let patch = patch(a, h, &to_b, xa, radius, max_shift)?;
     // The normal matrix at gain 1: Σ w jjᵀ with j = (g_x, g_y, −A, −1); the shift's rows scale
     // with the gain.
     let normal = normal_matrix(&patch);
@@ -229,22 +274,12 @@ pub fn align_point(
         if !inside(b, &(patch.low + shift)) || !inside(b, &(patch.high + shift)) {
             return None;
         }
-        // Σ w r j, with r = B(q + δ) − gain · A − offset, in four sums kept in registers.
-        let (mut sx, mut sy, mut sv, mut s1) = (0.0, 0.0, 0.0, 0.0);
-        for (((q, g), &v), &w) in patch
-            .at_b
-            .iter()
-            .zip(&patch.gradient)
-            .zip(&patch.value)
-            .zip(&patch.weight)
-        {
-            let q = q + shift;
-            let wr = w * (cubic(b, &q) - gain * v - offset);
-            sx += wr * g.x;
-            sy += wr * g.y;
-            sv += wr * v;
-            s1 += wr;
-        }
+        let [sx, sy, sv, s1] = residual_sums(
+            b,
+            &patch,
+            [shift.x as f32, shift.y as f32],
+            [gain as f32, offset as f32],
+        );
         let jtr = Vector4::new(gain * sx, gain * sy, -sv, -s1);
         let mut jtj = normal;
         for i in 0..4 {

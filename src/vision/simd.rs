@@ -491,9 +491,109 @@ pub fn best_two_quantised(q: &Quantised, set: &[Quantised]) -> (usize, i32, i32)
     best_two_quantised_portable(q, set)
 }
 
+/// Keys' cubic convolution (a = −½) as polynomials in the fraction t: the coefficients of t³,
+/// t², t and 1 (rows) of the weights of the four taps around the point (columns), the point
+/// lying at t past the second tap.
+const CUBIC: [[f32; 4]; 4] = [
+    [-0.5, 1.5, -1.5, 0.5],
+    [1.0, -2.5, 2.0, -0.5],
+    [-0.5, 0.0, 0.5, 0.0],
+    [0.0, 1.0, 0.0, 0.0],
+];
+
+/// Keys' cubic weights of the four taps at fraction `t`, by Horner's rule.
+#[cfg(any(test, not(target_arch = "x86_64")))]
+#[inline(always)]
+fn cubic_weights(t: f32) -> [f32; 4] {
+    std::array::from_fn(|k| ((CUBIC[0][k] * t + CUBIC[1][k]) * t + CUBIC[2][k]) * t + CUBIC[3][k])
+}
+
+#[cfg(any(test, not(target_arch = "x86_64")))]
+#[inline(always)]
+fn cubic_sample_portable(taps: &[f32], width: usize, t: [f32; 2]) -> f32 {
+    let (wx, wy) = (cubic_weights(t[0]), cubic_weights(t[1]));
+    let row = |j: usize| -> &[f32] { &taps[j * width..][..4] };
+    let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
+    let column: [f32; 4] =
+        std::array::from_fn(|k| wy[0] * r0[k] + wy[1] * r1[k] + wy[2] * r2[k] + wy[3] * r3[k]);
+    column[0] * wx[0] + column[1] * wx[1] + column[2] * wx[2] + column[3] * wx[3]
+}
+
+/// The portable sample's arithmetic in the same order, four taps a row at a time (SSE, which
+/// every x86-64 CPU has).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn cubic_sample_sse(taps: &[f32], width: usize, t: [f32; 2]) -> f32 {
+    use std::arch::x86_64::*;
+    assert!(taps.len() >= 3 * width + 4);
+    // SAFETY: SSE is part of x86-64; every load reads 4 floats of `taps`, the last from
+    // 3 · width, within the length asserted above; CUBIC's rows are 4 floats.
+    unsafe {
+        let horner = |t: f32| {
+            let t = _mm_set1_ps(t);
+            let mut w = _mm_loadu_ps(CUBIC[0].as_ptr());
+            for c in &CUBIC[1..] {
+                w = _mm_add_ps(_mm_mul_ps(w, t), _mm_loadu_ps(c.as_ptr()));
+            }
+            w
+        };
+        let (wx, wy) = (horner(t[0]), horner(t[1]));
+        let row = |j: usize| _mm_loadu_ps(taps.as_ptr().add(j * width));
+        let mut column = _mm_mul_ps(_mm_shuffle_ps::<0x00>(wy, wy), row(0));
+        column = _mm_add_ps(column, _mm_mul_ps(_mm_shuffle_ps::<0x55>(wy, wy), row(1)));
+        column = _mm_add_ps(column, _mm_mul_ps(_mm_shuffle_ps::<0xAA>(wy, wy), row(2)));
+        column = _mm_add_ps(column, _mm_mul_ps(_mm_shuffle_ps::<0xFF>(wy, wy), row(3)));
+        let p = _mm_mul_ps(column, wx);
+        let s = _mm_add_ss(p, _mm_shuffle_ps::<0x55>(p, p));
+        let s = _mm_add_ss(s, _mm_movehl_ps(p, p));
+        _mm_cvtss_f32(_mm_add_ss(s, _mm_shuffle_ps::<0xFF>(p, p)))
+    }
+}
+
+/// `img` (rows of `width` floats) by Keys' cubic convolution at the point whose top-left tap
+/// (one column left of and one row above the pixel at its floor) is `first`, at fractions
+/// `t` = (x, y) ∈ [0, 1)² past that pixel: Σⱼ wy[j] Σᵢ wx[i] img[first + j · width + i],
+/// summed in the same order on every CPU.
+#[inline(always)]
+pub(crate) fn cubic_sample(img: &[f32], width: usize, first: usize, t: [f32; 2]) -> f32 {
+    let taps = &img[first..first + 3 * width + 4];
+    #[cfg(target_arch = "x86_64")]
+    {
+        cubic_sample_sse(taps, width, t)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        cubic_sample_portable(taps, width, t)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cubic_samples_agree_between_builds_and_reproduce_quadratics() {
+        // Keys' kernel reproduces polynomials of degree 2 in each axis exactly.
+        let width = 7;
+        let f = |x: f32, y: f32| {
+            0.3 + 0.02 * x - 0.05 * y + 0.01 * x * x - 0.004 * x * y + 0.006 * y * y * x / 3.0
+        };
+        let img: Vec<f32> = (0..width * 6)
+            .map(|i| f((i % width) as f32, (i / width) as f32))
+            .collect();
+        let mut worst: f32 = 0.0;
+        for k in 0..200 {
+            let t = [(k % 20) as f32 / 20.0, (k / 20) as f32 / 10.0 + 0.013];
+            for (cx, cy) in [(1usize, 1usize), (2, 1), (3, 2)] {
+                let first = (cy - 1) * width + cx - 1;
+                let taps = &img[first..first + 3 * width + 4];
+                let v = cubic_sample(&img, width, first, t);
+                assert_eq!(v.to_bits(), cubic_sample_portable(taps, width, t).to_bits());
+                worst = worst.max((v - f(cx as f32 + t[0], cy as f32 + t[1])).abs());
+            }
+        }
+        assert!(worst < 2e-6, "{worst}");
+    }
 
     #[test]
     fn dispatch_and_baseline_agree() {
