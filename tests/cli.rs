@@ -313,6 +313,17 @@ fn match_reports_json_and_draws_matches() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let refined: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    // The report says the refinement was applied, and to how many of the inliers' patches.
+    assert_eq!(v["photometric"]["state"], "off");
+    assert_eq!(refined["photometric"]["state"], "applied");
+    let (aligned, points) = (
+        refined["photometric"]["aligned"].as_u64().unwrap(),
+        refined["photometric"]["points"].as_u64().unwrap(),
+    );
+    assert!(
+        aligned >= 20 && aligned <= points && points == v["homography_inliers"].as_u64().unwrap(),
+        "{aligned} of {points}"
+    );
     // The largest error of H at the image's corners against the true shift, px.
     let corner_error = |h: &serde_json::Value| {
         let m = |r: usize, c: usize| h[r][c].as_f64().unwrap();

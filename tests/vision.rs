@@ -62,6 +62,71 @@ fn known_warps_are_recovered_to_half_a_pixel() {
 }
 
 #[test]
+fn the_photometric_refinement_says_what_it_did() {
+    use homing::vision::refine::{PhotometricOutcome, PhotometricParams};
+    let a = texture(640, 480, 3);
+    let h = Matrix3::new(0.95, 0.08, 12.0, -0.06, 1.02, -8.0, 1e-4, -5e-5, 1.0);
+    let b = warp(&a, &h, 640, 480, 0.5);
+    let off = FrontEndParams::default();
+    let (fa, fb) = (
+        detect_and_describe(&a, &off.sift),
+        detect_and_describe(&b, &off.sift),
+    );
+    let keypoints_only = estimate_pair(&fa, &fb, &off).unwrap();
+    assert_eq!(keypoints_only.photometric, PhotometricOutcome::Off);
+    // Asked for: applied, to the inliers of the set H was estimated from.
+    let on = FrontEndParams {
+        photometric: Some(PhotometricParams::default()),
+        ..off
+    };
+    let refined = estimate_pair(&fa, &fb, &on).unwrap();
+    let tried = keypoints_only.n_homography_inliers();
+    assert!(tried > 100, "{tried}");
+    match refined.photometric {
+        PhotometricOutcome::Applied { aligned, points } => {
+            assert_eq!(points, tried);
+            assert!(aligned >= 20 && aligned <= points, "{aligned} of {points}");
+        }
+        ref other => panic!("{other:?}"),
+    }
+    assert!(
+        corner_error(&refined.homography, &h, 640.0, 480.0)
+            < corner_error(&keypoints_only.homography, &h, 640.0, 480.0)
+    );
+    // Declined (more aligned patches asked for than there are inliers): the reason, and H is
+    // the keypoints' estimate to the bit.
+    let strict = FrontEndParams {
+        photometric: Some(PhotometricParams {
+            min_points: tried + 1,
+            ..PhotometricParams::default()
+        }),
+        ..off
+    };
+    let declined = estimate_pair(&fa, &fb, &strict).unwrap();
+    assert_eq!(
+        declined.photometric,
+        PhotometricOutcome::Declined {
+            reason: format!(
+                "only {tried} inliers to align (at least {} needed)",
+                tried + 1
+            )
+        }
+    );
+    assert_eq!(declined.homography, keypoints_only.homography);
+    assert_eq!(declined.homography_rms_px, keypoints_only.homography_rms_px);
+    // Features without their base image (as after undistortion): declined, saying so.
+    let (mut ga, gb) = (fa.clone(), fb.clone());
+    ga.base = None;
+    let e = estimate_pair(&ga, &gb, &on).unwrap();
+    assert!(
+        matches!(&e.photometric, PhotometricOutcome::Declined { reason } if reason.contains("no base image")),
+        "{:?}",
+        e.photometric
+    );
+    assert_eq!(e.homography, keypoints_only.homography);
+}
+
+#[test]
 fn inliers_that_repeat_a_point_are_no_more_support() {
     // Every keypoint of the target twice (the same position and descriptor, as when one point
     // is found at two scales): the ratio-test inliers double, the points supporting the

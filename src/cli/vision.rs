@@ -8,6 +8,7 @@ use serde::Serialize;
 
 use homing::vision::draw::{keypoints_picture, matches_picture};
 use homing::vision::pipeline::{timed_features, Timing};
+use homing::vision::refine::PhotometricOutcome;
 use homing::vision::undistort::undistort_features;
 use homing::vision::{estimate_pair, FrontEndParams, FundamentalState, GrayImage};
 
@@ -164,6 +165,8 @@ struct MatchReport {
     fundamental_state: FundamentalState,
     epipole_a: Option<[f64; 2]>,
     epipole_b: Option<[f64; 2]>,
+    /// What the photometric refinement (`--photometric`) did.
+    photometric: PhotometricOutcome,
     timing_ms: Timing,
 }
 
@@ -233,6 +236,7 @@ pub fn match_images(
         fundamental_state: est.fundamental_state.clone(),
         epipole_a: pixel(&est.epipole_a),
         epipole_b: pixel(&est.epipole_b),
+        photometric: est.photometric.clone(),
         timing_ms: est.timing,
     };
     let text = serde_json::to_string_pretty(&report).map_err(|e| VisionFailure::Other(e.into()))?;
@@ -266,6 +270,15 @@ pub fn match_images(
                 "              [{:>14.6e} {:>14.6e} {:>14.6e}]",
                 r[0], r[1], r[2]
             );
+        }
+        match &est.photometric {
+            PhotometricOutcome::Off => {}
+            PhotometricOutcome::Applied { aligned, points } => {
+                println!("photometric   refitted to {aligned} aligned patches of {points} inliers")
+            }
+            PhotometricOutcome::Declined { reason } => {
+                println!("photometric   not applied, the keypoints' estimate is kept: {reason}")
+            }
         }
         match &est.fundamental_state {
             FundamentalState::Determined { inliers, off_plane } => {

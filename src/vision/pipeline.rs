@@ -9,7 +9,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::Serialize;
 
 use super::matching::{guided_matches, match_features, GuidedParams, Match, MatchParams};
-use super::refine::{refine_homography_photometric, PhotometricParams};
+use super::refine::{refine_homography_photometric, PhotometricOutcome, PhotometricParams};
 use super::sift::{Features, SiftParams};
 use crate::estimate::ransac::{estimate_homography_weighted, RobustFit};
 use crate::estimate::{estimate_fundamental, transfer_error, Correspondence, RansacParams};
@@ -198,6 +198,9 @@ pub struct PairEstimate {
     pub epipole_a: Option<Vector3<f64>>,
     /// Epipole in B (Fᵀ e_B = 0), homogeneous, when F is determined.
     pub epipole_b: Option<Vector3<f64>>,
+    /// What the photometric refinement did: off, applied (with how many patches aligned), or
+    /// declined with why, in which case H is the keypoints' estimate.
+    pub photometric: PhotometricOutcome,
     /// Stage times; `features_*` are filled in by the caller that computed them.
     pub timing: Timing,
 }
@@ -233,33 +236,33 @@ pub fn estimate_pair(
     if let Some(g) = &p.guided {
         let first = hfit.n_inliers;
         if let Some((set, fit)) = guided_rounds(a, b, &hfit.model, first, p, g) {
-            let t2 = p.homography.threshold_px.powi(2);
             hfit.model = fit.model / fit.model[(2, 2)];
-            hfit.inliers = c
-                .iter()
-                .map(|m| transfer_error(&hfit.model, m) < t2)
-                .collect();
+            hfit.inliers = inlier_flags(&hfit.model, &c, p);
             hfit.rms_px = fit.rms_px;
             guided = (set, fit.inliers);
         }
     }
-    if let Some(refined) = photometric(a, b, &hfit.model, &matches, &hfit.inliers, &guided, p) {
-        let t2 = p.homography.threshold_px.powi(2);
-        hfit.model = refined;
-        hfit.inliers = c.iter().map(|m| transfer_error(&refined, m) < t2).collect();
-        let set = if guided.0.is_empty() {
-            c.clone()
-        } else {
-            correspondences(a, b, &guided.0).0
-        };
-        let errors: Vec<f64> = set.iter().map(|m| transfer_error(&refined, m)).collect();
-        if !guided.0.is_empty() {
-            guided.1 = errors.iter().map(|&e| e < t2).collect();
+    let photometric = match photometric(a, b, &hfit.model, &matches, &hfit.inliers, &guided, p) {
+        Ok(Some((refined, aligned, points))) => {
+            // The refined model replaces the keypoints' one: its inlier flags and RMS over the
+            // set H is estimated from.
+            hfit.model = refined;
+            hfit.inliers = inlier_flags(&refined, &c, p);
+            let source = if guided.0.is_empty() {
+                c.clone()
+            } else {
+                correspondences(a, b, &guided.0).0
+            };
+            let flags = inlier_flags(&refined, &source, p);
+            hfit.rms_px = inlier_rms(&refined, &source, &flags);
+            if !guided.0.is_empty() {
+                guided.1 = flags;
+            }
+            PhotometricOutcome::Applied { aligned, points }
         }
-        let inlier_errors: Vec<f64> = errors.into_iter().filter(|&e| e < t2).collect();
-        hfit.rms_px =
-            (inlier_errors.iter().sum::<f64>() / inlier_errors.len().max(1) as f64).sqrt();
-    }
+        Ok(None) => PhotometricOutcome::Off,
+        Err(reason) => PhotometricOutcome::Declined { reason },
+    };
     let t_h = ms(t);
     let mut est = with_fundamental(&c, hfit, p);
     if !guided.0.is_empty() {
@@ -275,17 +278,36 @@ pub fn estimate_pair(
             needed: p.min_support,
         });
     }
+    est.photometric = photometric;
     est.timing.matching = t_match;
     est.timing.homography = t_h;
     est.timing.total = ms(start);
     Ok(est)
 }
 
+/// Inlier flags of `c` under `h`: transfer error within the homography's threshold.
+fn inlier_flags(h: &Matrix3<f64>, c: &[Correspondence], p: &FrontEndParams) -> Vec<bool> {
+    let t2 = p.homography.threshold_px.powi(2);
+    c.iter().map(|m| transfer_error(h, m) < t2).collect()
+}
+
+/// RMS transfer error under `h` of the correspondences of `c` flagged in `inliers`, px.
+fn inlier_rms(h: &Matrix3<f64>, c: &[Correspondence], inliers: &[bool]) -> f64 {
+    let errors: Vec<f64> = c
+        .iter()
+        .zip(inliers)
+        .filter(|(_, &i)| i)
+        .map(|(m, _)| transfer_error(h, m))
+        .collect();
+    (errors.iter().sum::<f64>() / errors.len().max(1) as f64).sqrt()
+}
+
 /// The homography `h` refined photometrically ([`refine_homography_photometric`]) from the
 /// inliers of the set it was estimated from (the guided matches when there are, else the
-/// ratio-test `matches`), when `p` asks for it and both features carry their base image; the
-/// refined model is taken only if it keeps at least nine tenths of those inliers within the
-/// threshold (a refinement gone astray is dropped). `None`: keep `h`.
+/// ratio-test `matches`), with the patches aligned and tried, when `p` asks for it. The refined
+/// model is taken only if it keeps at least nine tenths of those inliers within the threshold
+/// (a refinement gone astray is dropped). `Ok(None)`: not asked for; `Err`: asked for and
+/// declined, with why (keep `h`).
 fn photometric(
     a: &Features,
     b: &Features,
@@ -294,8 +316,13 @@ fn photometric(
     inliers: &[bool],
     guided: &(Vec<Match>, Vec<bool>),
     p: &FrontEndParams,
-) -> Option<Matrix3<f64>> {
-    let (params, ia, ib) = (p.photometric.as_ref()?, a.base.as_ref()?, b.base.as_ref()?);
+) -> Result<Option<(Matrix3<f64>, usize, usize)>, String> {
+    let Some(params) = p.photometric.as_ref() else {
+        return Ok(None);
+    };
+    let (Some(ia), Some(ib)) = (a.base.as_ref(), b.base.as_ref()) else {
+        return Err("the features carry no base image (undistorted keypoints)".into());
+    };
     let (set, flags) = if guided.0.is_empty() {
         (matches, inliers)
     } else {
@@ -317,18 +344,20 @@ fn photometric(
             )
         })
         .collect();
-    let refined = refine_homography_photometric(ia, ib, h, &points, params)?;
+    let (refined, aligned) = refine_homography_photometric(ia, ib, h, &points, params)?;
     if !refined.iter().all(|v| v.is_finite()) || refined[(2, 2)].abs() <= 1e-12 {
-        return None;
+        return Err("the refitted homography is degenerate".into());
     }
     let refined = refined / refined[(2, 2)];
-    let t2 = p.homography.threshold_px.powi(2);
     let c = correspondences(a, b, &chosen.into_iter().copied().collect::<Vec<_>>()).0;
-    let kept = c
-        .iter()
-        .filter(|m| transfer_error(&refined, m) < t2)
-        .count();
-    (10 * kept >= 9 * c.len()).then_some(refined)
+    let kept = inlier_flags(&refined, &c, p).iter().filter(|&&i| i).count();
+    if 10 * kept < 9 * c.len() {
+        return Err(format!(
+            "the refitted homography keeps only {kept} of {} inliers within the threshold (nine tenths needed)",
+            c.len()
+        ));
+    }
+    Ok(Some((refined, aligned, points.len())))
 }
 
 /// Of the correspondences flagged in `inliers`, the distinct positions in the first image or in
@@ -537,6 +566,7 @@ fn with_fundamental(c: &[Correspondence], hfit: RobustFit, p: &FrontEndParams) -
         fundamental_state: state,
         epipole_a: epipoles.map(|e| e.0),
         epipole_b: epipoles.map(|e| e.1),
+        photometric: PhotometricOutcome::Off,
         timing: Timing {
             fundamental: t_f,
             total: t_f,

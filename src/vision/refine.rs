@@ -319,19 +319,47 @@ fn blurred_to(img: &GrayImage, factor: f64) -> Option<GrayImage> {
     })
 }
 
+/// What the photometric refinement did for one pair
+/// ([`PairEstimate::photometric`](super::PairEstimate::photometric); `photometric` in
+/// `homing match --json`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(tag = "state", rename_all = "snake_case")]
+pub enum PhotometricOutcome {
+    /// Not asked for: H is the keypoints' estimate.
+    Off,
+    /// H was fitted again to the aligned points.
+    Applied {
+        /// Patches aligned, to which H was fitted.
+        aligned: usize,
+        /// Inliers whose patches were tried.
+        points: usize,
+    },
+    /// Asked for, but H is the keypoints' estimate.
+    Declined {
+        /// Why.
+        reason: String,
+    },
+}
+
 /// The homography refined from `points` (A's keypoint positions and scales σ, inliers of `h`),
 /// between the images `a` and `b` at the base blur: each point aligned ([`align_point`]), then
 /// Levenberg–Marquardt from `h` on the aligned pairs, three times reweighted by Huber's rule
-/// (scale: the median residual). `None` when fewer than `p.min_points` points align.
+/// (scale: the median residual); with the number of points aligned. `Err` says why there is
+/// no refinement: too few points, a scale change past 4×, or fewer than `p.min_points`
+/// aligned.
 pub fn refine_homography_photometric(
     a: &GrayImage,
     b: &GrayImage,
     h: &Matrix3<f64>,
     points: &[(Vector2<f64>, f64)],
     p: &PhotometricParams,
-) -> Option<Matrix3<f64>> {
+) -> Result<(Matrix3<f64>, usize), String> {
     if points.len() < p.min_points {
-        return None;
+        return Err(format!(
+            "only {} inliers to align (at least {} needed)",
+            points.len(),
+            p.min_points
+        ));
     }
     // H's scale at the median point: the sharper image (in the other's pixels) is blurred to
     // match.
@@ -341,12 +369,14 @@ pub fn refine_homography_photometric(
         .filter(|s| s.is_finite() && *s > 0.0)
         .collect();
     if scales.is_empty() {
-        return None;
+        return Err("the homography is degenerate at its inliers".into());
     }
     scales.sort_by(f64::total_cmp);
     let scale = scales[scales.len() / 2];
     if !(1.0 / MAX_SCALE..=MAX_SCALE).contains(&scale) {
-        return None;
+        return Err(format!(
+            "the homography scales the image by {scale:.2} (patches are compared within {MAX_SCALE}× either way)"
+        ));
     }
     let (a_blurred, b_blurred) = (blurred_to(a, 1.0 / scale), blurred_to(b, scale));
     let (a, b) = (
@@ -364,9 +394,14 @@ pub fn refine_homography_photometric(
         })
         .collect();
     if aligned.len() < p.min_points {
-        return None;
+        return Err(format!(
+            "only {} of {} patches aligned (at least {} needed)",
+            aligned.len(),
+            points.len(),
+            p.min_points
+        ));
     }
-    Some(huber_fit(h, &aligned, p.huber))
+    Ok((huber_fit(h, &aligned, p.huber), aligned.len()))
 }
 
 /// Levenberg–Marquardt from `h` on `c`, then three rounds reweighted by Huber's rule: weight 1
@@ -485,13 +520,19 @@ mod tests {
             .map(|(x, y)| (Vector2::new(x + 0.3, y - 0.2), 2.5))
             .collect();
         let p = PhotometricParams::default();
-        let refined = refine_homography_photometric(&a, &b, &start, &points, &p).unwrap();
+        let (refined, aligned) =
+            refine_homography_photometric(&a, &b, &start, &points, &p).unwrap();
+        assert!(aligned > 40 && aligned <= points.len(), "{aligned}");
         let (before, after) = (
             corner_error(&start, &truth),
             corner_error(&(refined / refined[(2, 2)]), &truth),
         );
         assert!(after < 0.1 && after < before / 5.0, "{before} → {after}");
         // Too few points for a fit: no refinement.
-        assert!(refine_homography_photometric(&a, &b, &start, &points[..10], &p).is_none());
+        let few = refine_homography_photometric(&a, &b, &start, &points[..10], &p);
+        assert_eq!(
+            few,
+            Err("only 10 inliers to align (at least 20 needed)".to_string())
+        );
     }
 }
