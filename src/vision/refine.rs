@@ -14,7 +14,7 @@ use nalgebra::{Matrix2, Matrix3, Matrix4, Vector2, Vector4};
 
 use super::image::GrayImage;
 use super::scale_space::{blur, BufferPool};
-use super::simd::{cubic_sample, multiversion, LANES};
+use super::simd::{residual_sums, AlignmentPatch, LANES};
 use crate::estimate::homography::refine_homography_weighted;
 use crate::estimate::{apply, transfer_error, Correspondence};
 
@@ -97,53 +97,24 @@ struct Patch {
     high: Vector2<f64>,
 }
 
+impl Patch {
+    /// The samples as the alignment's inner loop reads them, in an image of `width`.
+    fn lanes(&self, width: usize) -> AlignmentPatch<'_> {
+        AlignmentPatch {
+            x: &self.x,
+            y: &self.y,
+            value: &self.value,
+            gx: &self.gx,
+            gy: &self.gy,
+            weight: &self.weight,
+            base: self.origin.1 * width + self.origin.0,
+        }
+    }
+}
+
 /// Whether `p` lies inside `img` with the pixels to spare that [`cubic`] reads.
 fn inside(img: &GrayImage, p: &Vector2<f64>) -> bool {
     p.x >= 1.0 && p.y >= 1.0 && p.x <= (img.width - 3) as f64 && p.y <= (img.height - 3) as f64
-}
-
-/// Σ w r (g_x, g_y, A, 1) over the patch's samples, r = B(q + δ) − gain · A − offset, with B read
-/// at q + δ by cubic convolution (Keys 1981): unlike bilinear interpolation, whose smoothing
-/// varies with the sub-pixel phase and pulls alignments towards whole pixels, it is exact on
-/// quadratics. `b` must hold every position read (the patch's box, shifted, [`inside`] B).
-/// Lane by lane in fixed groups, so that the sums are the same in either build.
-#[inline(always)]
-fn residual_sums_impl(b: &GrayImage, patch: &Patch, shift: [f32; 2], model: [f32; 2]) -> [f64; 4] {
-    let (width, [gain, offset]) = (b.width, model);
-    let base = patch.origin.1 * width + patch.origin.0;
-    let mut sums = [[0f32; LANES]; 4];
-    let group =
-        |v: &[f32], g: usize| -> [f32; LANES] { v[g * LANES..][..LANES].try_into().unwrap() };
-    for g in 0..patch.x.len() / LANES {
-        let (xs, ys) = (group(&patch.x, g), group(&patch.y, g));
-        let mut sampled = [0f32; LANES];
-        for l in 0..LANES {
-            let (qx, qy) = (xs[l] + shift[0], ys[l] + shift[1]);
-            // Positions are at least 1 (the origin's margin): the cast is the floor.
-            let (ix, iy) = (qx as usize, qy as usize);
-            let first = base + (iy - 1) * width + ix - 1;
-            sampled[l] = cubic_sample(&b.data, width, first, [qx - ix as f32, qy - iy as f32]);
-        }
-        let (v, gx, gy, w) = (
-            group(&patch.value, g),
-            group(&patch.gx, g),
-            group(&patch.gy, g),
-            group(&patch.weight, g),
-        );
-        for l in 0..LANES {
-            let wr = w[l] * (sampled[l] - gain * v[l] - offset);
-            sums[0][l] += wr * gx[l];
-            sums[1][l] += wr * gy[l];
-            sums[2][l] += wr * v[l];
-            sums[3][l] += wr;
-        }
-    }
-    sums.map(|s| s.iter().map(|&v| f64::from(v)).sum())
-}
-
-multiversion! {
-    fn residual_sums(b: &GrayImage, patch: &Patch, shift: [f32; 2], model: [f32; 2]) -> [f64; 4]
-        => residual_sums_impl / residual_sums_avx2
 }
 
 /// A's patch of radius `radius` around the pixel nearest `xa`, mapped into B by `h`
@@ -171,53 +142,86 @@ fn patch(
             .collect()
     };
     let (wx, wy) = (window(cx, xa.x), window(cy, xa.y));
-    let at = |x: i64, y: i64| f64::from(a.data[(y * w + x) as usize]);
-    let mut mapped = Vec::with_capacity(((2 * r + 1) * (2 * r + 1)) as usize);
-    for (y, &wyj) in (cy - r..=cy + r).zip(&wy) {
-        for (x, &wxi) in (cx - r..=cx + r).zip(&wx) {
-            let grad_a = Vector2::new(
-                0.5 * (at(x + 1, y) - at(x - 1, y)),
-                0.5 * (at(x, y + 1) - at(x, y - 1)),
-            );
-            let q = apply(h, &Vector2::new(x as f64, y as f64));
-            mapped.push((q, at(x, y), to_b * grad_a, wyj * wxi));
-        }
+    // Where H maps the patch's corners. With w (H's third row) of one sign over the patch, the
+    // mapped patch is the convex quadrilateral of the mapped corners, so their box is the
+    // samples' box.
+    let (x0, y0, x1, y1) = (
+        (cx - r) as f64,
+        (cy - r) as f64,
+        (cx + r) as f64,
+        (cy + r) as f64,
+    );
+    let corners = [(x0, y0), (x1, y0), (x0, y1), (x1, y1)];
+    let depth = |(x, y): (f64, f64)| h[(2, 0)] * x + h[(2, 1)] * y + h[(2, 2)];
+    if !corners.iter().all(|&c| depth(c) * depth(corners[0]) > 0.0) {
+        return None;
     }
-    let (low, high) = mapped.iter().fold(
+    let (low, high) = corners.iter().fold(
         (
             Vector2::repeat(f64::INFINITY),
             Vector2::repeat(f64::NEG_INFINITY),
         ),
-        |(lo, hi), (q, ..)| (lo.inf(q), hi.sup(q)),
+        |(lo, hi), &(x, y)| {
+            let q = apply(h, &Vector2::new(x, y));
+            (lo.inf(&q), hi.sup(&q))
+        },
     );
-    // A box that is not finite (a point at infinity under H) is no patch to align.
     let margin = max_shift.ceil() + 2.0;
     let (ox, oy) = (low.x - margin, low.y - margin);
     if !(ox.is_finite() && oy.is_finite() && high.x.is_finite() && high.y.is_finite()) {
         return None;
     }
     let origin = (ox.max(0.0) as usize, oy.max(0.0) as usize);
-    let n = mapped.len().div_ceil(LANES) * LANES;
+    let (ox, oy) = (origin.0 as f64, origin.1 as f64);
+    let side = (2 * r + 1) as usize;
+    let n = (side * side).div_ceil(LANES) * LANES;
+    let lanes = || vec![0f32; n];
     let mut p = Patch {
-        x: Vec::with_capacity(n),
-        y: Vec::with_capacity(n),
-        value: Vec::with_capacity(n),
-        gx: Vec::with_capacity(n),
-        gy: Vec::with_capacity(n),
-        weight: Vec::with_capacity(n),
+        x: lanes(),
+        y: lanes(),
+        value: lanes(),
+        gx: lanes(),
+        gy: lanes(),
+        weight: lanes(),
         origin,
         low,
         high,
     };
+    // A's row y from one pixel left of the patch to one right of it.
+    let row = |y: i64| &a.data[(y * w + cx - r - 1) as usize..][..side + 2];
+    let [t00, t01, t10, t11] = [to_b[(0, 0)], to_b[(0, 1)], to_b[(1, 0)], to_b[(1, 1)]];
+    for (j, (y, &wyj)) in (cy - r..=cy + r).zip(&wy).enumerate() {
+        let (up, mid, down) = (row(y - 1), row(y), row(y + 1));
+        let yf = y as f64;
+        // H's numerators and denominator at the row's first sample; x steps them by H's
+        // first column.
+        let [u0, v0, d0] = [0, 1, 2].map(|i| h[(i, 0)] * x0 + h[(i, 1)] * yf + h[(i, 2)]);
+        let at = j * side..(j + 1) * side;
+        let (xs, ys) = (&mut p.x[at.clone()], &mut p.y[at.clone()]);
+        let (vs, gxs, gys) = (
+            &mut p.value[at.clone()],
+            &mut p.gx[at.clone()],
+            &mut p.gy[at.clone()],
+        );
+        for (i, &wxi) in wx.iter().enumerate() {
+            let t = i as f64;
+            let d = d0 + t * h[(2, 0)];
+            xs[i] = ((u0 + t * h[(0, 0)]) / d - ox) as f32;
+            ys[i] = ((v0 + t * h[(1, 0)]) / d - oy) as f32;
+            let (gx, gy) = (
+                0.5 * f64::from(mid[i + 2] - mid[i]),
+                0.5 * f64::from(down[i + 1] - up[i + 1]),
+            );
+            vs[i] = mid[i + 1];
+            gxs[i] = (t00 * gx + t01 * gy) as f32;
+            gys[i] = (t10 * gx + t11 * gy) as f32;
+            p.weight[j * side + i] = (wyj * wxi) as f32;
+        }
+    }
     // The padding repeats the first sample's position with zero weight.
-    let pad = (mapped[0].0, 0.0, Vector2::zeros(), 0.0);
-    for (q, value, g, weight) in mapped.iter().chain(std::iter::repeat(&pad)).take(n) {
-        p.x.push((q.x - origin.0 as f64) as f32);
-        p.y.push((q.y - origin.1 as f64) as f32);
-        p.value.push(*value as f32);
-        p.gx.push(g.x as f32);
-        p.gy.push(g.y as f32);
-        p.weight.push(*weight as f32);
+    for k in side * side..n {
+        p.x[k] = p.x[0];
+        p.y[k] = p.y[0];
     }
     Some(p)
 }
@@ -274,9 +278,13 @@ pub fn align_point(
         if !inside(b, &(patch.low + shift)) || !inside(b, &(patch.high + shift)) {
             return None;
         }
+        // Σ w r j, with r = B(q + δ) − gain · A − offset, B read by cubic convolution (Keys
+        // 1981): unlike bilinear interpolation, whose smoothing varies with the sub-pixel phase
+        // and pulls alignments towards whole pixels, it is exact on quadratics.
         let [sx, sy, sv, s1] = residual_sums(
-            b,
-            &patch,
+            &b.data,
+            b.width,
+            &patch.lanes(b.width),
             [shift.x as f32, shift.y as f32],
             [gain as f32, offset as f32],
         );

@@ -555,7 +555,7 @@ fn cubic_sample_sse(taps: &[f32], width: usize, t: [f32; 2]) -> f32 {
 /// `t` = (x, y) ∈ [0, 1)² past that pixel: Σⱼ wy[j] Σᵢ wx[i] img[first + j · width + i],
 /// summed in the same order on every CPU.
 #[inline(always)]
-pub(crate) fn cubic_sample(img: &[f32], width: usize, first: usize, t: [f32; 2]) -> f32 {
+fn cubic_sample(img: &[f32], width: usize, first: usize, t: [f32; 2]) -> f32 {
     let taps = &img[first..first + 3 * width + 4];
     #[cfg(target_arch = "x86_64")]
     {
@@ -567,9 +567,226 @@ pub(crate) fn cubic_sample(img: &[f32], width: usize, first: usize, t: [f32; 2])
     }
 }
 
+/// A patch of the photometric alignment, sample by sample in lanes (a multiple of [`LANES`]
+/// long, padded with zero weights): each sample's position in the image, relative to the pixel
+/// `base` (a flat index), and the template's value, gradient and window weight there.
+pub(crate) struct AlignmentPatch<'a> {
+    /// Columns relative to `base`'s, each at least 1 when shifted (so that the cast is the
+    /// floor and the tap left of it exists).
+    pub x: &'a [f32],
+    /// Rows relative to `base`'s, likewise.
+    pub y: &'a [f32],
+    /// The template's value.
+    pub value: &'a [f32],
+    /// The template's gradient, x.
+    pub gx: &'a [f32],
+    /// The template's gradient, y.
+    pub gy: &'a [f32],
+    /// The window weight.
+    pub weight: &'a [f32],
+    /// Flat index of the pixel the positions are relative to.
+    pub base: usize,
+}
+
+/// Σ w r (g_x, g_y, A, 1) over `p`'s samples, r = img(q + shift) − gain · A − offset with
+/// `model` = (gain, offset), the image read by [`cubic_sample`]: lane by lane in groups of
+/// [`LANES`], in the same order on every CPU, then the lanes added in f64.
+#[inline(always)]
+fn residual_sums_portable(
+    img: &[f32],
+    width: usize,
+    p: &AlignmentPatch,
+    shift: [f32; 2],
+    model: [f32; 2],
+) -> [f64; 4] {
+    let [gain, offset] = model;
+    let mut sums = [[0f32; LANES]; 4];
+    for g in 0..p.x.len() / LANES {
+        let at = g * LANES;
+        for l in at..at + LANES {
+            let (qx, qy) = (p.x[l] + shift[0], p.y[l] + shift[1]);
+            let (ix, iy) = (qx as usize, qy as usize);
+            let first = p.base + (iy - 1) * width + ix - 1;
+            let v = cubic_sample(img, width, first, [qx - ix as f32, qy - iy as f32]);
+            let wr = p.weight[l] * (v - gain * p.value[l] - offset);
+            sums[0][l - at] += wr * p.gx[l];
+            sums[1][l - at] += wr * p.gy[l];
+            sums[2][l - at] += wr * p.value[l];
+            sums[3][l - at] += wr;
+        }
+    }
+    sums.map(|s| s.iter().map(|&v| f64::from(v)).sum())
+}
+
+/// [`residual_sums_portable`] bit for bit, eight samples at once: each sample's four rows of
+/// four taps read as 4-float loads (samples 0–3 in the low halves, 4–7 in the high) and
+/// transposed, so that the weights and sums are eight-wide, in the portable order (no fused
+/// multiply–add).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn residual_sums_avx2(
+    img: &[f32],
+    width: usize,
+    p: &AlignmentPatch,
+    shift: [f32; 2],
+    model: [f32; 2],
+) -> [f64; 4] {
+    use std::arch::x86_64::*;
+    let n = p.x.len() / LANES * LANES;
+    for v in [p.y, p.value, p.gx, p.gy, p.weight] {
+        assert!(v.len() >= n);
+    }
+    // The largest first tap whose four rows of four lie in `img`.
+    let last = img.len() as i64 - 3 * width as i64 - 4;
+    assert!(last < i64::from(i32::MAX) && p.base < i32::MAX as usize);
+    // SAFETY: AVX2 is the caller's guarantee. The lanes' loads read LANES floats at g · LANES
+    // of vectors at least n long (asserted above). Every tap load reads 4 floats of `img` from
+    // first + j · width, j ≤ 3, with 0 ≤ first ≤ last, checked per group below.
+    unsafe {
+        let lanes = |v: &[f32], g: usize| _mm256_loadu_ps(v.as_ptr().add(g * LANES));
+        let horner = |t: __m256| -> [__m256; 4] {
+            std::array::from_fn(|k| {
+                let c = |r: usize| _mm256_set1_ps(CUBIC[r][k]);
+                let w = _mm256_add_ps(_mm256_mul_ps(c(0), t), c(1));
+                let w = _mm256_add_ps(_mm256_mul_ps(w, t), c(2));
+                _mm256_add_ps(_mm256_mul_ps(w, t), c(3))
+            })
+        };
+        let (sx, sy) = (_mm256_set1_ps(shift[0]), _mm256_set1_ps(shift[1]));
+        let (gain, offset) = (_mm256_set1_ps(model[0]), _mm256_set1_ps(model[1]));
+        let (w32, corner) = (
+            _mm256_set1_epi32(width as i32),
+            _mm256_set1_epi32(p.base as i32 - width as i32 - 1),
+        );
+        let (zero, last) = (_mm256_setzero_si256(), _mm256_set1_epi32(last as i32));
+        let mut sums = [_mm256_setzero_ps(); 4];
+        let base = img.as_ptr();
+        for g in 0..n / LANES {
+            let (qx, qy) = (
+                _mm256_add_ps(lanes(p.x, g), sx),
+                _mm256_add_ps(lanes(p.y, g), sy),
+            );
+            let (ix, iy) = (_mm256_cvttps_epi32(qx), _mm256_cvttps_epi32(qy));
+            let (tx, ty) = (
+                _mm256_sub_ps(qx, _mm256_cvtepi32_ps(ix)),
+                _mm256_sub_ps(qy, _mm256_cvtepi32_ps(iy)),
+            );
+            let first = _mm256_add_epi32(corner, _mm256_add_epi32(_mm256_mullo_epi32(iy, w32), ix));
+            let outside = _mm256_or_si256(
+                _mm256_cmpgt_epi32(zero, first),
+                _mm256_cmpgt_epi32(first, last),
+            );
+            assert!(
+                _mm256_testz_si256(outside, outside) == 1,
+                "a tap outside the image"
+            );
+            let mut at = [0i32; LANES];
+            _mm256_storeu_si256(at.as_mut_ptr() as *mut __m256i, first);
+            let (wx, wy) = (horner(tx), horner(ty));
+            // Row j of every sample, as four vectors: the taps k = 0..3 of the eight samples.
+            let row = |j: usize| -> [__m256; 4] {
+                let r: [__m256; 4] = std::array::from_fn(|l| {
+                    let low = _mm_loadu_ps(base.add(at[l] as usize + j * width));
+                    let high = _mm_loadu_ps(base.add(at[l + 4] as usize + j * width));
+                    _mm256_insertf128_ps(_mm256_castps128_ps256(low), high, 1)
+                });
+                let (t0, t1) = (
+                    _mm256_unpacklo_ps(r[0], r[1]),
+                    _mm256_unpackhi_ps(r[0], r[1]),
+                );
+                let (t2, t3) = (
+                    _mm256_unpacklo_ps(r[2], r[3]),
+                    _mm256_unpackhi_ps(r[2], r[3]),
+                );
+                [
+                    _mm256_shuffle_ps::<0x44>(t0, t2),
+                    _mm256_shuffle_ps::<0xEE>(t0, t2),
+                    _mm256_shuffle_ps::<0x44>(t1, t3),
+                    _mm256_shuffle_ps::<0xEE>(t1, t3),
+                ]
+            };
+            let rows = [row(0), row(1), row(2), row(3)];
+            // Written out: iterator adaptors here were left as calls, each clearing the upper
+            // halves of the registers.
+            let mul = |a, b| _mm256_mul_ps(a, b);
+            let column: [__m256; 4] = std::array::from_fn(|k| {
+                let c = _mm256_add_ps(mul(wy[0], rows[0][k]), mul(wy[1], rows[1][k]));
+                let c = _mm256_add_ps(c, mul(wy[2], rows[2][k]));
+                _mm256_add_ps(c, mul(wy[3], rows[3][k]))
+            });
+            let v = _mm256_add_ps(mul(column[0], wx[0]), mul(column[1], wx[1]));
+            let v = _mm256_add_ps(v, mul(column[2], wx[2]));
+            let v = _mm256_add_ps(v, mul(column[3], wx[3]));
+            let value = lanes(p.value, g);
+            let r = _mm256_sub_ps(_mm256_sub_ps(v, mul(gain, value)), offset);
+            let wr = mul(lanes(p.weight, g), r);
+            sums[0] = _mm256_add_ps(sums[0], mul(wr, lanes(p.gx, g)));
+            sums[1] = _mm256_add_ps(sums[1], mul(wr, lanes(p.gy, g)));
+            sums[2] = _mm256_add_ps(sums[2], mul(wr, value));
+            sums[3] = _mm256_add_ps(sums[3], wr);
+        }
+        sums.map(|s| {
+            let mut out = [0f32; LANES];
+            _mm256_storeu_ps(out.as_mut_ptr(), s);
+            out.iter().map(|&v| f64::from(v)).sum()
+        })
+    }
+}
+
+/// [`residual_sums_portable`], with AVX2 when the CPU has it (the same sums either way).
+pub(crate) fn residual_sums(
+    img: &[f32],
+    width: usize,
+    p: &AlignmentPatch,
+    shift: [f32; 2],
+    model: [f32; 2],
+) -> [f64; 4] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { residual_sums_avx2(img, width, p, shift, model) };
+        }
+    }
+    residual_sums_portable(img, width, p, shift, model)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn alignment_sums_agree_between_builds() {
+        let width = 41;
+        let img: Vec<f32> = (0..width * 37)
+            .map(|i| ((i * 7919) % 1013) as f32 / 1013.0)
+            .collect();
+        let n = 10 * LANES;
+        let f = |k: usize, m: usize| ((k * m) % 101) as f32 / 101.0;
+        let (x, y): (Vec<f32>, Vec<f32>) = (0..n)
+            .map(|k| (2.0 + 25.0 * f(k, 37), 2.0 + 20.0 * f(k, 53)))
+            .unzip();
+        let [value, gx, gy, weight]: [Vec<f32>; 4] =
+            [3, 7, 11, 13].map(|m| (0..n).map(|k| f(k, m) - 0.3).collect());
+        let p = AlignmentPatch {
+            x: &x,
+            y: &y,
+            value: &value,
+            gx: &gx,
+            gy: &gy,
+            weight: &weight,
+            base: 3 * width + 2,
+        };
+        for (shift, model) in [([0.0, 0.0], [1.0, 0.0]), ([-0.73, 1.21], [0.8, 0.05])] {
+            let portable = residual_sums_portable(&img, width, &p, shift, model);
+            assert!(portable.iter().all(|s| s.is_finite() && *s != 0.0));
+            let dispatched = residual_sums(&img, width, &p, shift, model);
+            assert_eq!(portable.map(f64::to_bits), dispatched.map(f64::to_bits));
+        }
+    }
 
     #[test]
     fn cubic_samples_agree_between_builds_and_reproduce_quadratics() {
