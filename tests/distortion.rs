@@ -387,4 +387,22 @@ fn the_lens_scenario_reads_its_calibration_file() {
         e.contains("camera.alpha_x") && e.contains("camera.file"),
         "{e}"
     );
+    // The photometric refinement with a lens model: refused, naming the key (the keypoints
+    // are undistorted, the patches are not); without one it reaches the front end.
+    let mut lens = Scenario::load(&path).unwrap();
+    lens.servo.photometric = true;
+    let e = lens.validate().unwrap_err().to_string();
+    assert!(e.contains("servo.photometric") && e.contains("lens"), "{e}");
+    let o = common::homing(&["servo", path.to_str().unwrap(), "--photometric"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("servo.photometric"), "{err}");
+    let mut plain = Scenario::from_toml_str(homing::scenario::SERVO_DEFAULT, "d.toml").unwrap();
+    assert_eq!(plain.servo.front_end().photometric, None);
+    plain.servo.photometric = true;
+    plain.validate().unwrap();
+    assert_eq!(
+        plain.servo.front_end().photometric,
+        Some(homing::vision::refine::PhotometricParams::default())
+    );
 }

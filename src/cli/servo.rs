@@ -27,6 +27,10 @@ pub(crate) struct ServoArgs {
     /// Show a gray occluder over the left half of the wall from 10 s to 14 s.
     #[arg(long)]
     occluder: bool,
+    /// Refine each frame's homography from its inliers' image patches (sets
+    /// servo.photometric): more accurate, a few ms a frame slower; not with a lens model.
+    #[arg(long)]
+    photometric: bool,
     /// The camera's calibration file (ROS, OpenCV or Kalibr YAML): the rendering camera and
     /// the controller's model, in place of the scenario's [camera].
     #[arg(long)]
@@ -112,6 +116,7 @@ pub(crate) fn run_servo(args: ServoArgs) -> Result<ExitCode, Failure> {
         noise,
         gain,
         occluder,
+        photometric,
         camera,
         mcap,
         law,
@@ -130,6 +135,7 @@ pub(crate) fn run_servo(args: ServoArgs) -> Result<ExitCode, Failure> {
     if occluder {
         s.servo.occluder = Some(homing::scenario::OccluderSettings::left_half_of_the_wall());
     }
+    s.servo.photometric |= photometric;
     if let Some(c) = &camera {
         use_camera_file(&mut s, c)?;
     }

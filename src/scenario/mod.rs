@@ -333,6 +333,13 @@ impl Scenario {
         sections::check_simulation(&c, &self.sim)?;
         self.noise.check(&c)?;
         self.servo.check(&c)?;
+        if self.servo.photometric && !self.controller.camera.distortion.is_none() {
+            return Err(c.invalid(
+                "servo.photometric",
+                "not with a lens model: the keypoints are undistorted and the image patches are \
+                 not, so the refinement does not apply; drop one of the two",
+            ));
+        }
         if self.controller.law == LawChoice::Ibvs && self.target_image_patch().is_none() {
             return Err(c.invalid(
                 "plane.extent",

@@ -974,6 +974,10 @@ pub struct ServoSettings {
     pub occluder: Option<OccluderSettings>,
     /// Faults of the camera (`[servo.faults]`).
     pub faults: FaultSettings,
+    /// Refine each frame's homography from its inliers' image patches (method §5, item 5;
+    /// `homing servo --photometric`): more accurate, at a few ms a frame. Not with a lens
+    /// model (the keypoints are undistorted, the patches are not).
+    pub photometric: bool,
 }
 
 /// A sudden change of exposure: from `at` seconds on, the images are `gain` times as bright.
@@ -1051,6 +1055,7 @@ impl Default for ServoSettings {
             max_h23_px: check.max_h23_px,
             occluder: None,
             faults: FaultSettings::default(),
+            photometric: false,
         }
     }
 }
@@ -1061,6 +1066,9 @@ impl ServoSettings {
         let mut params = crate::vision::FrontEndParams::default().with_seed(self.seed);
         params.matching.ratio = self.ratio;
         params.homography.threshold_px = self.threshold_px;
+        params.photometric = self
+            .photometric
+            .then(crate::vision::refine::PhotometricParams::default);
         params
     }
 

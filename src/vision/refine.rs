@@ -11,6 +11,7 @@
 //! that the two patches compare like with like.
 
 use nalgebra::{Matrix2, Matrix3, Matrix4, Vector2, Vector4};
+use rayon::prelude::*;
 
 use super::image::GrayImage;
 use super::scale_space::{blur, BufferPool};
@@ -391,8 +392,10 @@ pub fn refine_homography_photometric(
         a_blurred.as_ref().unwrap_or(a),
         b_blurred.as_ref().unwrap_or(b),
     );
+    // Each point on its own (over the threads there are; the order, and so the fit, is the
+    // same with any number).
     let aligned: Vec<Correspondence> = points
-        .iter()
+        .par_iter()
         .filter_map(|(xa, sigma)| {
             let radius = (p.radius_per_sigma * sigma)
                 .round()
