@@ -1,6 +1,7 @@
 //! The vision front end (method §5–§6, §11): SIFT features, matching, robust homography and
 //! fundamental matrix, epipoles, and the measurement the controller needs.
 
+mod alignment;
 pub mod image;
 pub mod matching;
 pub mod scale_space;

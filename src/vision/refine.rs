@@ -13,9 +13,10 @@
 use nalgebra::{Matrix2, Matrix3, Matrix4, Vector2, Vector4};
 use rayon::prelude::*;
 
+use super::alignment::{residual_sums, AlignmentPatch};
 use super::image::GrayImage;
 use super::scale_space::{blur, BufferPool};
-use super::simd::{residual_sums, AlignmentPatch, LANES};
+use super::simd::LANES;
 use crate::estimate::homography::refine_homography_weighted;
 use crate::estimate::{apply, transfer_error, Correspondence};
 
