@@ -114,14 +114,16 @@ impl Patch {
     }
 }
 
-/// Whether `p` lies inside `img` with the pixels to spare that [`cubic`] reads.
+/// Whether `p` lies inside `img` with the pixels to spare that a cubic sample reads
+/// ([`residual_sums`]): one before it and two after, on both axes.
 fn inside(img: &GrayImage, p: &Vector2<f64>) -> bool {
     p.x >= 1.0 && p.y >= 1.0 && p.x <= (img.width - 3) as f64 && p.y <= (img.height - 3) as f64
 }
 
 /// A's patch of radius `radius` around the pixel nearest `xa`, mapped into B by `h`
 /// (`to_b`: the transpose of the inverse of H's local Jacobian, which carries A's gradient into
-/// B's pixels), with the Gaussian window centred on `xa`; `None` when it leaves A.
+/// B's pixels), with the Gaussian window centred on `xa`; `None` when it leaves A, or when H's
+/// denominator changes sign over it or maps it to infinity.
 fn patch(
     a: &GrayImage,
     h: &Matrix3<f64>,
@@ -497,6 +499,43 @@ mod tests {
                 (apply(a, &p) - apply(b, &p)).norm()
             })
             .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn a_patch_holds_where_h_maps_its_samples_within_its_box() {
+        let tex = Texture::new(9, 160.0, 120.0);
+        let a = tex.image(&Matrix3::identity(), 1.0, 0.0, 0.0);
+        // Strongly projective: the mapped patch is far from a square.
+        let h = Matrix3::new(0.9, 0.2, 15.0, -0.1, 1.1, 4.0, 2e-3, -1.5e-3, 1.0);
+        let xa = Vector2::new(70.4, 55.7);
+        let to_b = jacobian(&h, &xa).try_inverse().unwrap().transpose();
+        let p = patch(&a, &h, &to_b, &xa, 9, 3.0).unwrap();
+        let side: usize = 19;
+        assert_eq!(p.x.len(), (side * side).div_ceil(LANES) * LANES);
+        let (ox, oy) = (p.origin.0 as f64, p.origin.1 as f64);
+        let mut worst: f64 = 0.0;
+        for k in 0..side * side {
+            let (i, j) = ((k % side) as f64, (k / side) as f64);
+            let sample = Vector2::new(xa.x.round() - 9.0 + i, xa.y.round() - 9.0 + j);
+            let q = apply(&h, &sample);
+            let at = Vector2::new(f64::from(p.x[k]) + ox, f64::from(p.y[k]) + oy);
+            worst = worst.max((q - at).norm());
+            assert!(
+                (p.low - q).max() <= 1e-9 && (q - p.high).max() <= 1e-9,
+                "{q} outside {} – {}",
+                p.low,
+                p.high
+            );
+            // Shifted by the largest shift, a position keeps a tap to its left.
+            assert!(f64::from(p.x[k]) - 3.0 >= 1.0 && f64::from(p.y[k]) - 3.0 >= 1.0);
+        }
+        assert!(worst < 1e-4, "{worst} px");
+        // The padding weighs nothing.
+        assert!(p.weight[side * side..].iter().all(|&w| w == 0.0));
+        // A patch across H's horizon is no patch.
+        let horizon = Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0 / 70.0, 0.0, 1.0);
+        let to_b = Matrix2::identity();
+        assert!(patch(&a, &horizon, &to_b, &xa, 9, 3.0).is_none());
     }
 
     #[test]
