@@ -1,8 +1,9 @@
 //! Image bytes as a user's file would give them → decoding → SIFT features → the pair estimate
-//! of the image against itself. Any input must give a value or a clear error: no panic, no
-//! abort, no runaway allocation.
+//! of the image against itself, without and with the photometric refinement. Any input must
+//! give a value or a clear error: no panic, no abort, no runaway allocation.
 #![no_main]
 
+use homing::vision::refine::{PhotometricOutcome, PhotometricParams};
 use homing::vision::{estimate_pair, Detector, FrontEndParams, GrayImage};
 use libfuzzer_sys::fuzz_target;
 
@@ -18,5 +19,16 @@ fuzz_target!(|data: &[u8]| {
     let f = Detector::new(params.sift).detect(&img);
     if let Ok(est) = estimate_pair(&f, &f, &params) {
         assert!(est.homography.iter().all(|v| v.is_finite()));
+    }
+    // The photometric refinement reads the images' patches: it too must stay in bounds.
+    let refined = FrontEndParams {
+        photometric: Some(PhotometricParams::default()),
+        ..params
+    };
+    if let Ok(est) = estimate_pair(&f, &f, &refined) {
+        assert!(est.homography.iter().all(|v| v.is_finite()));
+        if let PhotometricOutcome::Applied { aligned, points } = est.photometric {
+            assert!(aligned <= points);
+        }
     }
 });
