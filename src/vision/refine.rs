@@ -117,7 +117,8 @@ impl Patch {
 /// Whether `p` lies inside `img` with the pixels to spare that a cubic sample reads
 /// ([`residual_sums`]): one before it and two after, on both axes.
 fn inside(img: &GrayImage, p: &Vector2<f64>) -> bool {
-    p.x >= 1.0 && p.y >= 1.0 && p.x <= (img.width - 3) as f64 && p.y <= (img.height - 3) as f64
+    // In floats, so that an image narrower than 3 pixels holds no point instead of wrapping.
+    p.x >= 1.0 && p.y >= 1.0 && p.x <= img.width as f64 - 3.0 && p.y <= img.height as f64 - 3.0
 }
 
 /// A's patch of radius `radius` around the pixel nearest `xa`, mapped into B by `h`
