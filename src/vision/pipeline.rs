@@ -248,15 +248,12 @@ pub fn estimate_pair(
             // set H is estimated from.
             hfit.model = refined;
             hfit.inliers = inlier_flags(&refined, &c, p);
-            let source = if guided.0.is_empty() {
-                c.clone()
+            if guided.0.is_empty() {
+                hfit.rms_px = inlier_rms(&refined, &c, &hfit.inliers);
             } else {
-                correspondences(a, b, &guided.0).0
-            };
-            let flags = inlier_flags(&refined, &source, p);
-            hfit.rms_px = inlier_rms(&refined, &source, &flags);
-            if !guided.0.is_empty() {
-                guided.1 = flags;
+                let set = correspondences(a, b, &guided.0).0;
+                guided.1 = inlier_flags(&refined, &set, p);
+                hfit.rms_px = inlier_rms(&refined, &set, &guided.1);
             }
             PhotometricOutcome::Applied { aligned, points }
         }
