@@ -97,7 +97,7 @@ fn reflect101(mut i: isize, n: usize) -> usize {
 }
 
 /// Separable Gaussian blur with reflected borders. Rows are processed in parallel; the inner
-/// loops are `simd::conv_row` and `simd::axpy_pair` (the kernel is symmetric).
+/// loops are `simd::conv_row` and `simd::conv_column` (the kernel is symmetric).
 pub fn blur(src: &[f32], w: usize, h: usize, sigma: f32, pool: &BufferPool) -> Vec<f32> {
     let k = gaussian_kernel(sigma);
     let r = k.len() / 2;
@@ -115,24 +115,19 @@ pub fn blur(src: &[f32], w: usize, h: usize, sigma: f32, pool: &BufferPool) -> V
             simd::conv_row(out, padded, &k);
         },
     );
-    // Vertical pass.
+    // Vertical pass: output row y from rows y − r ..= y + r of `tmp`.
     let mut dst = pool.take(w * h);
-    let row_of = |yy: isize| {
-        let i = reflect101(yy, h);
-        &tmp[i * w..(i + 1) * w]
-    };
-    dst.par_chunks_mut(w).enumerate().for_each(|(y, out)| {
-        let y = y as isize;
-        simd::scale_into(out, k[r], row_of(y));
-        for t in 1..=r {
-            simd::axpy_pair(
-                out,
-                k[r + t],
-                row_of(y - t as isize),
-                row_of(y + t as isize),
-            );
-        }
-    });
+    dst.par_chunks_mut(w).enumerate().for_each_init(
+        || Vec::with_capacity(k.len()),
+        |rows, (y, out)| {
+            rows.clear();
+            rows.extend((-(r as isize)..=r as isize).map(|t| {
+                let i = reflect101(y as isize + t, h);
+                &tmp[i * w..(i + 1) * w]
+            }));
+            simd::conv_column(out, rows, &k);
+        },
+    );
     pool.give(tmp);
     dst
 }

@@ -27,52 +27,91 @@ macro_rules! multiversion {
 /// The renderer's rows are built the same way.
 pub(crate) use multiversion;
 
+/// Pixels a convolution keeps in registers at once: four AVX2 vectors.
+const CONV_BLOCK: usize = 32;
+
+/// `acc[l] = kc · centre[l] + Σ_t k_t · (lo_t[l] + hi_t[l])`, the taps added in order t = 1, 2, …
+/// (`taps(t)` gives k_t and the two slices): the one order of operations of both passes, so
+/// that a block and the remainder, and every build, give the same bits.
+#[inline(always)]
+fn conv_block<'a, const N: usize, F: Fn(usize) -> (f32, &'a [f32], &'a [f32])>(
+    acc: &mut [f32],
+    kc: f32,
+    centre: &[f32],
+    r: usize,
+    taps: F,
+) {
+    let (acc, centre) = (&mut acc[..N], &centre[..N]);
+    let mut sum = [0.0f32; N];
+    for (s, &v) in sum.iter_mut().zip(centre) {
+        *s = kc * v;
+    }
+    for t in 1..=r {
+        let (kt, lo, hi) = taps(t);
+        for ((s, &a), &b) in sum.iter_mut().zip(&lo[..N]).zip(&hi[..N]) {
+            *s += kt * (a + b);
+        }
+    }
+    acc.copy_from_slice(&sum);
+}
+
 #[inline(always)]
 fn conv_row_impl(out: &mut [f32], padded: &[f32], k: &[f32]) {
     let r = k.len() / 2;
     let w = out.len();
-    let kc = k[r];
-    for (o, &v) in out.iter_mut().zip(&padded[r..r + w]) {
-        *o = kc * v;
-    }
-    for t in 1..=r {
-        let kt = k[r + t];
-        let left = &padded[r - t..r - t + w];
-        let right = &padded[r + t..r + t + w];
-        for ((o, &a), &b) in out.iter_mut().zip(left).zip(right) {
-            *o += kt * (a + b);
+    let mut x = 0;
+    while x < w {
+        let n = (w - x).min(CONV_BLOCK);
+        let taps = |t: usize| (k[r + t], &padded[r + x - t..], &padded[r + x + t..]);
+        let (o, c) = (&mut out[x..], &padded[r + x..]);
+        if n == CONV_BLOCK {
+            conv_block::<CONV_BLOCK, _>(o, k[r], c, r, taps);
+        } else {
+            for l in 0..n {
+                conv_block::<1, _>(&mut o[l..], k[r], &c[l..], r, |t| {
+                    let (kt, lo, hi) = taps(t);
+                    (kt, &lo[l..], &hi[l..])
+                });
+            }
         }
+        x += n;
     }
 }
 
 multiversion! {
     /// `out[x] = Σ_t k[t] · padded[x + t]` for a symmetric kernel `k` of odd length 2r + 1, with
-    /// `padded.len() == out.len() + 2r`.
+    /// `padded.len() == out.len() + 2r`: the centre tap first, then the pairs k_t (a + b).
     pub fn conv_row(out: &mut [f32], padded: &[f32], k: &[f32]) => conv_row_impl / conv_row_avx2
 }
 
 #[inline(always)]
-fn axpy_pair_impl(out: &mut [f32], k: f32, a: &[f32], b: &[f32]) {
-    for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
-        *o += k * (x + y);
+fn conv_column_impl(out: &mut [f32], rows: &[&[f32]], k: &[f32]) {
+    let r = k.len() / 2;
+    let w = out.len();
+    let mut x = 0;
+    while x < w {
+        let n = (w - x).min(CONV_BLOCK);
+        let taps = |t: usize| (k[r + t], &rows[r - t][x..], &rows[r + t][x..]);
+        let (o, c) = (&mut out[x..], &rows[r][x..]);
+        if n == CONV_BLOCK {
+            conv_block::<CONV_BLOCK, _>(o, k[r], c, r, taps);
+        } else {
+            for l in 0..n {
+                conv_block::<1, _>(&mut o[l..], k[r], &c[l..], r, |t| {
+                    let (kt, lo, hi) = taps(t);
+                    (kt, &lo[l..], &hi[l..])
+                });
+            }
+        }
+        x += n;
     }
 }
 
 multiversion! {
-    /// out += k · (a + b), elementwise.
-    pub fn axpy_pair(out: &mut [f32], k: f32, a: &[f32], b: &[f32]) => axpy_pair_impl / axpy_pair_avx2
-}
-
-#[inline(always)]
-fn scale_into_impl(out: &mut [f32], k: f32, a: &[f32]) {
-    for (o, &x) in out.iter_mut().zip(a) {
-        *o = k * x;
-    }
-}
-
-multiversion! {
-    /// out = k · a, elementwise.
-    pub fn scale_into(out: &mut [f32], k: f32, a: &[f32]) => scale_into_impl / scale_into_avx2
+    /// `out[x] = Σ_t k[t] · rows[t][x]` for a symmetric kernel `k` of odd length 2r + 1 and as
+    /// many rows, each at least `out.len()` long (the vertical pass of a separable blur, in the
+    /// order of [`conv_row`]).
+    pub fn conv_column(out: &mut [f32], rows: &[&[f32]], k: &[f32]) => conv_column_impl / conv_column_avx2
 }
 
 /// atan2 with a minimax polynomial, |error| < 3e-5 rad, in (−π, π]; branch-free so that loops
@@ -495,18 +534,66 @@ pub fn best_two_quantised(q: &Quantised, set: &[Quantised]) -> (usize, i32, i32)
 mod tests {
     use super::*;
 
+    /// The convolution tap by tap over the whole row, centre first, then k_t (a + b) for
+    /// t = 1, 2, …: the order both passes promise, written plainly.
+    fn conv_reference(
+        out: &mut [f32],
+        centre: &[f32],
+        k: &[f32],
+        pair: impl Fn(usize, usize) -> (f32, f32),
+    ) {
+        let r = k.len() / 2;
+        for (x, o) in out.iter_mut().enumerate() {
+            *o = k[r] * centre[x];
+        }
+        for t in 1..=r {
+            for (x, o) in out.iter_mut().enumerate() {
+                let (a, b) = pair(x, t);
+                *o += k[r + t] * (a + b);
+            }
+        }
+    }
+
     #[test]
-    fn dispatch_and_baseline_agree() {
-        let k = [0.1f32, 0.2, 0.4, 0.2, 0.1];
-        let padded: Vec<f32> = (0..37).map(|i| (i as f32 * 0.37).sin()).collect();
-        let mut a = vec![0.0; 33];
-        let mut b = vec![0.0; 33];
-        conv_row(&mut a, &padded, &k);
-        conv_row_impl(&mut b, &padded, &k);
-        assert_eq!(a, b);
-        for x in 0..33 {
-            let direct: f32 = (0..5).map(|t| k[t] * padded[x + t]).sum();
-            assert!((a[x] - direct).abs() < 1e-6);
+    fn convolutions_agree_with_the_plain_order_bit_for_bit() {
+        for k in [
+            vec![1.0f32],
+            vec![0.25, 0.5, 0.25],
+            crate::vision::scale_space::gaussian_kernel(3.1),
+        ] {
+            let r = k.len() / 2;
+            // Widths below, at and past a block, with a remainder of every kind.
+            for w in [1usize, 7, 31, 32, 33, 64, 70, 97] {
+                let padded: Vec<f32> = (0..w + 2 * r).map(|i| (i as f32 * 0.37).sin()).collect();
+                let (mut fast, mut base, mut plain) = (vec![0.0; w], vec![0.0; w], vec![0.0; w]);
+                conv_row(&mut fast, &padded, &k);
+                conv_row_impl(&mut base, &padded, &k);
+                conv_reference(&mut plain, &padded[r..], &k, |x, t| {
+                    (padded[r + x - t], padded[r + x + t])
+                });
+                assert_eq!(fast, plain, "row, width {w}, radius {r}");
+                assert_eq!(base, plain, "row (portable), width {w}, radius {r}");
+                for (x, v) in fast.iter().enumerate() {
+                    let direct: f32 = k.iter().enumerate().map(|(t, kt)| kt * padded[x + t]).sum();
+                    assert!((v - direct).abs() < 1e-6, "row, width {w}, x {x}");
+                }
+                let rows: Vec<Vec<f32>> = (0..k.len())
+                    .map(|i| {
+                        (0..w)
+                            .map(|x| ((x * 31 + i * 17) % 23) as f32 / 23.0)
+                            .collect()
+                    })
+                    .collect();
+                let rows: Vec<&[f32]> = rows.iter().map(|v| v.as_slice()).collect();
+                let (mut fast, mut base, mut plain) = (vec![0.0; w], vec![0.0; w], vec![0.0; w]);
+                conv_column(&mut fast, &rows, &k);
+                conv_column_impl(&mut base, &rows, &k);
+                conv_reference(&mut plain, rows[r], &k, |x, t| {
+                    (rows[r - t][x], rows[r + t][x])
+                });
+                assert_eq!(fast, plain, "column, width {w}, radius {r}");
+                assert_eq!(base, plain, "column (portable), width {w}, radius {r}");
+            }
         }
     }
 
