@@ -282,6 +282,50 @@ mod tests {
         assert!(c.iter().all(|v| (v - 0.3).abs() < 1e-5));
     }
 
+    /// The blur written plainly: each pass pixel by pixel over a reflected copy, the centre tap
+    /// first and then the pairs k_t (a + b), t = 1, 2, … — the order the fast passes promise.
+    fn blur_reference(src: &[f32], w: usize, h: usize, sigma: f32) -> Vec<f32> {
+        let k = gaussian_kernel(sigma);
+        let r = k.len() / 2;
+        let pass = |img: &[f32], at: &dyn Fn(&[f32], usize, isize) -> f32| -> Vec<f32> {
+            (0..w * h)
+                .map(|i| {
+                    let mut v = k[r] * at(img, i, 0);
+                    for t in 1..=r {
+                        v += k[r + t] * (at(img, i, -(t as isize)) + at(img, i, t as isize));
+                    }
+                    v
+                })
+                .collect()
+        };
+        let along_row = |img: &[f32], i: usize, d: isize| {
+            let (x, y) = (i % w, i / w);
+            img[y * w + reflect101(x as isize + d, w)]
+        };
+        let along_column = |img: &[f32], i: usize, d: isize| {
+            let (x, y) = (i % w, i / w);
+            img[reflect101(y as isize + d, h) * w + x]
+        };
+        pass(&pass(src, &along_row), &along_column)
+    }
+
+    #[test]
+    fn blur_gives_the_plain_convolutions_bits() {
+        // Rows narrower and wider than the kernel, whole blocks and remainders, and an image
+        // smaller than the kernel.
+        for (w, h, sigma) in [(37, 23, 2.0), (37, 23, 3.0), (300, 150, 3.09), (5, 3, 1.6)] {
+            let src: Vec<f32> = (0..w * h)
+                .map(|i| ((i * 7919) % 101) as f32 / 100.0)
+                .collect();
+            let pool = BufferPool::default();
+            assert_eq!(
+                blur(&src, w, h, sigma, &pool),
+                blur_reference(&src, w, h, sigma),
+                "{w} × {h}, σ {sigma}"
+            );
+        }
+    }
+
     #[test]
     fn reflect_indices() {
         assert_eq!(reflect101(-1, 5), 1);
