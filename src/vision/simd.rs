@@ -27,7 +27,7 @@ macro_rules! multiversion {
 /// The renderer's rows are built the same way.
 pub(crate) use multiversion;
 
-/// Pixels a convolution keeps in registers at once: four AVX2 vectors.
+/// Pixels a convolution keeps in registers at once: four AVX2 vectors (then one, at a row's end).
 const CONV_BLOCK: usize = 32;
 
 /// `acc[l] = kc · centre[l] + Σ_t k_t · (lo_t[l] + hi_t[l])`, the taps added in order t = 1, 2, …
@@ -55,27 +55,50 @@ fn conv_block<'a, const N: usize, F: Fn(usize) -> (f32, &'a [f32], &'a [f32])>(
     acc.copy_from_slice(&sum);
 }
 
+/// Runs [`conv_block`] along `out` in blocks of 32 pixels, the rest in blocks of 8 and then
+/// one by one: `centre(x)` and `pair(x, t)` give the slices from output pixel x on.
 #[inline(always)]
-fn conv_row_impl(out: &mut [f32], padded: &[f32], k: &[f32]) {
+fn conv_blocks<'a>(
+    out: &mut [f32],
+    k: &[f32],
+    centre: impl Fn(usize) -> &'a [f32],
+    pair: impl Fn(usize, usize) -> (&'a [f32], &'a [f32]),
+) {
     let r = k.len() / 2;
     let w = out.len();
     let mut x = 0;
     while x < w {
-        let n = (w - x).min(CONV_BLOCK);
-        let taps = |t: usize| (k[r + t], &padded[r + x - t..], &padded[r + x + t..]);
-        let (o, c) = (&mut out[x..], &padded[r + x..]);
-        if n == CONV_BLOCK {
-            conv_block::<CONV_BLOCK, _>(o, k[r], c, r, taps);
-        } else {
-            for l in 0..n {
-                conv_block::<1, _>(&mut o[l..], k[r], &c[l..], r, |t| {
-                    let (kt, lo, hi) = taps(t);
-                    (kt, &lo[l..], &hi[l..])
-                });
+        let taps = |t: usize| {
+            let (lo, hi) = pair(x, t);
+            (k[r + t], lo, hi)
+        };
+        let (o, c) = (&mut out[x..], centre(x));
+        x += match w - x {
+            n if n >= CONV_BLOCK => {
+                conv_block::<CONV_BLOCK, _>(o, k[r], c, r, taps);
+                CONV_BLOCK
             }
-        }
-        x += n;
+            n if n >= LANES => {
+                conv_block::<LANES, _>(o, k[r], c, r, taps);
+                LANES
+            }
+            _ => {
+                conv_block::<1, _>(o, k[r], c, r, taps);
+                1
+            }
+        };
     }
+}
+
+#[inline(always)]
+fn conv_row_impl(out: &mut [f32], padded: &[f32], k: &[f32]) {
+    let r = k.len() / 2;
+    conv_blocks(
+        out,
+        k,
+        |x| &padded[r + x..],
+        |x, t| (&padded[r + x - t..], &padded[r + x + t..]),
+    );
 }
 
 multiversion! {
@@ -87,24 +110,12 @@ multiversion! {
 #[inline(always)]
 fn conv_column_impl(out: &mut [f32], rows: &[&[f32]], k: &[f32]) {
     let r = k.len() / 2;
-    let w = out.len();
-    let mut x = 0;
-    while x < w {
-        let n = (w - x).min(CONV_BLOCK);
-        let taps = |t: usize| (k[r + t], &rows[r - t][x..], &rows[r + t][x..]);
-        let (o, c) = (&mut out[x..], &rows[r][x..]);
-        if n == CONV_BLOCK {
-            conv_block::<CONV_BLOCK, _>(o, k[r], c, r, taps);
-        } else {
-            for l in 0..n {
-                conv_block::<1, _>(&mut o[l..], k[r], &c[l..], r, |t| {
-                    let (kt, lo, hi) = taps(t);
-                    (kt, &lo[l..], &hi[l..])
-                });
-            }
-        }
-        x += n;
-    }
+    conv_blocks(
+        out,
+        k,
+        |x| &rows[r][x..],
+        |x, t| (&rows[r - t][x..], &rows[r + t][x..]),
+    );
 }
 
 multiversion! {
