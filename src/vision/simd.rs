@@ -27,7 +27,8 @@ macro_rules! multiversion {
 /// The renderer's rows are built the same way.
 pub(crate) use multiversion;
 
-/// Pixels a convolution keeps in registers at once: four AVX2 vectors (then one, at a row's end).
+/// Pixels a convolution keeps in registers at once: four AVX2 vectors (a row's rest in one, then
+/// pixel by pixel).
 const CONV_BLOCK: usize = 32;
 
 /// `acc[l] = kc · centre[l] + Σ_t k_t · (lo_t[l] + hi_t[l])`, the taps added in order t = 1, 2, …
