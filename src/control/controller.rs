@@ -27,7 +27,8 @@ pub struct ControllerConfig {
     /// T2 in seconds (when h13ᵈ = 0 and h33ᵈ = 1 are reached).
     pub t2: f64,
     /// Take ψ from the homography (with the controller's nz/d, assuming a frontal plane) when
-    /// the measurement has no epipole, instead of rejecting the frame.
+    /// the measurement has no epipole and no ψ from the epipoles is within `psi_hold_time`,
+    /// instead of rejecting the frame.
     pub psi_from_homography: bool,
     /// Window in seconds of the least-squares slope that estimates ψ̇ (0: the seed's backward
     /// difference of the last two measurements).
@@ -166,10 +167,20 @@ pub enum TrajectoryKind {
 }
 
 impl ControllerConfig {
-    /// The measurement with ψ filled in from the homography where it has none and the
-    /// configuration allows it.
-    fn complete<'a>(&self, m: &'a Measurement) -> std::borrow::Cow<'a, Measurement> {
-        if m.psi.is_none() && self.psi_from_homography {
+    /// The measurement taken at `t` with ψ filled in from the homography where it has none,
+    /// the configuration allows it, and no ψ from the epipoles is recent enough to be held:
+    /// `last_psi` is when the epipoles last gave one. A held ψ comes first because ψ from H is
+    /// ill-conditioned near the goal (the position it divides by is small), where the epipoles
+    /// drop out for a frame or two: filled from H, one such frame turned ψ by 3.5° and the
+    /// command to 91 °/s in `servo-default`.
+    fn complete<'a>(
+        &self,
+        t: f64,
+        last_psi: Option<f64>,
+        m: &'a Measurement,
+    ) -> std::borrow::Cow<'a, Measurement> {
+        let held = last_psi.is_some_and(|tl| t - tl <= self.psi_hold_time + 1e-9);
+        if m.psi.is_none() && self.psi_from_homography && !held {
             let mut m = m.clone();
             m.psi = crate::geometry::psi_from_homography(
                 &m.h,
@@ -225,6 +236,8 @@ pub struct Controller {
     filtered: Command,
     /// The baseline law in force instead of the homography law, if configured.
     baseline: Option<Baseline>,
+    /// When the epipoles last gave ψ.
+    last_psi: Option<f64>,
 }
 
 /// Whether a trajectory is predicted to keep the plane patch at least `margin_off` px inside the
@@ -289,7 +302,7 @@ impl Controller {
                 baseline,
             ));
         }
-        let m0 = config.complete(m0);
+        let m0 = config.complete(0.0, None, m0);
         let built = build_trajectory(&config, &m0);
         let (trajectory, rule) = match config.switching {
             None => (Some(built?), None),
@@ -339,6 +352,7 @@ impl Controller {
             min_rate: 1.0,
             filtered: Command::STOP,
             baseline,
+            last_psi: None,
         }
     }
 
@@ -348,7 +362,10 @@ impl Controller {
             let cmd = b.command(&m.h, &self.config.model)?;
             return Ok(self.baseline_command(t, cmd));
         }
-        let m = self.config.complete(m);
+        if m.psi.is_some() {
+            self.last_psi = Some(t);
+        }
+        let m = self.config.complete(t, self.last_psi, m);
         let m: &Measurement = &m;
         let Some(rule) = self.rule.as_mut() else {
             return self.homography_command(t, m);
@@ -634,5 +651,61 @@ mod tests {
         let expected = 10.0 + 46.869_897_645_844_02 / 30.0;
         assert!((l.time_lower_bound(&start) - expected).abs() < 1e-9);
         assert_eq!(l.time_lower_bound(&crate::pose::Pose::ORIGIN), 0.0);
+    }
+
+    /// With `psi_from_homography`, a frame without epipoles within the hold time keeps the held
+    /// ψ from the epipoles (the same command as without the key, though H is perturbed to give
+    /// another ψ); only past the hold time is ψ taken from H (without the key: no command).
+    #[test]
+    fn a_held_psi_comes_before_psi_from_the_homography() {
+        let s = crate::scenario::Scenario::from_toml_str(
+            crate::scenario::SERVO_DEFAULT,
+            "servo-default",
+        )
+        .unwrap();
+        let truth = s.analytic_sensor();
+        let from_h = ControllerConfig {
+            psi_from_homography: true,
+            ..s.controller_config()
+        };
+        let plain = ControllerConfig {
+            psi_from_homography: false,
+            ..from_h
+        };
+        assert!(plain.psi_hold_time == 10.0 && plain.t2 > 37.0);
+        let at = |t: f64| {
+            let f = t / 40.0;
+            let q =
+                crate::pose::Pose::from_degrees(-0.6 * (1.0 - f), -5.5 + 4.5 * f, -9.0 * (1.0 - f));
+            let mut m = truth.exact(&q).unwrap();
+            // Without epipoles from 24 s to 37 s; H then gives a ψ 3° off the truth's.
+            if (24.0..37.0).contains(&t) {
+                m.e_target = None;
+                m.e_current = None;
+                m.psi = None;
+                m.h[(0, 2)] += 3f64.to_radians() * s.controller_config().model.alpha_x;
+            }
+            m
+        };
+        let m0 = at(0.0);
+        let mut a = Controller::new(from_h, &m0).unwrap();
+        let mut b = Controller::new(plain, &m0).unwrap();
+        let (mut held, mut past) = (0, 0);
+        for k in 0..=185 {
+            let t = 0.2 * f64::from(k);
+            let m = at(t);
+            let (ca, cb) = (a.update(t, &m), b.update(t, &m));
+            if t < 24.0 + 10.0 - 0.2 {
+                assert_eq!(ca.unwrap(), cb.unwrap(), "t = {t}");
+                held += usize::from(m.psi.is_none());
+            } else if t > 34.0 + 1e-6 && t < 37.0 - 1e-6 {
+                assert!(ca.is_ok() && cb.is_err(), "t = {t}: {ca:?} / {cb:?}");
+                past += 1;
+            }
+        }
+        assert!(
+            held >= 45 && past >= 10,
+            "{held} held, {past} past the hold"
+        );
     }
 }
