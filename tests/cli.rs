@@ -64,7 +64,6 @@ fn simulate_writes_outputs_and_json_summary() {
     }
     let png = std::fs::read(out.join("state.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -130,7 +129,6 @@ fn bad_scenarios_exit_2_with_the_key_and_cause() {
     let o = homing(&["simulate", "--preset", "nope"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("nope"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -150,7 +148,6 @@ fn a_run_that_cannot_start_exits_3_with_its_status() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(v["status"].as_str().unwrap().contains("ψ(0)"));
     assert!(out.join("summary.json").exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -161,7 +158,6 @@ fn out_that_is_a_file_is_refused_and_kept() {
     let o = homing(&["simulate", "--out", f.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert_eq!(std::fs::read_to_string(&f).unwrap(), "keep me");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 fn write_png(path: &std::path::Path, w: u32, h: u32, f: impl Fn(u32, u32) -> u8) {
@@ -254,7 +250,6 @@ fn match_and_features_refuse_bad_images_clearly() {
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--ratio"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -404,7 +399,6 @@ fn match_reports_json_and_draws_matches() {
         let o = homing(&args);
         assert_eq!(o.status.code(), Some(2), "{extra:?}");
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -424,7 +418,6 @@ fn compare_runs_both_trajectories() {
     assert_eq!(v["smooth"]["case"], "smooth");
     assert!(v["smooth"]["max_abs_v_mps"].as_f64().unwrap() <= 0.5 + 1e-9);
     assert!(dir.join("compare.png").exists() && dir.join("compare.json").exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -456,7 +449,6 @@ fn montecarlo_takes_the_trajectory_override() {
     let bad = homing(&["montecarlo", "--runs", "2", "--trajectory", "spline"]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--trajectory 'spline'"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -602,5 +594,4 @@ fn law_flag_is_applied_and_checked() {
         .contains("--sensor 'lidar': unknown (one of analytic, images)"));
     let o = homing(&["simulate", "--law", "lqr"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("one of homography, ibvs, pbvs"));
-    let _ = std::fs::remove_dir_all(&dir);
 }

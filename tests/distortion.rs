@@ -342,7 +342,6 @@ fn match_with_the_camera_file_gives_the_ideal_homography() {
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("320×480"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The shipped lens scenario takes its camera from the calibration file beside it: the same

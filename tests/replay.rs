@@ -286,7 +286,6 @@ fn replaying_a_rendered_recording_measures_the_truth() {
     let out_dir = dir.join("out-bag-folder");
     assert!(replay(&dir, &bag_dir, &out_dir, &[]).status.success());
     assert_eq!(rows(&out), rows(&out_dir));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -360,5 +359,4 @@ fn bad_recordings_are_named() {
         assert!(!err.contains("panicked"), "{err}");
     }
     assert!(!dir.join("out").exists(), "no output for bad input");
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -218,14 +218,22 @@ fn next_twist(topics: &RobotTopics, timeout: Duration) -> Option<(Twist, Instant
     None
 }
 
-/// The world's camera at the servo-smooth scenario, and the goal image written for the node.
-fn world(tag: &str) -> (Scenario, RenderedCamera, std::path::PathBuf) {
+/// The world's camera at the servo-smooth scenario, and the goal image written for the node in
+/// a scratch folder (which lives as long as the value returned).
+fn world(
+    tag: &str,
+) -> (
+    Scenario,
+    RenderedCamera,
+    common::Scratch,
+    std::path::PathBuf,
+) {
     let s = Scenario::from_toml_str(homing::scenario::SERVO_SMOOTH, "servo-smooth").unwrap();
     let (camera, _) = image_sensor(&s).unwrap();
     let dir = common::temp_dir(tag);
     let goal = dir.join("goal.png");
     camera.clean_image(&s.target).save_png(&goal).unwrap();
-    (s, camera, goal)
+    (s, camera, dir, goal)
 }
 
 #[test]
@@ -233,7 +241,7 @@ fn drives_the_robot_home_over_dds() {
     if !loopback_multicast() {
         return;
     }
-    let (s, mut camera, goal) = world("ros2-loop");
+    let (s, mut camera, _dir, goal) = world("ros2-loop");
     let context = Context::with_options(ContextOptions::new().domain_id(domain(1))).unwrap();
     let topics = robot_topics(&context);
     let mut node = start_node(domain(1), &goal, &[]);
@@ -316,7 +324,7 @@ fn watchdog_stops_the_robot_and_sigint_sends_a_zero_twist() {
     if !loopback_multicast() {
         return;
     }
-    let (s, mut camera, goal) = world("ros2-watchdog");
+    let (s, mut camera, _dir, goal) = world("ros2-watchdog");
     let context = Context::with_options(ContextOptions::new().domain_id(domain(2))).unwrap();
     let topics = robot_topics(&context);
     let mut node = start_node(domain(2), &goal, &["--image-timeout", "0.5"]);
@@ -446,7 +454,7 @@ fn interoperates_with_cyclone_dds() {
     let Some(python) = cyclone_python() else {
         return;
     };
-    let (s, mut camera, goal) = world("ros2-cyclone");
+    let (s, mut camera, dir, goal) = world("ros2-cyclone");
     // The start view as an rgb8 message (gray in all three channels), its bytes for the peer.
     let (_, img) = camera.capture(0.0, &s.start).unwrap();
     let mono = image_message(&img, 0.0);
@@ -456,7 +464,6 @@ fn interoperates_with_cyclone_dds() {
         data: mono.data.iter().flat_map(|&g| [g, g, g]).collect(),
         ..mono
     };
-    let dir = goal.parent().unwrap().to_path_buf();
     let rgb_path = dir.join("start.rgb");
     std::fs::write(&rgb_path, &rgb.data).unwrap();
     let mut node = start_node(domain(3), &goal, &[]);

@@ -137,8 +137,7 @@ fn photometric_changes_and_noise_are_applied() {
 
 #[test]
 fn bad_world_files_give_clear_errors() {
-    let dir = std::env::temp_dir().join(format!("homing-world-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::temp_dir("world-files");
     let cases: &[(&str, &[&str])] = &[
         ("[[quad]]\ncorners = [[0.0, 0.0, 5.0], [1.0, 0.0, 5.0], [1.0, 1.0, 5.0], [0.0, 1.0, 5.0]]\ntexture = \"nope.png\"\n", &["quad 1", "nope.png", "does not exist"]),
         ("[[quad]]\ncorners = [[0.0, 0.0, 5.0], [1.0, 0.0, 5.0], [2.0, 0.0, 5.0], [3.0, 0.0, 5.0]]\ngray = 0.5\n", &["quad 1", "degenerate"]),
@@ -173,7 +172,6 @@ fn bad_world_files_give_clear_errors() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("nope.png"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A short image-based run from close to the goal reaches it, from images alone.
@@ -216,7 +214,6 @@ fn short_servo_run_reaches_the_goal() {
     assert_eq!(decoded.len(), anim.len());
     assert_eq!(decoded[0].buffer().dimensions(), (760, 400));
     assert_ne!(decoded[0].buffer(), decoded[decoded.len() - 1].buffer());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// With switching on, the image sensor reports the plane patch's margin in the current image,
@@ -377,5 +374,4 @@ fn a_servo_run_written_as_a_bag_reads_back_in_python() {
     ]);
     assert_eq!(again.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&again.stderr).contains("exists"));
-    let _ = std::fs::remove_dir_all(&dir);
 }

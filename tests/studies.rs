@@ -1,6 +1,8 @@
 //! Sweeps and Monte Carlo studies: determinism across thread counts, a parameter without effect
 //! in theory, and bad arguments.
 
+mod common;
+
 use std::process::Command;
 
 use homing::app::montecarlo::{montecarlo, summarise, Region, SensorKind};
@@ -189,8 +191,7 @@ fn bad_study_arguments_exit_2_with_a_clear_error() {
 
 #[test]
 fn cli_studies_write_their_outputs() {
-    let dir = std::env::temp_dir().join(format!("homing-studies-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = common::temp_dir("studies");
     let s = dir.join("sweep");
     let o = homing(&[
         "sweep",
@@ -231,16 +232,13 @@ fn cli_studies_write_their_outputs() {
     let csv = std::fs::read_to_string(m.join("runs.csv")).unwrap();
     assert_eq!(csv.lines().count(), 21);
     assert!(m.join("map.png").exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A Monte Carlo study run as three shards in separate processes and merged is, file for file
 /// and byte for byte, the unsharded run; the merge refuses an incomplete, doubled or mixed set.
 #[test]
 fn shards_merge_into_the_unsharded_study_byte_for_byte() {
-    let dir = std::env::temp_dir().join(format!("homing-shards-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::temp_dir("shards");
     let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
     let study = [
         "montecarlo",
@@ -336,7 +334,6 @@ fn shards_merge_into_the_unsharded_study_byte_for_byte() {
         assert!(err.contains(expect), "{a:?}: {err}");
         assert!(!dir.join("bad").exists());
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A Monte Carlo study on rendered images (short runs) as two shards in separate processes,
@@ -344,9 +341,7 @@ fn shards_merge_into_the_unsharded_study_byte_for_byte() {
 /// start, the same as the analytic study's; an image shard does not merge with an analytic one.
 #[test]
 fn image_studies_shard_merge_and_carry_their_analytic_twins() {
-    let dir = std::env::temp_dir().join(format!("homing-image-shards-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::temp_dir("image-shards");
     let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
     let study = [
         "montecarlo",
@@ -446,7 +441,6 @@ fn image_studies_shard_merge_and_carry_their_analytic_twins() {
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("the sensor differs"), "{err}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The fields of a CSV line (quoted fields may hold commas; quotes doubled inside).

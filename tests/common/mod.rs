@@ -12,12 +12,35 @@ pub fn homing(args: &[&str]) -> Output {
         .expect("the binary runs")
 }
 
-/// An empty scratch folder of this test process, named by `tag`.
-pub fn temp_dir(tag: &str) -> PathBuf {
+/// A scratch folder of a test, removed with what it holds when the value is dropped (also when
+/// the test fails: the unwinding drops it).
+pub struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for Scratch {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// An empty scratch folder of this test process, named by `tag`, removed when dropped.
+pub fn temp_dir(tag: &str) -> Scratch {
     let d = std::env::temp_dir().join(format!("homing-test-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Scratch(d)
 }
 
 /// The embedded servo scenario from near the goal, short and at one sample per pixel: a run of
