@@ -222,9 +222,10 @@ fn short_servo_run_reaches_the_goal() {
 fn image_sensor_reports_the_patch_margin_from_its_homography() {
     let s = Scenario::from_toml_str(homing::scenario::SERVO_DEFAULT, "servo-default").unwrap();
     let plain = homing::servo::image_sensor(&s).unwrap();
-    // The shipped scenario with the smooth trajectory brings the limits and switching with it.
+    // The shipped scenario with the smooth trajectory brings the limits; switching on.
     let smooth = Scenario::from_toml_str(
-        include_str!("../scenarios/servo-smooth.toml"),
+        &include_str!("../scenarios/servo-smooth.toml")
+            .replace("[switching]\nenabled = false", "[switching]\nenabled = true"),
         "servo-smooth.toml",
     )
     .unwrap();
