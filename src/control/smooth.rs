@@ -128,8 +128,9 @@ pub fn predicted_margin(view: &ViewKeep, alpha_x: f64, rho0: f64, psi0: f64, gam
 /// γ for a start: the largest of `gamma_max`, 0.9 `gamma_max`, … down to [`GAMMA_MIN`] whose
 /// path asks for forward motion only ([`PathPrediction::h33_monotone`]), for which `feasible`
 /// holds (the turn can reach the manifold) and, with a view, that keeps its margin. If no γ keeps
-/// the margin, the largest forward one (a smaller γ would only slow the end); if none is
-/// forward, `gamma_max`. Returns γ and the margin predicted for it (with a view).
+/// the margin, the forward one that loses the least of it (the largest margin; the larger γ of
+/// equals): on images a patch partly out of view still gives matches, one far out does not. If
+/// none is forward, `gamma_max`. Returns γ and the margin predicted for it (with a view).
 pub fn choose_gamma(
     view: Option<&ViewKeep>,
     alpha_x: f64,
@@ -150,7 +151,11 @@ pub fn choose_gamma(
             if keeps {
                 return (gamma, pred.margin);
             }
-            fallback.get_or_insert((gamma, pred.margin));
+            let better = fallback
+                .is_none_or(|(_, m)| m.zip(pred.margin).is_some_and(|(best, this)| this > best));
+            if better {
+                fallback = Some((gamma, pred.margin));
+            }
         }
         if gamma <= GAMMA_MIN {
             break;
@@ -781,11 +786,20 @@ mod tests {
         let (g, m) = choose_gamma(Some(&view), 800.0, 1.58, psi, 1.0, any);
         assert!((GAMMA_MIN..1.0).contains(&g) && m.unwrap() >= 20.0);
         assert!(predicted_margin(&view, 800.0, 1.58, psi, g / 0.9) < 20.0);
-        // Close behind the goal no γ keeps the margin: the largest forward one is taken.
+        // Close behind the goal no γ keeps the margin: the forward one that loses the least of
+        // it is taken (of the γ tried, computed here independently).
         let near = f64::to_radians(-11.8);
         let (g, m) = choose_gamma(Some(&view), 800.0, 0.12, near, 1.0, any);
         assert!(m.unwrap() < 20.0 && predict_path(None, 800.0, 0.12, near, g).h33_monotone);
-        assert!(g == 1.0 || !predict_path(None, 800.0, 0.12, near, g / 0.9).h33_monotone);
+        let tried = std::iter::successors(Some(1.0f64), |g| {
+            (*g > GAMMA_MIN).then(|| (g * 0.9).max(GAMMA_MIN))
+        });
+        let best = tried
+            .filter(|&t| predict_path(None, 800.0, 0.12, near, t).h33_monotone)
+            .map(|t| predicted_margin(&view, 800.0, 0.12, near, t))
+            .fold(f64::NEG_INFINITY, f64::max);
+        assert_eq!(m.unwrap(), best);
+        assert!(best > predicted_margin(&view, 800.0, 0.12, near, 1.0));
         // Without a view: γ itself where the path is forward; close and far to the side
         // (ψ0 = −40°, ρ = 0.84 D) γ = 1 would put h33* below 1, and a smaller γ is taken.
         assert_eq!(choose_gamma(None, 800.0, 1.58, psi, 1.0, any), (1.0, None));
