@@ -13,7 +13,9 @@
 //! - The end: on arrival — the trajectory at the goal for good and every measurement within
 //!   [`GoalTolerance`] of the goal's (h13 = 0, h33 = 1) for the scenario's `settle_time` — or
 //!   when the trajectory's clock reaches the scenario's `duration` (arrived if the last
-//!   measurement is within the tolerance).
+//!   measurement is within the tolerance). While the controller has not started (it cannot lay
+//!   out a trajectory: at the goal itself, or without ψ) the duration counts from the first
+//!   frame, so such a node ends too.
 
 use std::collections::BTreeSet;
 
@@ -189,6 +191,8 @@ pub struct HomingNode {
     last_image: Option<f64>,
     /// The last good measurement.
     last_good: Option<Measurement>,
+    /// Image time of the first frame given to the runtime, s.
+    first_frame: Option<f64>,
     frames: u64,
     finished: Option<Status>,
     /// Since when (image time) the reference has been done and the measurements at the goal.
@@ -216,6 +220,7 @@ impl HomingNode {
             runtime: None,
             last_image: None,
             last_good: None,
+            first_frame: None,
             frames: 0,
             finished: None,
             at_goal_since: None,
@@ -354,6 +359,7 @@ impl HomingNode {
         }
         let control = self.runtime.as_ref().expect("runtime").control();
         let clock = control.started_at().map(|t0| t - t0);
+        let elapsed = clock.unwrap_or(t - *self.first_frame.get_or_insert(t));
         let (cmd, saturated) = within_limits(step.decision.cmd, &limits);
         let mut status = Status::new(Phase::Homing, self.frames);
         status.t = clock;
@@ -384,7 +390,7 @@ impl HomingNode {
             self.at_goal_since = None;
             false
         };
-        if settled || clock.is_some_and(|c| c >= duration) {
+        if settled || elapsed >= duration {
             status.phase = Phase::Finished;
             status.arrived = Some(
                 settled
@@ -607,7 +613,7 @@ mod tests {
                 last = Some(r);
             }
             let r = last.unwrap();
-            assert_eq!(r.status.phase, Phase::Finished);
+            assert_eq!(r.status.phase, Phase::Finished, "{pose:?}: {:?}", r.status);
             assert_eq!(r.status.arrived, Some(arrived), "{pose:?}: {:?}", r.status);
             assert_eq!(r.twist, Some(Twist::default()));
             assert!(node.finished().is_some());
