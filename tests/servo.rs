@@ -224,8 +224,10 @@ fn image_sensor_reports_the_patch_margin_from_its_homography() {
     let plain = homing::servo::image_sensor(&s).unwrap();
     // The shipped scenario with the smooth trajectory brings the limits; switching on.
     let smooth = Scenario::from_toml_str(
-        &include_str!("../scenarios/servo-smooth.toml")
-            .replace("[switching]\nenabled = false", "[switching]\nenabled = true"),
+        &include_str!("../scenarios/servo-smooth.toml").replace(
+            "[switching]\nenabled = false",
+            "[switching]\nenabled = true",
+        ),
         "servo-smooth.toml",
     )
     .unwrap();
