@@ -5,31 +5,15 @@
 //! accumulation"). Prints the keypoints of one detection.
 //! `cargo run --release --example features_repeat -- IMAGE [N, default 1]`.
 
-use homing::vision::{Detector, GrayImage, SiftParams};
+mod common;
+
+use homing::vision::{Detector, SiftParams};
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let (path, times) = match args.as_slice() {
-        [p] => (p, 1),
-        [p, n] => match n.parse::<usize>() {
-            Ok(n) if n > 0 => (p, n),
-            _ => {
-                eprintln!("error: repetitions {n:?}: a whole number of at least 1 is needed");
-                return ExitCode::from(2);
-            }
-        },
-        _ => {
-            eprintln!("usage: features_repeat IMAGE [N]");
-            return ExitCode::from(2);
-        }
-    };
-    let img = match GrayImage::load(std::path::Path::new(path)) {
-        Ok(img) => img,
-        Err(e) => {
-            eprintln!("error: {path}: {e}");
-            return ExitCode::from(2);
-        }
+    let (img, times) = match common::image_and_repetitions("features_repeat", 1) {
+        Ok(v) => v,
+        Err(code) => return code,
     };
     let detector = Detector::new(SiftParams::default());
     let mut keypoints = 0;

@@ -4,32 +4,16 @@
 //! in registers", compares builds by the fastest of several alternating runs).
 //! `cargo run --release --example pyramid_repeat -- IMAGE [N, default 15]`.
 
-use homing::vision::{scale_space, GrayImage, SiftParams};
+mod common;
+
+use homing::vision::{scale_space, SiftParams};
 use std::process::ExitCode;
 use std::time::Instant;
 
 fn main() -> ExitCode {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let (path, times) = match args.as_slice() {
-        [p] => (p, 15),
-        [p, n] => match n.parse::<usize>() {
-            Ok(n) if n > 0 => (p, n),
-            _ => {
-                eprintln!("error: repetitions {n:?}: a whole number of at least 1 is needed");
-                return ExitCode::from(2);
-            }
-        },
-        _ => {
-            eprintln!("usage: pyramid_repeat IMAGE [N]");
-            return ExitCode::from(2);
-        }
-    };
-    let img = match GrayImage::load(std::path::Path::new(path)) {
-        Ok(img) => img,
-        Err(e) => {
-            eprintln!("error: {path}: {e}");
-            return ExitCode::from(2);
-        }
+    let (img, times) = match common::image_and_repetitions("pyramid_repeat", 15) {
+        Ok(v) => v,
+        Err(code) => return code,
     };
     let pool = match rayon::ThreadPoolBuilder::new().num_threads(1).build() {
         Ok(p) => p,
