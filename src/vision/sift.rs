@@ -253,13 +253,30 @@ fn find_extrema(oc: &Octave, l: usize, p: &SiftParams) -> Vec<Keypoint> {
             rows(next, w, y, x0, x1),
             threshold,
         );
-        for (i, _) in flags.iter().enumerate().filter(|(_, &f)| f != 0) {
+        for i in flagged(&flags) {
             if let Some(kp) = refine(oc, BORDER + i, y, l, p) {
                 out.push(kp);
             }
         }
     }
     out
+}
+
+/// The indices of the non-zero bytes of `flags`, in order. Eight bytes are tested at once:
+/// nearly all flags are 0, and a byte-by-byte scan cost as much as computing them.
+fn flagged(flags: &[u8]) -> impl Iterator<Item = usize> + '_ {
+    flags.chunks(8).enumerate().flat_map(|(c, chunk)| {
+        let mut word = [0u8; 8];
+        word[..chunk.len()].copy_from_slice(chunk);
+        let mut bits = u64::from_le_bytes(word);
+        std::iter::from_fn(move || {
+            (bits != 0).then(|| {
+                let byte = bits.trailing_zeros() as usize / 8;
+                bits &= !(0xff << (8 * byte));
+                8 * c + byte
+            })
+        })
+    })
 }
 
 /// Quadratic refinement in (x, y, σ) (Lowe §4; Brown and Lowe 2002), contrast and edge tests.
@@ -587,6 +604,28 @@ fn normalise_clip(v: &mut [f32; DESCRIPTOR_LEN]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn flagged_finds_every_non_zero_byte_in_order() {
+        let mut rng = crate::rng::Rng::new(5);
+        for len in 0..40 {
+            let flags: Vec<u8> = (0..len)
+                .map(|_| {
+                    if rng.uniform() < 0.3 {
+                        1 + (rng.uniform() * 254.0) as u8
+                    } else {
+                        0
+                    }
+                })
+                .collect();
+            let direct: Vec<usize> = (0..len).filter(|&i| flags[i] != 0).collect();
+            assert_eq!(flagged(&flags).collect::<Vec<_>>(), direct, "{flags:?}");
+        }
+        assert_eq!(
+            flagged(&[255; 17]).collect::<Vec<_>>(),
+            (0..17).collect::<Vec<_>>()
+        );
+    }
 
     /// Lowe's descriptor as written (Lowe §6, OpenCV's calcSIFTDescriptor), in f64, sample by
     /// sample over the whole square window, with its own gradients and `atan2`.
