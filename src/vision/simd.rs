@@ -171,6 +171,10 @@ multiversion! {
 /// The rows above, at and below a row of one image.
 pub type RowTriple<'a> = [&'a [f32]; 3];
 
+/// Columns of a row that [`extremum_flags_row`] takes at once: their nine rows' column maxima and
+/// minima stay on the stack, in L1.
+const EXTREMUM_BLOCK: usize = 64;
+
 #[inline(always)]
 fn extremum_flags_row_impl(
     flags: &mut [u8],
@@ -184,20 +188,36 @@ fn extremum_flags_row_impl(
     let rows = [
         prev[0], prev[1], prev[2], cur[0], cur[1], cur[2], next[0], next[1], next[2],
     ];
-    let cols: [[&[f32]; 3]; 9] = rows.map(|r| [&r[..n], &r[1..n + 1], &r[2..n + 2]]);
-    let centre = &cur[1][1..n + 1];
-    for x in 0..n {
-        let mut hi = centre[x];
-        let mut lo = hi;
-        for r in &cols {
-            for c in r {
-                let v = c[x];
-                hi = if v > hi { v } else { hi };
-                lo = if v < lo { v } else { lo };
+    // The 3 × 3 × 3 maximum is separable: the maximum over the nine rows of each column, then
+    // over three columns; 10 comparisons a pixel, not 26. The same for the minimum.
+    let (mut hi, mut lo) = ([0.0f32; EXTREMUM_BLOCK + 2], [0.0f32; EXTREMUM_BLOCK + 2]);
+    let mut x0 = 0;
+    while x0 < n {
+        let m = EXTREMUM_BLOCK.min(n - x0);
+        let cols = rows.map(|r| &r[x0..x0 + m + 2]);
+        let (hi, lo) = (&mut hi[..m + 2], &mut lo[..m + 2]);
+        for c in 0..m + 2 {
+            let (mut h, mut l) = (cols[0][c], cols[0][c]);
+            for col in &cols[1..] {
+                let v = col[c];
+                h = if v > h { v } else { h };
+                l = if v < l { v } else { l };
             }
+            hi[c] = h;
+            lo[c] = l;
         }
-        let v = centre[x];
-        flags[x] = ((v > threshold && v >= hi) || (v < -threshold && v <= lo)) as u8;
+        let (out, centre) = (&mut flags[x0..x0 + m], &cur[1][x0 + 1..x0 + m + 1]);
+        for x in 0..m {
+            // (Selects, not f32::max: no NaN handling, one instruction each.)
+            let (h, l) = (hi[x], lo[x]);
+            let h = if hi[x + 1] > h { hi[x + 1] } else { h };
+            let h = if hi[x + 2] > h { hi[x + 2] } else { h };
+            let l = if lo[x + 1] < l { lo[x + 1] } else { l };
+            let l = if lo[x + 2] < l { lo[x + 2] } else { l };
+            let v = centre[x];
+            out[x] = ((v > threshold && v >= h) || (v < -threshold && v <= l)) as u8;
+        }
+        x0 += m;
     }
 }
 
@@ -668,8 +688,20 @@ mod tests {
 
     #[test]
     fn extremum_flags_match_a_direct_neighbour_test() {
-        // Values on a coarse grid so that ties occur, both signs.
-        let (w, h) = (29, 3);
+        // Values on a coarse grid so that ties occur, both signs; rows shorter and longer than
+        // a block, and a block and a remainder of one.
+        for w in [
+            29,
+            EXTREMUM_BLOCK + 2,
+            EXTREMUM_BLOCK + 3,
+            2 * EXTREMUM_BLOCK + 21,
+        ] {
+            extremum_flags_at_width(w);
+        }
+    }
+
+    fn extremum_flags_at_width(w: usize) {
+        let h = 3;
         let img = |seed: usize| -> Vec<f32> {
             (0..w * h)
                 .map(|i| (((i * 7919 + seed * 104_729) % 13) as f32 - 6.0) * 0.01)
@@ -714,7 +746,7 @@ mod tests {
                         is_min &= v <= img[j];
                     }
                 }
-                assert_eq!(flags[x - 1], (is_max || is_min) as u8, "x {x}");
+                assert_eq!(flags[x - 1], (is_max || is_min) as u8, "x {x}, width {w}");
                 found += flags[x - 1] as usize;
             }
             assert!(
