@@ -1,6 +1,7 @@
 //! The front end's parameters for a bench run, with the experiment overrides read from the
 //! environment: `HOMING_UPSAMPLE=1` (the doubled first octave), `HOMING_RATIO`,
-//! `HOMING_THRESHOLD` (the homography's, px), `HOMING_CONTRAST`, `HOMING_NO_GUIDED=1`,
+//! `HOMING_THRESHOLD` (the homography's, px), `HOMING_CONTRAST`, `HOMING_NO_GUIDED=1`, `HOMING_DOUBLE_BELOW` (keypoints; the doubled first
+//! octave for images with fewer),
 //! `HOMING_SEED` (the sampler's), `HOMING_MIN_SUPPORT` (points), `HOMING_PHOTOMETRIC=1` (the
 //! photometric refinement of the homography); and `HOMING_UPSAMPLE_TARGET=1`,
 //! the doubled first octave for the target image only ([`target_sift`]); `HOMING_RUNS` ([`runs`]).
@@ -48,6 +49,9 @@ pub fn front_end_params() -> FrontEndParams {
     }
     if let Some(c) = parsed("HOMING_CONTRAST") {
         params.sift.contrast_threshold = c;
+    }
+    if let Some(n) = parsed("HOMING_DOUBLE_BELOW") {
+        params.sift.double_below = n;
     }
     if let Some(n) = parsed("HOMING_MIN_SUPPORT") {
         params.min_support = n;

@@ -36,7 +36,17 @@ pub struct SiftParams {
     pub edge_threshold: f32,
     /// Keep at most this many keypoints, the strongest by |D(x̂)| (0: all).
     pub max_keypoints: usize,
+    /// Detect again with the first octave doubled when an image gives fewer keypoints than this
+    /// at input resolution (0: never): a low-texture view gets the fine scales it lacks, at
+    /// about five times the features' cost, and a textured view costs nothing more.
+    pub double_below: usize,
 }
+
+/// The default of [`SiftParams::double_below`]: on the generalisation set (issue 14) 300 doubles
+/// the octave of the low-texture texture (rocket, 100–250 keypoints at 640 × 480) and of dim
+/// views, and of none of the Oxford pairs' images (580 and more); 600 gained no more
+/// (BENCHMARKS.md).
+pub const DOUBLE_BELOW: usize = 300;
 
 impl Default for SiftParams {
     fn default() -> Self {
@@ -50,6 +60,7 @@ impl Default for SiftParams {
             contrast_threshold: 0.017,
             edge_threshold: 10.0,
             max_keypoints: 0,
+            double_below: DOUBLE_BELOW,
         }
     }
 }
@@ -168,6 +179,17 @@ pub fn detect_and_describe(img: &GrayImage, params: &SiftParams) -> Features {
 }
 
 fn detect_with_pool(img: &GrayImage, params: &SiftParams, pool: &BufferPool) -> Features {
+    let features = detect_at_scales(img, params, pool);
+    if params.scale_space.upsample || features.len() >= params.double_below {
+        return features;
+    }
+    let mut doubled = *params;
+    doubled.scale_space.upsample = true;
+    detect_at_scales(img, &doubled, pool)
+}
+
+/// Keypoints and descriptors of `img` over the octaves `params` asks for.
+fn detect_at_scales(img: &GrayImage, params: &SiftParams, pool: &BufferPool) -> Features {
     let octaves = build(img, &params.scale_space, pool);
     let layers = params.scale_space.layers;
     // Gradients of the Gaussian layers that carry keypoints (1 ..= layers), per octave.
@@ -604,6 +626,35 @@ fn normalise_clip(v: &mut [f32; DESCRIPTOR_LEN]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_image_with_few_keypoints_is_detected_again_on_the_doubled_octave() {
+        let img = crate::vision::synthetic::texture(160, 120, 3);
+        let plain = SiftParams {
+            double_below: 0,
+            ..SiftParams::default()
+        };
+        let once = detect_and_describe(&img, &plain);
+        let mut upsampled = plain;
+        upsampled.scale_space.upsample = true;
+        let doubled = detect_and_describe(&img, &upsampled);
+        assert!(doubled.len() > once.len(), "{} {}", doubled.len(), once.len());
+        let below = |n: usize| {
+            detect_and_describe(
+                &img,
+                &SiftParams {
+                    double_below: n,
+                    ..plain
+                },
+            )
+        };
+        // One short of the bound: detected again, as with the octave doubled from the start.
+        let again = below(once.len() + 1);
+        assert_eq!(again.keypoints, doubled.keypoints);
+        assert_eq!(again.descriptors, doubled.descriptors);
+        // At the bound: the first detection stands.
+        assert_eq!(below(once.len()).keypoints, once.keypoints);
+    }
 
     #[test]
     fn flagged_finds_every_non_zero_byte_in_order() {
