@@ -1,7 +1,7 @@
 //! The front end's parameters for a bench run, with the experiment overrides read from the
-//! environment: `HOMING_UPSAMPLE=1` (the doubled first octave), `HOMING_RATIO`,
-//! `HOMING_THRESHOLD` (the homography's, px), `HOMING_CONTRAST`, `HOMING_NO_GUIDED=1`, `HOMING_DOUBLE_BELOW` (keypoints; the doubled first
-//! octave for images with fewer),
+//! environment: `HOMING_UPSAMPLE=1` (the doubled first octave), `HOMING_DOUBLE_BELOW`
+//! (keypoints: the doubled first octave for an image with fewer), `HOMING_RATIO`,
+//! `HOMING_THRESHOLD` (the homography's, px), `HOMING_CONTRAST`, `HOMING_NO_GUIDED=1`,
 //! `HOMING_SEED` (the sampler's), `HOMING_MIN_SUPPORT` (points), `HOMING_PHOTOMETRIC=1` (the
 //! photometric refinement of the homography); and `HOMING_UPSAMPLE_TARGET=1`,
 //! the doubled first octave for the target image only ([`target_sift`]); `HOMING_RUNS` ([`runs`]).
