@@ -338,9 +338,11 @@ fn descriptor_samples_row_impl(
         let r_rot = -j * f.sin_t + i * f.cos_t;
         let rbin = r_rot + half;
         let cbin = c_rot + half;
-        let inside = rbin > -1.0 && rbin < d && cbin > -1.0 && cbin < d;
+        // `&`, not `&&`, and a product, not a select: with either, the compiler masked the
+        // loads of `mag` and `wcol`. m ≥ 0 and finite, so m · 1 = m and m · 0 = +0.
+        let inside = (rbin > -1.0) & (rbin < d) & (cbin > -1.0) & (cbin < d);
         let m = mag[k] * wi * wcol[k];
-        let m = if inside && (k as i32) < valid { m } else { 0.0 };
+        let m = m * f32::from(u8::from(inside & ((k as i32) < valid)));
         // ori − angle ∈ (−2π, 2π): one wrap brings the bin into [0, n].
         let mut obin = (ori[k] - f.angle) * bins_per_rad;
         obin = if obin < 0.0 { obin + nb } else { obin };
