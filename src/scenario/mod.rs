@@ -601,6 +601,12 @@ mod tests {
             s.servo.ratio,
             crate::vision::matching::MatchParams::default().ratio
         );
+        let sift = crate::vision::SiftParams::default();
+        assert_eq!(s.servo.front_end().sift, sift);
+        let never =
+            Scenario::from_toml_str(&format!("{START}[servo]\ndouble_below = 0\n"), "t").unwrap();
+        assert_eq!(never.servo.front_end().sift.double_below, 0);
+        assert_ne!(sift.double_below, 0);
     }
 
     #[test]

@@ -978,6 +978,10 @@ pub struct ServoSettings {
     /// `homing servo --photometric`): more accurate, at a few ms a frame. Not with a lens
     /// model (the keypoints are undistorted, the patches are not).
     pub photometric: bool,
+    /// A frame with fewer keypoints than this is detected again with the first octave doubled
+    /// (`SiftParams::double_below`, 300 by default): about four times the features' time on
+    /// such frames. 0 never doubles it, for a frame time that does not depend on the view.
+    pub double_below: usize,
 }
 
 /// A sudden change of exposure: from `at` seconds on, the images are `gain` times as bright.
@@ -1056,6 +1060,7 @@ impl Default for ServoSettings {
             occluder: None,
             faults: FaultSettings::default(),
             photometric: false,
+            double_below: crate::vision::SiftParams::default().double_below,
         }
     }
 }
@@ -1066,6 +1071,7 @@ impl ServoSettings {
         let mut params = crate::vision::FrontEndParams::default().with_seed(self.seed);
         params.matching.ratio = self.ratio;
         params.homography.threshold_px = self.threshold_px;
+        params.sift.double_below = self.double_below;
         params.photometric = self
             .photometric
             .then(crate::vision::refine::PhotometricParams::default);

@@ -638,7 +638,12 @@ mod tests {
         let mut upsampled = plain;
         upsampled.scale_space.upsample = true;
         let doubled = detect_and_describe(&img, &upsampled);
-        assert!(doubled.len() > once.len(), "{} {}", doubled.len(), once.len());
+        assert!(
+            doubled.len() > once.len(),
+            "{} {}",
+            doubled.len(),
+            once.len()
+        );
         let below = |n: usize| {
             detect_and_describe(
                 &img,
