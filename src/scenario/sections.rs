@@ -979,7 +979,7 @@ pub struct ServoSettings {
     /// model (the keypoints are undistorted, the patches are not).
     pub photometric: bool,
     /// A frame with fewer keypoints than this is detected again with the first octave doubled
-    /// (`SiftParams::double_below`, 200 by default): about four times the features' time on
+    /// (`SiftParams::double_below`, 200 by default): four to five times the features' time on
     /// such frames. 0 never doubles it, for a frame time that does not depend on the view.
     pub double_below: usize,
 }

@@ -37,8 +37,9 @@ pub struct SiftParams {
     /// Keep at most this many keypoints, the strongest by |D(x̂)| (0: all).
     pub max_keypoints: usize,
     /// Detect again with the first octave doubled when an image gives fewer keypoints than this
-    /// at input resolution (0: never): a low-texture view gets the fine scales it lacks, at
-    /// about five times the features' cost, and a textured view costs nothing more.
+    /// at input resolution (0: never): a low-texture view gets the fine scales it lacks, at four
+    /// to five times the features' time (the first pass included), and a textured view costs
+    /// nothing more.
     pub double_below: usize,
 }
 
