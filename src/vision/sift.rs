@@ -39,7 +39,8 @@ pub struct SiftParams {
     /// Detect again with the first octave doubled when an image gives fewer keypoints than this
     /// at input resolution (0: never): a low-texture view gets the fine scales it lacks, at four
     /// to five times the features' time (the first pass included), and a textured view costs
-    /// nothing more.
+    /// nothing more. Not for images over 3 MP, whose doubled octave would be larger than the
+    /// largest image accepted.
     pub double_below: usize,
 }
 
@@ -181,12 +182,23 @@ pub fn detect_and_describe(img: &GrayImage, params: &SiftParams) -> Features {
 
 fn detect_with_pool(img: &GrayImage, params: &SiftParams, pool: &BufferPool) -> Features {
     let features = detect_at_scales(img, params, pool);
-    if params.scale_space.upsample || features.len() >= params.double_below {
+    if !detect_again_doubled(params, features.len(), img.width, img.height) {
         return features;
     }
     let mut doubled = *params;
     doubled.scale_space.upsample = true;
     detect_at_scales(img, &doubled, pool)
+}
+
+/// Whether an image of `width` × `height` that gave `keypoints` at input resolution is detected
+/// again with its first octave doubled ([`SiftParams::double_below`]): not when the doubled
+/// image would have more pixels than the largest image accepted ([`super::image::MAX_PIXELS`]),
+/// whose scale space already takes about 1 GB.
+fn detect_again_doubled(p: &SiftParams, keypoints: usize, width: usize, height: usize) -> bool {
+    let doubled_pixels = 4 * width as u64 * height as u64;
+    !p.scale_space.upsample
+        && keypoints < p.double_below
+        && doubled_pixels <= super::image::MAX_PIXELS
 }
 
 /// Keypoints and descriptors of `img` over the octaves `params` asks for.
@@ -660,6 +672,36 @@ mod tests {
         assert_eq!(again.descriptors, doubled.descriptors);
         // At the bound: the first detection stands.
         assert_eq!(below(once.len()).keypoints, once.keypoints);
+    }
+
+    #[test]
+    fn the_octave_is_doubled_below_the_bound_and_within_the_largest_image() {
+        let p = SiftParams {
+            double_below: 200,
+            ..SiftParams::default()
+        };
+        assert!(detect_again_doubled(&p, 199, 640, 480));
+        assert!(!detect_again_doubled(&p, 200, 640, 480));
+        assert!(!detect_again_doubled(
+            &SiftParams {
+                double_below: 0,
+                ..p
+            },
+            0,
+            640,
+            480
+        ));
+        let mut upsampled = p;
+        upsampled.scale_space.upsample = true;
+        assert!(
+            !detect_again_doubled(&upsampled, 0, 640, 480),
+            "doubled already"
+        );
+        // 3 MP doubled is the largest image accepted; a blank 12 MP photograph is not doubled.
+        let most = crate::vision::image::MAX_PIXELS as usize;
+        assert!(detect_again_doubled(&p, 0, most / 4 / 1000, 1000));
+        assert!(!detect_again_doubled(&p, 0, most / 4 / 1000 + 1, 1000));
+        assert!(!detect_again_doubled(&p, 0, 4000, 3000));
     }
 
     #[test]
