@@ -1,4 +1,4 @@
-//! The generalisation set of the vision front end (issue 14): image pairs with a known
+//! The generalisation set of the vision front end: image pairs with a known
 //! homography, made here from textures, with each condition a robot's camera meets, alone and
 //! combined, at graded strength.
 //!

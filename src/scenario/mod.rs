@@ -621,6 +621,10 @@ mod tests {
             ),
             (&format!("{START}[plane]\nd = -1.0\n"), &["plane.d", "> 0"]),
             (
+                &format!("{START}[servo]\ndouble_below = -1\n"),
+                &["double_below", "usize"],
+            ),
+            (
                 &format!("{START}[plane]\nd = nan\n"),
                 &["plane.d", "finite"],
             ),

@@ -44,10 +44,11 @@ pub struct SiftParams {
     pub double_below: usize,
 }
 
-/// The default of [`SiftParams::double_below`]. Tuned on the generalisation set (issue 14):
-/// 200, 300 and 600 all double the octave of the low-texture texture (rocket, 100–250 keypoints
-/// at 640 × 480) and of dim views, and none of the Oxford pairs' images (580 and more); 200
-/// leaves the fewest pairs worse than OpenCV and doubles the fewest frames (BENCHMARKS.md).
+/// The default of [`SiftParams::double_below`]. Tuned on the generalisation set
+/// ([`crate::app::generalisation`]): 200, 300 and 600 all double the octave of the low-texture
+/// texture (rocket, 100–250 keypoints at 640 × 480) and of dim views, and none of the Oxford
+/// pairs' images (580 and more); 200 leaves the fewest pairs worse than OpenCV and doubles the
+/// fewest frames (BENCHMARKS.md).
 pub const DOUBLE_BELOW: usize = 200;
 
 impl Default for SiftParams {
