@@ -376,6 +376,20 @@ fn match_reports_json_and_draws_matches() {
     let (f, _) = homing::vision::pipeline::timed_features(&img, &Default::default());
     let kps = v["keypoints"].as_array().unwrap();
     assert_eq!(kps.len(), f.len());
+    // Which octave the scale space started from, as the library says; the line says so too.
+    assert_eq!(v["first_octave"].as_i64(), Some(i64::from(f.first_octave)));
+    for (flag, first) in [(None, f.first_octave), (Some("--upsample"), -1)] {
+        let mut args = vec!["features", a.to_str().unwrap()];
+        args.extend(flag);
+        let o = homing(&args);
+        assert!(o.status.success());
+        let line = String::from_utf8_lossy(&o.stdout);
+        assert_eq!(
+            line.contains("(first octave doubled)"),
+            first == -1,
+            "{line}"
+        );
+    }
     for (k, d) in kps.iter().zip(&f.descriptors) {
         let got: Vec<f32> = k["descriptor"]
             .as_array()

@@ -339,6 +339,8 @@ struct FeaturesReport {
     width: usize,
     height: usize,
     count: usize,
+    /// The doubled image's octave (−1) or the input's (0): see `SiftParams::double_below`.
+    first_octave: i32,
     time_ms: f64,
     keypoints: Vec<KeypointReport>,
 }
@@ -367,6 +369,7 @@ pub fn detect_features(
         width: img.width,
         height: img.height,
         count: f.len(),
+        first_octave: f.first_octave,
         time_ms: t,
         keypoints: f
             .keypoints
@@ -394,8 +397,13 @@ pub fn detect_features(
             serde_json::to_string_pretty(&report).map_err(|e| VisionFailure::Other(e.into()))?;
         println!("{text}");
     } else {
+        let doubled = if report.first_octave < 0 {
+            " (first octave doubled)"
+        } else {
+            ""
+        };
         println!(
-            "{}: {}×{}, {} keypoints in {:.1} ms",
+            "{}: {}×{}, {} keypoints in {:.1} ms{doubled}",
             report.image, report.width, report.height, report.count, report.time_ms
         );
         if let Some(d) = &dir {

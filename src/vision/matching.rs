@@ -317,6 +317,7 @@ mod tests {
             height: 480,
             keypoints: k,
             descriptors: d,
+            first_octave: 0,
             base: None,
         };
         (f(a, da), f(b, db))

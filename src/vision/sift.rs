@@ -100,6 +100,10 @@ pub struct Features {
     pub keypoints: Vec<Keypoint>,
     /// Unit-length descriptors, `DESCRIPTOR_LEN` values each.
     pub descriptors: Vec<[f32; DESCRIPTOR_LEN]>,
+    /// The index of the scale space's first octave: −1 when it was the doubled image
+    /// ([`ScaleSpaceParams::upsample`], or fewer keypoints than [`SiftParams::double_below`] at
+    /// input resolution), else 0.
+    pub first_octave: i32,
     /// The image at the first octave's base blur (σ0 = 1.6 input pixels, the input's size),
     /// which the photometric refinement of the homography reads ([`super::refine`]); `None`
     /// when the keypoints are not in this image's pixels (undistorted, or made up in a test).
@@ -252,12 +256,14 @@ fn detect_at_scales(img: &GrayImage, params: &SiftParams, pool: &BufferPool) -> 
         data.extend_from_slice(&o.gauss[0]);
         std::sync::Arc::new(GrayImage::new(o.width, o.height, data))
     });
+    let first_octave = octaves.first().map_or(0, |o| o.index);
     recycle(octaves, pool);
     Features {
         width: img.width,
         height: img.height,
         keypoints: oriented,
         descriptors,
+        first_octave,
         base,
     }
 }
@@ -671,8 +677,11 @@ mod tests {
         let again = below(once.len() + 1);
         assert_eq!(again.keypoints, doubled.keypoints);
         assert_eq!(again.descriptors, doubled.descriptors);
+        assert_eq!((again.first_octave, doubled.first_octave), (-1, -1));
         // At the bound: the first detection stands.
-        assert_eq!(below(once.len()).keypoints, once.keypoints);
+        let stands = below(once.len());
+        assert_eq!(stands.keypoints, once.keypoints);
+        assert_eq!((stands.first_octave, once.first_octave), (0, 0));
     }
 
     #[test]

@@ -74,6 +74,7 @@ mod tests {
                 [0.2; crate::vision::sift::DESCRIPTOR_LEN],
                 [0.3; crate::vision::sift::DESCRIPTOR_LEN],
             ],
+            first_octave: 0,
             base: None,
         };
         let (raw, ideal) = undistort_features(f, &cam);
