@@ -257,8 +257,12 @@ impl Row {
         let pixels = self.uniform.iter_mut().zip(self.quad.chunks_exact(n));
         if n == 4 {
             // The default 2 × 2, without a loop of unknown length.
+            // Two 64-bit comparisons a pixel: (s0, s1) = (s2, s3) and s0 = s1. Written as
+            // four lanes, the compiler vectorised it with a transposition of eight pixels that
+            // cost more.
             for (u, c) in pixels {
-                let same = (c[0] == c[1]) & (c[0] == c[2]) & (c[0] == c[3]);
+                let pair = |a: u32, b: u32| u64::from(a) | u64::from(b) << 32;
+                let same = (pair(c[0], c[1]) == pair(c[2], c[3])) & (c[0] == c[1]);
                 *u = if same { c[0] } else { MIXED };
             }
         } else {
@@ -430,9 +434,9 @@ unsafe fn bilinear_gathered(
     );
     let i = _mm256_add_epi32(_mm256_mullo_epi32(y0, width), x0);
     let base = img.data.as_ptr();
-    // SAFETY (of the gathers): x0 + dx ≤ width − 1 and y0 + dy/width ≤ height − 1, so every
+    // SAFETY (of the loads): x0 + dx ≤ width − 1 and y0 + dy/width ≤ height − 1, so every
     // index is inside the level's texels.
-    let at = |k: __m256i| _mm256_i32gather_ps::<4>(base, k);
+    let at = |k: __m256i| gather(base, k);
     let (a, b) = (at(i), at(_mm256_add_epi32(i, dx)));
     let i1 = _mm256_add_epi32(i, dy);
     let (c, d) = (at(i1), at(_mm256_add_epi32(i1, dx)));
@@ -444,6 +448,23 @@ unsafe fn bilinear_gathered(
     ))
 }
 
+/// The eight values of `base` at the indices `k`: the lanes of a gather, each loaded on its own.
+/// On some CPUs (AMD Zen 1 and 2) that is faster than `vgatherdps`, which they split into many
+/// micro-operations.
+///
+/// # Safety
+/// Every index must be inside the slice `base` points into.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn gather(base: *const f32, k: std::arch::x86_64::__m256i) -> std::arch::x86_64::__m256 {
+    use std::arch::x86_64::*;
+    let mut i = [0i32; LANES];
+    _mm256_storeu_si256(i.as_mut_ptr().cast(), k);
+    let at = |l: usize| *base.offset(i[l] as isize);
+    _mm256_setr_ps(at(0), at(1), at(2), at(3), at(4), at(5), at(6), at(7))
+}
+
 /// The coverage test of one quad over a span of samples: where it is hit nearer than what the
 /// samples saw so far, it becomes what they see.
 #[inline(always)]
@@ -453,5 +474,57 @@ fn cover_span(cover: &Cover, q: u32, u: &[f32], v: &[f32], nearest: &mut [f32], 
         let nearer = d > *nearest;
         *nearest = if nearer { d } else { *nearest };
         *quad = if nearer { q } else { *quad };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    /// An index below `n`.
+    fn below(rng: &mut Rng, n: usize) -> usize {
+        (rng.next_u64() % n as u64) as usize
+    }
+
+    /// Per pixel, what its samples saw is one quad only when every sample saw it: with 2 × 2
+    /// samples (the written-out comparison) and 3 × 3 (the general loop), on rows where pixels
+    /// differ in one sample, in several, or not at all.
+    #[test]
+    fn a_pixel_shows_one_quad_only_when_all_its_samples_see_it() {
+        let mut rng = Rng::new(3);
+        for per_pixel in [4, 9] {
+            let width = 257;
+            let mut row = Row::new(width, per_pixel);
+            for _ in 0..20 {
+                for x in 0..width {
+                    let first = [0, 1, 7, BACKGROUND][below(&mut rng, 4)];
+                    let samples = &mut row.quad[x * per_pixel..(x + 1) * per_pixel];
+                    samples.fill(first);
+                    // Some pixels differ in one sample, anywhere; some are any mix of two
+                    // quads (such as 0, 1, 0, 1).
+                    match below(&mut rng, 4) {
+                        0 => {
+                            samples[below(&mut rng, per_pixel)] =
+                                [2, 1, BACKGROUND][below(&mut rng, 3)]
+                        }
+                        1 => samples
+                            .iter_mut()
+                            .for_each(|s| *s = below(&mut rng, 2) as u32),
+                        _ => {}
+                    }
+                }
+                row.pixel_quads();
+                for x in 0..width {
+                    let c = &row.quad[x * per_pixel..(x + 1) * per_pixel];
+                    let expected = if c.iter().all(|&q| q == c[0]) {
+                        c[0]
+                    } else {
+                        MIXED
+                    };
+                    assert_eq!(row.uniform[x], expected, "pixel {x} of {c:?}");
+                }
+            }
+        }
     }
 }
