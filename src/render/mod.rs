@@ -288,7 +288,7 @@ struct Frame<'a> {
     supersampling: usize,
     lens: Option<&'a Camera>,
     map: Option<&'a LensMap>,
-    /// Whether texture lookups may use AVX2's gathers (the CPU has AVX2).
+    /// Whether texture lookups may use AVX2, eight pixels at a time (the CPU has AVX2).
     gathers: bool,
 }
 

@@ -349,10 +349,10 @@ fn shade_run(p: &Projected, row: f32, first: usize, out: &mut [f32], gathers: bo
     }
 }
 
-/// [`MipMap::trilinear`] of eight pixels whose mip levels have one integer part, with AVX2's
-/// gathers: the same operations in the same order, so the same values bit for bit. `None`
-/// where the levels differ or a level is too large for 32-bit indices (the caller then looks
-/// up pixel by pixel).
+/// [`MipMap::trilinear`] of eight pixels whose mip levels have one integer part, in AVX2 with
+/// their texels gathered ([`gather`]): the same operations in the same order, so the same
+/// values bit for bit. `None` where the levels differ or a level is too large for 32-bit
+/// indices (the caller then looks up pixel by pixel).
 ///
 /// [`MipMap::trilinear`]: super::MipMap::trilinear
 #[cfg(target_arch = "x86_64")]
@@ -449,8 +449,8 @@ unsafe fn bilinear_gathered(
 }
 
 /// The eight values of `base` at the indices `k`: the lanes of a gather, each loaded on its own.
-/// On some CPUs (AMD Zen 1 and 2) that is faster than `vgatherdps`, which they split into many
-/// micro-operations.
+/// On AMD Zen 1, where this was measured, that is faster than `vgatherdps`, which the CPU splits
+/// into many micro-operations (BENCHMARKS.md).
 ///
 /// # Safety
 /// Every index must be inside the slice `base` points into.
