@@ -201,7 +201,7 @@ fn finish(
 fn sample_indices(rng: &mut Rng, n: usize, k: usize, out: &mut Vec<usize>) {
     out.clear();
     while out.len() < k {
-        let i = (rng.next_u64() % n as u64) as usize;
+        let i = rng.below(n);
         if !out.contains(&i) {
             out.push(i);
         }

@@ -257,9 +257,9 @@ impl Row {
         let pixels = self.uniform.iter_mut().zip(self.quad.chunks_exact(n));
         if n == 4 {
             // The default 2 × 2, without a loop of unknown length.
-            // Two 64-bit comparisons a pixel: (s0, s1) = (s2, s3) and s0 = s1. Written as
-            // four lanes, the compiler vectorised it with a transposition of eight pixels that
-            // cost more.
+            // Two comparisons a pixel: (s0, s1) = (s2, s3) as 64 bits, and s0 = s1. Written as
+            // three comparisons with s0, the compiler vectorised it with a transposition of
+            // eight pixels' samples that cost more.
             for (u, c) in pixels {
                 let pair = |a: u32, b: u32| u64::from(a) | u64::from(b) << 32;
                 let same = (pair(c[0], c[1]) == pair(c[2], c[3])) & (c[0] == c[1]);
@@ -482,11 +482,6 @@ mod tests {
     use super::*;
     use crate::rng::Rng;
 
-    /// An index below `n`.
-    fn below(rng: &mut Rng, n: usize) -> usize {
-        (rng.next_u64() % n as u64) as usize
-    }
-
     /// Per pixel, what its samples saw is one quad only when every sample saw it: with 2 × 2
     /// samples (the written-out comparison) and 3 × 3 (the general loop), on rows where pixels
     /// differ in one sample, in several, or not at all.
@@ -498,19 +493,14 @@ mod tests {
             let mut row = Row::new(width, per_pixel);
             for _ in 0..20 {
                 for x in 0..width {
-                    let first = [0, 1, 7, BACKGROUND][below(&mut rng, 4)];
+                    let first = [0, 1, 7, BACKGROUND][rng.below(4)];
                     let samples = &mut row.quad[x * per_pixel..(x + 1) * per_pixel];
                     samples.fill(first);
                     // Some pixels differ in one sample, anywhere; some are any mix of two
                     // quads (such as 0, 1, 0, 1).
-                    match below(&mut rng, 4) {
-                        0 => {
-                            samples[below(&mut rng, per_pixel)] =
-                                [2, 1, BACKGROUND][below(&mut rng, 3)]
-                        }
-                        1 => samples
-                            .iter_mut()
-                            .for_each(|s| *s = below(&mut rng, 2) as u32),
+                    match rng.below(4) {
+                        0 => samples[rng.below(per_pixel)] = [2, 1, BACKGROUND][rng.below(3)],
+                        1 => samples.iter_mut().for_each(|s| *s = rng.below(2) as u32),
                         _ => {}
                     }
                 }
