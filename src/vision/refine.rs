@@ -58,7 +58,7 @@ impl Default for PhotometricParams {
 pub(crate) const BASE_SIGMA: f64 = 1.6;
 
 /// A step of the shift below which the alignment has settled, px.
-const SETTLED_PX: f64 = 1e-3;
+const SETTLED_PX: f64 = 1e-2;
 
 /// Scale change from which the sharper image is blurred to match (2^¼: a quarter octave).
 const BLUR_FROM: f64 = 1.189_207_115;
