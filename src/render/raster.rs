@@ -4,6 +4,8 @@
 //! (multisample anti-aliasing: edges are resolved by the samples, textures filtered by the
 //! mip-map).
 
+use std::ops::Range;
+
 use nalgebra::{Matrix3, Vector3};
 
 use super::{level_of_detail, Projected};
@@ -66,6 +68,13 @@ impl Cover {
         })
     }
 
+    /// The inverse depth of the quad's plane along the ray of sample (u, v), hit or not.
+    #[inline(always)]
+    fn inverse_depth(&self, u: f32, v: f32) -> f32 {
+        let d = &self.inverse_depth;
+        d[0] * u + d[1] * v + d[2]
+    }
+
     /// The inverse depth of the hit of sample (u, v) on the quad, 0 where it misses.
     #[inline(always)]
     fn hit(&self, u: f32, v: f32) -> f32 {
@@ -73,8 +82,7 @@ impl Cover {
         let hx = g[0][0] * u + g[0][1] * v + g[0][2];
         let hy = g[1][0] * u + g[1][1] * v + g[1][2];
         let hz = g[2][0] * u + g[2][1] * v + g[2][2];
-        let d = &self.inverse_depth;
-        let inv_t = d[0] * u + d[1] * v + d[2];
+        let inv_t = self.inverse_depth(u, v);
         // A texel on the texture has hz > 0 (the quad is the texture's only preimage), so these
         // four comparisons are 0 ≤ hx/hz < W and 0 ≤ hy/hz < H.
         // `&`, not `&&`: no branches, so that the loop over samples vectorises.
@@ -86,6 +94,69 @@ impl Cover {
         } else {
             0.0
         }
+    }
+}
+
+/// Relative error within which [`Cover::hit`]'s single-precision forms are trusted, per unit
+/// of the size of their terms: each form a u + b v + c is two products and two sums, four
+/// roundings of at most 2⁻²⁴ (6 · 10⁻⁸) of that size, and the comparison with W · hz rounds
+/// once more, so about 3 · 10⁻⁷ in all; 10⁻⁶ is three times that.
+const SURE_MARGIN: f64 = 1e-6;
+
+impl Cover {
+    /// The pixels of `pixels` whose every sample surely hits the quad, when the samples lie
+    /// within half a pixel of their pixel's centre (u) and in the band `v0 ..= v1`: where each
+    /// of the hit's six conditions (0 ≤ hx < W hz, 0 ≤ hy < H hz, 0 < 1/t < 1/near) holds,
+    /// in exact arithmetic, by more than f32 rounding can take away (see [`SURE_MARGIN`]), so
+    /// that [`Cover::hit`] is the inverse depth there. Each condition is linear in (u, v), so
+    /// it holds over a box of samples when it holds at the box's corners: a half-line of u for
+    /// each of v0 and v1. Empty when there is no such pixel.
+    fn sure_pixels(&self, pixels: Range<usize>, v0: f64, v1: f64) -> Range<usize> {
+        let row = |r: [f32; 3]| r.map(f64::from);
+        let [gx, gy, gz, d] = [self.g[0], self.g[1], self.g[2], self.inverse_depth].map(row);
+        let [w, h] = self.size.map(f64::from);
+        let far = f64::from((1.0 / NEAR) as f32);
+        let scaled = |a: [f64; 3], k: f64| a.map(|c| c * k);
+        let minus = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+        // The largest |u| and |v| over the samples, for the size of the terms.
+        let (u_lo, u_hi) = (pixels.start as f64 - 0.5, pixels.end as f64 - 0.5);
+        let (u_max, v_max) = (u_lo.abs().max(u_hi.abs()), v0.abs().max(v1.abs()));
+        let size = |a: [f64; 3]| a[0].abs() * u_max + a[1].abs() * v_max + a[2].abs();
+        // Each condition as a form c (c · (u, v, 1) > 0) and the error its f32 test may make.
+        let conditions = [
+            (gx, size(gx)),
+            (gy, size(gy)),
+            (minus(scaled(gz, w), gx), size(gx) + w * size(gz)),
+            (minus(scaled(gz, h), gy), size(gy) + h * size(gz)),
+            (d, size(d)),
+            (minus([0.0, 0.0, far], d), size(d) + far),
+        ];
+        let (mut lo, mut hi) = (u_lo, u_hi);
+        for (c, terms) in conditions {
+            let margin = SURE_MARGIN * terms;
+            for v in [v0, v1] {
+                // c0 u + rest > margin.
+                let rest = c[1] * v + c[2] - margin;
+                if c[0] > 0.0 {
+                    lo = lo.max(-rest / c[0]);
+                } else if c[0] < 0.0 {
+                    hi = hi.min(-rest / c[0]);
+                } else if rest <= 0.0 {
+                    return pixels.start..pixels.start;
+                }
+            }
+        }
+        // Pixel x's samples lie within (x − ½, x + ½); strictly inside (lo, hi) they are sure.
+        let first = (lo + 0.5).floor() + 1.0;
+        let last = (hi - 0.5).ceil() - 1.0;
+        // (NaN, from a degenerate quad's coefficients: no sure pixel.)
+        let ordered = first.partial_cmp(&last).is_some_and(|o| o.is_le());
+        if !ordered || first >= pixels.end as f64 || last < pixels.start as f64 {
+            return pixels.start..pixels.start;
+        }
+        let first = (first as usize).max(pixels.start);
+        let last = (last as usize).min(pixels.end - 1);
+        first..last + 1
     }
 }
 
@@ -203,16 +274,28 @@ impl Row {
                 },
                 None => 0..pixels,
             };
-            let samples = range.start * s.per_pixel..range.end * s.per_pixel;
-            // A sample without an ideal point (NaN) hits nothing: every comparison is false.
-            cover_span(
-                cover,
-                q as u32,
-                &s.u[samples.clone()],
-                &s.v[samples.clone()],
-                &mut self.nearest[samples.clone()],
-                &mut self.quad[samples],
-            );
+            // Where every sample surely hits, only the depth is compared (the same values).
+            let sure = if s.regular {
+                cover.sure_pixels(range.clone(), v_lo, v_hi)
+            } else {
+                range.start..range.start
+            };
+            let n = s.per_pixel;
+            for (pixels, test) in [
+                (range.start..sure.start, true),
+                (sure.clone(), false),
+                (sure.end..range.end, true),
+            ] {
+                let samples = pixels.start * n..pixels.end * n;
+                let (u, v) = (&s.u[samples.clone()], &s.v[samples.clone()]);
+                let (nearest, quad) = (&mut self.nearest[samples.clone()], &mut self.quad[samples]);
+                // A sample without an ideal point (NaN) hits nothing: every comparison is false.
+                if test {
+                    cover_span(cover, q as u32, u, v, nearest, quad);
+                } else {
+                    cover_span_sure(cover, q as u32, u, v, nearest, quad);
+                }
+            }
         }
     }
 
@@ -477,10 +560,89 @@ fn cover_span(cover: &Cover, q: u32, u: &[f32], v: &[f32], nearest: &mut [f32], 
     }
 }
 
+/// [`cover_span`] over samples that all surely hit the quad ([`Cover::sure_pixels`]): the
+/// hit's inverse depth without its tests, the same values.
+#[inline(always)]
+fn cover_span_sure(
+    cover: &Cover,
+    q: u32,
+    u: &[f32],
+    v: &[f32],
+    nearest: &mut [f32],
+    quad: &mut [u32],
+) {
+    for (((&u, &v), nearest), quad) in u.iter().zip(v).zip(nearest).zip(quad) {
+        let d = cover.inverse_depth(u, v);
+        let nearer = d > *nearest;
+        *nearest = if nearer { d } else { *nearest };
+        *quad = if nearer { q } else { *quad };
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::rng::Rng;
+
+    /// The quads' coverage of a row of regular samples with every sample tested
+    /// ([`Cover::hit`]), none skipped or taken as surely hit: what each sample sees.
+    fn tested_coverage(row: &Row, quads: &[Projected]) -> Vec<u32> {
+        let s = &row.samples;
+        let mut seen = vec![BACKGROUND; s.u.len()];
+        let mut nearest = vec![0.0f32; s.u.len()];
+        for (q, p) in quads.iter().enumerate() {
+            let Some(cover) = &p.cover else { continue };
+            cover_span(cover, q as u32, &s.u, &s.v, &mut nearest, &mut seen);
+        }
+        seen
+    }
+
+    /// The surely hit spans change nothing: every sample sees what testing it against every
+    /// quad finds, bit for bit, at 2 × 2 and 3 × 3 samples a pixel, from random poses (a quad
+    /// reaching behind the camera among them); and those spans hold most of the samples.
+    #[test]
+    fn samples_taken_as_surely_hit_see_what_their_tests_find() {
+        use super::super::{place_samples, project_quads, Camera, Pose, Quad, World};
+        let mut world = World::default_world();
+        let corners = [
+            [-3.0, 0.5, -8.0],
+            [-2.0, 0.5, -8.0],
+            [-2.0, 1.5, 9.0],
+            [-3.0, 1.5, 9.0],
+        ];
+        let texture = world.quads[0].texture.clone();
+        world
+            .quads
+            .push(Quad::with_texture("long", corners, texture).unwrap());
+        let camera = Camera::seed();
+        let mut rng = Rng::new(11);
+        let (mut samples, mut sure) = (0usize, 0usize);
+        for ss in [2, 3] {
+            let mut row = Row::new(camera.width as usize, ss * ss);
+            for _ in 0..12 {
+                let pose = Pose {
+                    x: rng.uniform_in(-2.0, 2.0),
+                    z: rng.uniform_in(-6.0, 0.0),
+                    phi: rng.uniform_in(-0.5, 0.5),
+                };
+                let quads = project_quads(&world.quads, &pose, &camera);
+                for y in (0..camera.height as usize).step_by(3) {
+                    place_samples(&mut row.samples, y, ss, None, None);
+                    row.cover(&quads);
+                    assert_eq!(row.quad, tested_coverage(&row, &quads), "{pose:?} row {y}");
+                    let s = &row.samples;
+                    let band = (f64::from(s.v[0]), f64::from(s.v[ss * ss - 1]));
+                    for p in &quads {
+                        let Some(cover) = &p.cover else { continue };
+                        let all = 0..camera.width as usize;
+                        sure += cover.sure_pixels(all, band.0, band.1).len() * ss * ss;
+                    }
+                    samples += s.u.len();
+                }
+            }
+        }
+        assert!(2 * sure > samples, "{sure} of {samples} samples surely hit");
+    }
 
     /// Per pixel, what its samples saw is one quad only when every sample saw it: with 2 × 2
     /// samples (the written-out comparison) and 3 × 3 (the general loop), on rows where pixels
