@@ -507,7 +507,7 @@ mod tests {
     use super::*;
 
     /// The default world and a board that reaches behind the camera from some poses.
-    fn test_world() -> World {
+    pub(super) fn test_world() -> World {
         let mut world = World::default_world();
         let board = Quad::with_texture(
             "long",
@@ -524,7 +524,7 @@ mod tests {
         world
     }
 
-    fn random_pose(rng: &mut Rng) -> Pose {
+    pub(super) fn random_pose(rng: &mut Rng) -> Pose {
         Pose {
             x: rng.uniform_in(-2.0, 2.0),
             z: rng.uniform_in(-6.0, 0.0),

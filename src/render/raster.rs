@@ -602,29 +602,16 @@ mod tests {
     /// reaching behind the camera among them); and those spans hold most of the samples.
     #[test]
     fn samples_taken_as_surely_hit_see_what_their_tests_find() {
-        use super::super::{place_samples, project_quads, Camera, Pose, Quad, World};
-        let mut world = World::default_world();
-        let corners = [
-            [-3.0, 0.5, -8.0],
-            [-2.0, 0.5, -8.0],
-            [-2.0, 1.5, 9.0],
-            [-3.0, 1.5, 9.0],
-        ];
-        let texture = world.quads[0].texture.clone();
-        world
-            .quads
-            .push(Quad::with_texture("long", corners, texture).unwrap());
+        use super::super::tests::{random_pose, test_world};
+        use super::super::{place_samples, project_quads, Camera};
+        let world = test_world();
         let camera = Camera::seed();
         let mut rng = Rng::new(11);
         let (mut samples, mut sure) = (0usize, 0usize);
         for ss in [2, 3] {
             let mut row = Row::new(camera.width as usize, ss * ss);
             for _ in 0..12 {
-                let pose = Pose {
-                    x: rng.uniform_in(-2.0, 2.0),
-                    z: rng.uniform_in(-6.0, 0.0),
-                    phi: rng.uniform_in(-0.5, 0.5),
-                };
+                let pose = random_pose(&mut rng);
                 let quads = project_quads(&world.quads, &pose, &camera);
                 for y in (0..camera.height as usize).step_by(3) {
                     place_samples(&mut row.samples, y, ss, None, None);
