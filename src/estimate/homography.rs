@@ -99,6 +99,48 @@ pub fn refine_homography(
     refine_homography_weighted(h, c, None, iterations)
 }
 
+/// Adds one correspondence's term to the Gauss–Newton normal equations of the transfer error:
+/// jtj += wᵢ (j_u j_uᵀ + j_v j_vᵀ) and jtr += wᵢ (j_u (u − b_x) + j_v (v − b_y)), where
+/// j_u = (x/w, y/w, 1/w, 0, 0, 0, −u x/w, −u y/w) and j_v = (0, 0, 0, x/w, y/w, 1/w, −v x/w,
+/// −v y/w), with `s` = (x/w, y/w, 1/w) and `uv` = (u, v). Only the entries that are not zero
+/// by construction are formed; each is the same expression the dense outer products give
+/// (a product plus an exact zero is the product), so the sums are the same bits.
+#[inline(always)]
+fn accumulate_normal(
+    jtj: &mut SMatrix<f64, 8, 8>,
+    jtr: &mut SVector<f64, 8>,
+    s: [f64; 3],
+    uv: [f64; 2],
+    b: &Vector2<f64>,
+    wi: f64,
+) {
+    let [u, v] = uv;
+    let ju = [s[0], s[1], s[2], -u * s[0], -u * s[1]];
+    let jv = [s[0], s[1], s[2], -v * s[0], -v * s[1]];
+    // Where each of the five entries sits in the 8-vector.
+    const U: [usize; 5] = [0, 1, 2, 6, 7];
+    const V: [usize; 5] = [3, 4, 5, 6, 7];
+    for r in 0..3 {
+        for c in 0..5 {
+            // Rows 0–2 see only j_u; rows 3–5 only j_v.
+            jtj[(U[r], U[c])] += (ju[r] * ju[c]) * wi;
+            jtj[(V[r], V[c])] += (jv[r] * jv[c]) * wi;
+        }
+        jtr[U[r]] += (ju[r] * (u - b.x)) * wi;
+        jtr[V[r]] += (jv[r] * (v - b.y)) * wi;
+    }
+    for r in 3..5 {
+        for c in 0..3 {
+            jtj[(U[r], U[c])] += (ju[r] * ju[c]) * wi;
+            jtj[(V[r], V[c])] += (jv[r] * jv[c]) * wi;
+        }
+        for c in 3..5 {
+            jtj[(U[r], U[c])] += (ju[r] * ju[c] + jv[r] * jv[c]) * wi;
+        }
+        jtr[U[r]] += (ju[r] * (u - b.x) + jv[r] * (v - b.y)) * wi;
+    }
+}
+
 /// [`refine_homography`] with a weight per correspondence (the inverse variance of its
 /// keypoints' position, up to a common factor); `None`: all 1.
 pub fn refine_homography_weighted(
@@ -146,28 +188,7 @@ pub fn refine_homography_weighted(
             }
             let u = (p[0] * x + p[1] * y + p[2]) / w;
             let v = (p[3] * x + p[4] * y + p[5]) / w;
-            let ju = SVector::<f64, 8>::from_row_slice(&[
-                x / w,
-                y / w,
-                1.0 / w,
-                0.0,
-                0.0,
-                0.0,
-                -u * x / w,
-                -u * y / w,
-            ]);
-            let jv = SVector::<f64, 8>::from_row_slice(&[
-                0.0,
-                0.0,
-                0.0,
-                x / w,
-                y / w,
-                1.0 / w,
-                -v * x / w,
-                -v * y / w,
-            ]);
-            jtj += (ju * ju.transpose() + jv * jv.transpose()) * wi;
-            jtr += (ju * (u - b.x) + jv * (v - b.y)) * wi;
+            accumulate_normal(&mut jtj, &mut jtr, [x / w, y / w, 1.0 / w], [u, v], b, wi);
         }
         let mut improved = false;
         for _ in 0..10 {

@@ -29,6 +29,9 @@ pub struct PhotometricParams {
     pub min_radius: i32,
     /// Largest patch radius, px.
     pub max_radius: i32,
+    /// Largest patch radius sampled at every pixel; a larger patch is sampled every second
+    /// pixel (every third past twice this radius, …), over the same extent and window.
+    pub dense_radius: i32,
     /// Largest shift from H's prediction that an alignment may find, px (beyond it the point
     /// is dropped).
     pub max_shift_px: f64,
@@ -46,6 +49,7 @@ impl Default for PhotometricParams {
             radius_per_sigma: 2.0,
             min_radius: 4,
             max_radius: 12,
+            dense_radius: 5,
             max_shift_px: 3.0,
             iterations: 10,
             min_points: 20,
@@ -114,6 +118,29 @@ impl Patch {
     }
 }
 
+/// Where a patch samples A's pixels: every `step`-th pixel (on both axes) within `radius` of
+/// the pixel nearest its point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PatchGrid {
+    /// Half the patch's side, px.
+    pub radius: i32,
+    /// Pixels between samples.
+    pub step: i32,
+}
+
+impl PatchGrid {
+    /// The grid of a patch of `radius` under `p`: dense up to `p.dense_radius`, then every
+    /// second pixel (and so on), so that a side holds about `2 · p.dense_radius + 1` samples at
+    /// most.
+    pub fn new(radius: i32, p: &PhotometricParams) -> Self {
+        let dense = p.dense_radius.max(1);
+        PatchGrid {
+            radius,
+            step: ((radius + dense - 1) / dense).max(1),
+        }
+    }
+}
+
 /// Whether `p` lies inside `img` with the pixels to spare that a cubic sample reads
 /// ([`residual_sums`]): one before it and two after, on both axes.
 fn inside(img: &GrayImage, p: &Vector2<f64>) -> bool {
@@ -121,7 +148,7 @@ fn inside(img: &GrayImage, p: &Vector2<f64>) -> bool {
     p.x >= 1.0 && p.y >= 1.0 && p.x <= img.width as f64 - 3.0 && p.y <= img.height as f64 - 3.0
 }
 
-/// A's patch of radius `radius` around the pixel nearest `xa`, mapped into B by `h`
+/// A's patch on `grid` around the pixel nearest `xa`, mapped into B by `h`
 /// (`to_b`: the transpose of the inverse of H's local Jacobian, which carries A's gradient into
 /// B's pixels), with the Gaussian window centred on `xa`; `None` when it leaves A, or when H's
 /// denominator changes sign over it or maps it to infinity.
@@ -130,19 +157,23 @@ fn patch(
     h: &Matrix3<f64>,
     to_b: &Matrix2<f64>,
     xa: &Vector2<f64>,
-    radius: i32,
+    grid: PatchGrid,
     max_shift: f64,
 ) -> Option<Patch> {
-    let r = i64::from(radius);
+    // The samples on a side: k each way of the centre, `step` apart, reaching r ≤ the radius.
+    let step = i64::from(grid.step.max(1));
+    let k = i64::from(grid.radius) / step;
+    let r = k * step;
     let (cx, cy) = (xa.x.round() as i64, xa.y.round() as i64);
     let (w, ht) = (a.width as i64, a.height as i64);
     if cx - r < 1 || cy - r < 1 || cx + r > w - 2 || cy + r > ht - 2 {
         return None;
     }
     // The window is separable: exp(−d²/s) = exp(−dx²/s) · exp(−dy²/s).
-    let spread = 2.0 * (f64::from(radius) / 2.0).powi(2);
+    let spread = 2.0 * (f64::from(grid.radius) / 2.0).powi(2);
     let window = |c: i64, x: f64| -> Vec<f64> {
         (c - r..=c + r)
+            .step_by(step as usize)
             .map(|i| (-(i as f64 - x).powi(2) / spread).exp())
             .collect()
     };
@@ -178,7 +209,7 @@ fn patch(
     }
     let origin = (ox.max(0.0) as usize, oy.max(0.0) as usize);
     let (ox, oy) = (origin.0 as f64, origin.1 as f64);
-    let side = (2 * r + 1) as usize;
+    let side = (2 * k + 1) as usize;
     let n = (side * side).div_ceil(LANES) * LANES;
     let lanes = || vec![0f32; n];
     let mut p = Patch {
@@ -193,35 +224,36 @@ fn patch(
         high,
     };
     // A's row y from one pixel left of the patch to one right of it.
-    let row = |y: i64| &a.data[(y * w + cx - r - 1) as usize..][..side + 2];
-    let [t00, t01, t10, t11] = [to_b[(0, 0)], to_b[(0, 1)], to_b[(1, 0)], to_b[(1, 1)]];
-    for (j, (y, &wyj)) in (cy - r..=cy + r).zip(&wy).enumerate() {
-        let (up, mid, down) = (row(y - 1), row(y), row(y + 1));
+    let row = |y: i64| &a.data[(y * w + cx - r - 1) as usize..][..2 * r as usize + 3];
+    let to_b = [to_b[(0, 0)], to_b[(0, 1)], to_b[(1, 0)], to_b[(1, 1)]];
+    for (j, (y, &wy)) in (cy - r..=cy + r)
+        .step_by(step as usize)
+        .zip(&wy)
+        .enumerate()
+    {
         let yf = y as f64;
-        // H's numerators and denominator at the row's first sample; x steps them by H's
-        // first column.
-        let [u0, v0, d0] = [0, 1, 2].map(|i| h[(i, 0)] * x0 + h[(i, 1)] * yf + h[(i, 2)]);
+        let source = RowSource {
+            rows: [row(y - 1), row(y), row(y + 1)],
+            wx: &wx,
+            wy,
+            stride: step as usize,
+            // H's numerators and denominator at the row's first sample; a sample steps them
+            // by `step` times H's first column.
+            start: [0, 1, 2].map(|i| h[(i, 0)] * x0 + h[(i, 1)] * yf + h[(i, 2)]),
+            step: [0, 1, 2].map(|i| step as f64 * h[(i, 0)]),
+            origin: [ox, oy],
+            to_b,
+        };
         let at = j * side..(j + 1) * side;
-        let (xs, ys) = (&mut p.x[at.clone()], &mut p.y[at.clone()]);
-        let (vs, gxs, gys) = (
-            &mut p.value[at.clone()],
-            &mut p.gx[at.clone()],
-            &mut p.gy[at.clone()],
-        );
-        for (i, &wxi) in wx.iter().enumerate() {
-            let t = i as f64;
-            let d = d0 + t * h[(2, 0)];
-            xs[i] = ((u0 + t * h[(0, 0)]) / d - ox) as f32;
-            ys[i] = ((v0 + t * h[(1, 0)]) / d - oy) as f32;
-            let (gx, gy) = (
-                0.5 * f64::from(mid[i + 2] - mid[i]),
-                0.5 * f64::from(down[i + 1] - up[i + 1]),
-            );
-            vs[i] = mid[i + 1];
-            gxs[i] = (t00 * gx + t01 * gy) as f32;
-            gys[i] = (t10 * gx + t11 * gy) as f32;
-            p.weight[j * side + i] = (wyj * wxi) as f32;
-        }
+        let mut samples = RowSamples {
+            x: &mut p.x[at.clone()],
+            y: &mut p.y[at.clone()],
+            value: &mut p.value[at.clone()],
+            gx: &mut p.gx[at.clone()],
+            gy: &mut p.gy[at.clone()],
+            weight: &mut p.weight[at],
+        };
+        fill_row(&source, &mut samples);
     }
     // The padding repeats the first sample's position with zero weight.
     for k in side * side..n {
@@ -230,6 +262,64 @@ fn patch(
     }
     Some(p)
 }
+
+/// What one row of a patch is made from: A's rows above, at and below it (from one pixel left
+/// of the patch to one right of it), the window's weights along the row and its weight across,
+/// the pixels between samples, H's numerators and denominator at the row's first sample and
+/// their step per sample, the origin the positions are measured from, and the matrix that
+/// carries A's gradient into B (row-major).
+struct RowSource<'a> {
+    rows: [&'a [f32]; 3],
+    wx: &'a [f64],
+    wy: f64,
+    stride: usize,
+    start: [f64; 3],
+    step: [f64; 3],
+    origin: [f64; 2],
+    to_b: [f64; 4],
+}
+
+/// One row of a patch's samples, as [`Patch`] holds them.
+struct RowSamples<'a> {
+    x: &'a mut [f32],
+    y: &'a mut [f32],
+    value: &'a mut [f32],
+    gx: &'a mut [f32],
+    gy: &'a mut [f32],
+    weight: &'a mut [f32],
+}
+
+/// The samples of one row: where H maps each, A's value and central-difference gradient
+/// carried into B, and the window weight (f64 arithmetic, the same bits in either build).
+#[inline(always)]
+fn fill_row_impl(src: &RowSource<'_>, out: &mut RowSamples<'_>) {
+    let (n, s) = (src.wx.len(), src.stride);
+    let [up, mid, down] = src.rows.map(|r| &r[..(n - 1) * s + 3]);
+    let (xs, ys, vs) = (&mut out.x[..n], &mut out.y[..n], &mut out.value[..n]);
+    let (gxs, gys, ws) = (&mut out.gx[..n], &mut out.gy[..n], &mut out.weight[..n]);
+    let ([u0, v0, d0], [du, dv, dd]) = (src.start, src.step);
+    let ([ox, oy], [t00, t01, t10, t11]) = (src.origin, src.to_b);
+    for i in 0..n {
+        let t = i as f64;
+        let d = d0 + t * dd;
+        xs[i] = ((u0 + t * du) / d - ox) as f32;
+        ys[i] = ((v0 + t * dv) / d - oy) as f32;
+        let m = s * i;
+        let (gx, gy) = (
+            0.5 * f64::from(mid[m + 2] - mid[m]),
+            0.5 * f64::from(down[m + 1] - up[m + 1]),
+        );
+        vs[i] = mid[m + 1];
+        gxs[i] = (t00 * gx + t01 * gy) as f32;
+        gys[i] = (t10 * gx + t11 * gy) as f32;
+        ws[i] = (src.wy * src.wx[i]) as f32;
+    }
+}
+
+crate::vision::simd::multiversion!(
+    /// [`fill_row_impl`], with AVX2 when the CPU has it.
+    fn fill_row(src: &RowSource<'_>, out: &mut RowSamples<'_>) => fill_row_impl / fill_row_avx2
+);
 
 /// Σ w j jᵀ over the patch's samples, j = (g_x, g_y, −A, −1): the Gauss–Newton normal matrix
 /// at gain 1, its ten distinct sums kept in registers.
@@ -257,8 +347,8 @@ fn normal_matrix(p: &Patch) -> Matrix4<f64> {
     )
 }
 
-/// B's position of A's point `xa`: A's patch of radius `radius` (on A's pixel grid, around the
-/// pixel nearest `xa`), mapped by `h`, aligned with B by Gauss–Newton on a shift δ (B's pixels)
+/// B's position of A's point `xa`: A's patch on `grid` (on A's pixel grid, around the pixel
+/// nearest `xa`), mapped by `h`, aligned with B by Gauss–Newton on a shift δ (B's pixels)
 /// and B ≈ gain · A + offset; `xa` then lies at H(xa) + δ. The Jacobian is A's gradient carried
 /// into B by H's local Jacobian, so the normal matrix is summed once and only scaled by the
 /// gain over the iterations. `None` when the patch leaves an image, the system is singular,
@@ -268,12 +358,12 @@ pub fn align_point(
     b: &GrayImage,
     h: &Matrix3<f64>,
     xa: &Vector2<f64>,
-    radius: i32,
+    grid: PatchGrid,
     max_shift: f64,
     iterations: usize,
 ) -> Option<Vector2<f64>> {
     let to_b = jacobian(h, xa).try_inverse()?.transpose();
-    let patch = patch(a, h, &to_b, xa, radius, max_shift)?;
+    let patch = patch(a, h, &to_b, xa, grid, max_shift)?;
     // The normal matrix at gain 1: Σ w jjᵀ with j = (g_x, g_y, −A, −1); the shift's rows scale
     // with the gain.
     let normal = normal_matrix(&patch);
@@ -405,7 +495,8 @@ pub fn refine_homography_photometric(
                 .round()
                 .clamp(f64::from(p.min_radius), f64::from(p.max_radius))
                 as i32;
-            align_point(a, b, h, xa, radius, p.max_shift_px, p.iterations).map(|xb| (*xa, xb))
+            let grid = PatchGrid::new(radius, p);
+            align_point(a, b, h, xa, grid, p.max_shift_px, p.iterations).map(|xb| (*xa, xb))
         })
         .collect();
     if aligned.len() < p.min_points {
@@ -506,37 +597,51 @@ mod tests {
     fn a_patch_holds_where_h_maps_its_samples_within_its_box() {
         let tex = Texture::new(9, 160.0, 120.0);
         let a = tex.image(&Matrix3::identity(), 1.0, 0.0, 0.0);
+        let pixel = |x: f64, y: f64| a.data[y as usize * a.width + x as usize];
         // Strongly projective: the mapped patch is far from a square.
         let h = Matrix3::new(0.9, 0.2, 15.0, -0.1, 1.1, 4.0, 2e-3, -1.5e-3, 1.0);
         let xa = Vector2::new(70.4, 55.7);
         let to_b = jacobian(&h, &xa).try_inverse().unwrap().transpose();
-        let p = patch(&a, &h, &to_b, &xa, 9, 3.0).unwrap();
-        let side: usize = 19;
-        assert_eq!(p.x.len(), (side * side).div_ceil(LANES) * LANES);
-        let (ox, oy) = (p.origin.0 as f64, p.origin.1 as f64);
-        let mut worst: f64 = 0.0;
-        for k in 0..side * side {
-            let (i, j) = ((k % side) as f64, (k / side) as f64);
-            let sample = Vector2::new(xa.x.round() - 9.0 + i, xa.y.round() - 9.0 + j);
-            let q = apply(&h, &sample);
-            let at = Vector2::new(f64::from(p.x[k]) + ox, f64::from(p.y[k]) + oy);
-            worst = worst.max((q - at).norm());
-            assert!(
-                (p.low - q).max() <= 1e-9 && (q - p.high).max() <= 1e-9,
-                "{q} outside {} – {}",
-                p.low,
-                p.high
-            );
-            // Shifted by the largest shift, a position keeps a tap to its left.
-            assert!(f64::from(p.x[k]) - 3.0 >= 1.0 && f64::from(p.y[k]) - 3.0 >= 1.0);
+        // Dense, then every second pixel over ±8 of a radius of 9, then every third over ±9.
+        for (step, side, reach) in [(1, 19usize, 9.0), (2, 9, 8.0), (3, 7, 9.0)] {
+            let grid = PatchGrid { radius: 9, step };
+            let p = patch(&a, &h, &to_b, &xa, grid, 3.0).unwrap();
+            assert_eq!(p.x.len(), (side * side).div_ceil(LANES) * LANES);
+            let (ox, oy) = (p.origin.0 as f64, p.origin.1 as f64);
+            let mut worst: f64 = 0.0;
+            for k in 0..side * side {
+                let (i, j) = ((k % side) as f64, (k / side) as f64);
+                let s = f64::from(step);
+                let (x, y) = (xa.x.round() - reach + s * i, xa.y.round() - reach + s * j);
+                let q = apply(&h, &Vector2::new(x, y));
+                let at = Vector2::new(f64::from(p.x[k]) + ox, f64::from(p.y[k]) + oy);
+                worst = worst.max((q - at).norm());
+                assert!(
+                    (p.low - q).max() <= 1e-9 && (q - p.high).max() <= 1e-9,
+                    "{q} outside {} – {}",
+                    p.low,
+                    p.high
+                );
+                // Shifted by the largest shift, a position keeps a tap to its left.
+                assert!(f64::from(p.x[k]) - 3.0 >= 1.0 && f64::from(p.y[k]) - 3.0 >= 1.0);
+                // A's value and its central differences there, carried into B.
+                assert_eq!(p.value[k], pixel(x, y));
+                let g = Vector2::new(
+                    0.5 * f64::from(pixel(x + 1.0, y) - pixel(x - 1.0, y)),
+                    0.5 * f64::from(pixel(x, y + 1.0) - pixel(x, y - 1.0)),
+                );
+                let gb = to_b * g;
+                assert!((f64::from(p.gx[k]) - gb.x).abs() < 1e-6);
+                assert!((f64::from(p.gy[k]) - gb.y).abs() < 1e-6);
+            }
+            assert!(worst < 1e-4, "{worst} px");
+            // The padding weighs nothing.
+            assert!(p.weight[side * side..].iter().all(|&w| w == 0.0));
         }
-        assert!(worst < 1e-4, "{worst} px");
-        // The padding weighs nothing.
-        assert!(p.weight[side * side..].iter().all(|&w| w == 0.0));
         // A patch across H's horizon is no patch.
         let horizon = Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0 / 70.0, 0.0, 1.0);
-        let to_b = Matrix2::identity();
-        assert!(patch(&a, &horizon, &to_b, &xa, 9, 3.0).is_none());
+        let grid = PatchGrid { radius: 9, step: 1 };
+        assert!(patch(&a, &horizon, &Matrix2::identity(), &xa, grid, 3.0).is_none());
     }
 
     #[test]
@@ -546,17 +651,22 @@ mod tests {
         let shift = Vector2::new(0.37, -0.21);
         let moved = Matrix3::new(1.0, 0.0, shift.x, 0.0, 1.0, shift.y, 0.0, 0.0, 1.0);
         let b = tex.image(&moved, 0.7, 0.1, 0.0);
-        let mut worst: f64 = 0.0;
-        for (x, y) in [(40.3, 50.8), (80.0, 60.0), (120.6, 70.2)] {
-            let xa = Vector2::new(x, y);
-            let xb = align_point(&a, &b, &Matrix3::identity(), &xa, 8, 3.0, 20).unwrap();
-            worst = worst.max((xb - (xa + shift)).norm());
+        // Dense and every second pixel.
+        for step in [1, 2] {
+            let grid = PatchGrid { radius: 8, step };
+            let mut worst: f64 = 0.0;
+            for (x, y) in [(40.3, 50.8), (80.0, 60.0), (120.6, 70.2)] {
+                let xa = Vector2::new(x, y);
+                let xb = align_point(&a, &b, &Matrix3::identity(), &xa, grid, 3.0, 20).unwrap();
+                worst = worst.max((xb - (xa + shift)).norm());
+            }
+            assert!(worst < 0.02, "step {step}: {worst}");
         }
-        assert!(worst < 0.02, "{worst}");
         // A blank image gives no alignment (the system is singular), not a made-up point.
         let blank = GrayImage::filled(160, 120, 0.5);
         let xa = Vector2::new(80.0, 60.0);
-        assert!(align_point(&blank, &b, &Matrix3::identity(), &xa, 8, 3.0, 20).is_none());
+        let grid = PatchGrid { radius: 8, step: 1 };
+        assert!(align_point(&blank, &b, &Matrix3::identity(), &xa, grid, 3.0, 20).is_none());
     }
 
     #[test]
