@@ -1,7 +1,8 @@
 //! Bench binary (issue 3): time of the homing vision cycle at 640×480 — features of the current
 //! image, then `estimate_pair` as the runtime calls it: matching against the cached target
 //! features, robust homography with the guided rounds (and the photometric refinement with
-//! `HOMING_PHOTOMETRIC=1`), and
+//! `HOMING_PHOTOMETRIC=1`, each run then also timing the estimate without it, for the
+//! refinement's share of the cycle side by side), and
 //! fundamental matrix — on the pairs of `../shared/data/pairs/`, with one thread and with all
 //! threads. Matching, homography and fundamental are medians over the pairs with an estimate.
 //! Run beside `../shared/bench/opencv_cycle.py --pairs ../shared/data/pairs` for OpenCV's
@@ -11,7 +12,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use homing::vision::{estimate_pair, Detector, GrayImage};
+use homing::vision::{estimate_pair, Detector, FrontEndParams, GrayImage};
 
 #[path = "common/params.rs"]
 mod params;
@@ -50,6 +51,13 @@ fn main() {
         }
     }
     let params = front_end_params();
+    // With the refinement asked for, each run also times the estimate without it, on the same
+    // features and in the same process, so that its share of the cycle is measured side by side.
+    let plain = FrontEndParams {
+        photometric: None,
+        ..params.clone()
+    };
+    let compare = params.photometric.is_some();
     for threads in [
         1,
         std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -60,6 +68,7 @@ fn main() {
             .unwrap();
         let (mut feat, mut mat, mut hom, mut fun, mut cyc) =
             (vec![], vec![], vec![], vec![], vec![]);
+        let (mut hom_plain, mut share) = (vec![], vec![]);
         pool.install(|| {
             let det = Detector::new(params.sift);
             let target_det = Detector::new(target_sift(&params));
@@ -70,6 +79,7 @@ fn main() {
                 det.detect(&b); // warm the buffer pool
                 let (mut tf, mut tm, mut th, mut tff, mut tc) =
                     (vec![], vec![], vec![], vec![], vec![]);
+                let (mut thp, mut tcp) = (vec![], vec![]);
                 for _ in 0..runs {
                     let t0 = Instant::now();
                     let fb = det.detect(&b);
@@ -84,6 +94,20 @@ fn main() {
                         tff.push(e.timing.fundamental);
                     }
                     tc.push(ms(t0, t3));
+                    if compare {
+                        let t4 = Instant::now();
+                        let e = estimate_pair(&fa, &fb, &plain);
+                        tcp.push(ms(t0, t1) + ms(t4, Instant::now()));
+                        if let Ok(e) = &e {
+                            thp.push(e.timing.homography);
+                        }
+                    }
+                }
+                if compare {
+                    if !thp.is_empty() {
+                        hom_plain.push(median(thp));
+                    }
+                    share.push(median(tc.clone()) / median(tcp));
                 }
                 feat.push(median(tf));
                 if !th.is_empty() {
@@ -104,5 +128,14 @@ fn main() {
             median(cyc.clone()),
             cyc.iter().cloned().fold(0.0, f64::max)
         );
+        if compare {
+            println!(
+                "threads {threads}: without the refinement, in the same runs: homography {:.2} ms; the cycle with it over the cycle without, median over the pairs {:.3} (range {:.3}–{:.3})",
+                median(hom_plain),
+                median(share.clone()),
+                share.iter().cloned().fold(f64::INFINITY, f64::min),
+                share.iter().cloned().fold(0.0, f64::max)
+            );
+        }
     }
 }
