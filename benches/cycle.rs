@@ -55,7 +55,7 @@ fn main() {
     // features and in the same process, so that its share of the cycle is measured side by side.
     let plain = FrontEndParams {
         photometric: None,
-        ..params.clone()
+        ..params
     };
     let compare = params.photometric.is_some();
     for threads in [
