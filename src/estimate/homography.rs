@@ -226,6 +226,45 @@ mod tests {
     use super::*;
     use crate::estimate::apply;
 
+    #[test]
+    fn the_normal_equations_are_the_dense_outer_products_bit_for_bit() {
+        let mut rng = crate::rng::Rng::new(3);
+        let (mut sparse, mut sparse_r) =
+            (SMatrix::<f64, 8, 8>::zeros(), SVector::<f64, 8>::zeros());
+        let (mut dense, mut dense_r) = (SMatrix::<f64, 8, 8>::zeros(), SVector::<f64, 8>::zeros());
+        for _ in 0..50 {
+            let s = [0; 3].map(|_| rng.uniform_in(-3.0, 3.0));
+            let [u, v, bx, by, wi] = [0; 5].map(|_| rng.uniform_in(-500.0, 500.0));
+            let b = Vector2::new(bx, by);
+            accumulate_normal(&mut sparse, &mut sparse_r, s, [u, v], &b, wi);
+            let ju = SVector::<f64, 8>::from_row_slice(&[
+                s[0],
+                s[1],
+                s[2],
+                0.0,
+                0.0,
+                0.0,
+                -u * s[0],
+                -u * s[1],
+            ]);
+            let jv = SVector::<f64, 8>::from_row_slice(&[
+                0.0,
+                0.0,
+                0.0,
+                s[0],
+                s[1],
+                s[2],
+                -v * s[0],
+                -v * s[1],
+            ]);
+            dense += (ju * ju.transpose() + jv * jv.transpose()) * wi;
+            dense_r += (ju * (u - b.x) + jv * (v - b.y)) * wi;
+        }
+        let bits = |m: &[f64]| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(sparse.as_slice()), bits(dense.as_slice()));
+        assert_eq!(bits(sparse_r.as_slice()), bits(dense_r.as_slice()));
+    }
+
     fn truth() -> Matrix3<f64> {
         Matrix3::new(1.1, 0.05, 12.0, -0.03, 0.95, -7.0, 2e-4, -1e-4, 1.0)
     }
