@@ -30,7 +30,9 @@ pub struct PhotometricParams {
     /// Largest patch radius, px.
     pub max_radius: i32,
     /// Largest patch radius sampled at every pixel; a larger patch is sampled every second
-    /// pixel (every third past twice this radius, …), over the same extent and window.
+    /// pixel (every third past twice this radius, …), over the same extent and window. The
+    /// default, `max_radius`, samples every patch densely; 5 halves the refinement's cost, at
+    /// fewer arrivals in closed loop (BENCHMARKS.md).
     pub dense_radius: i32,
     /// Largest shift from H's prediction that an alignment may find, px (beyond it the point
     /// is dropped).
@@ -49,7 +51,7 @@ impl Default for PhotometricParams {
             radius_per_sigma: 2.0,
             min_radius: 4,
             max_radius: 12,
-            dense_radius: 5,
+            dense_radius: 12,
             max_shift_px: 3.0,
             iterations: 10,
             min_points: 20,
