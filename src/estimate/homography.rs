@@ -99,24 +99,34 @@ pub fn refine_homography(
     refine_homography_weighted(h, c, None, iterations)
 }
 
+/// The non-zero entries of the transfer error's Jacobian rows at (x, y), with H's denominator
+/// `w` there and the mapped point (u, v): j_u = (x/w, y/w, 1/w, 0, 0, 0, −u x/w, −u y/w) and
+/// j_v = (0, 0, 0, x/w, y/w, 1/w, −v x/w, −v y/w), each entry computed as written.
+#[inline(always)]
+fn jacobian_rows(x: f64, y: f64, w: f64, u: f64, v: f64) -> ([f64; 5], [f64; 5]) {
+    (
+        [x / w, y / w, 1.0 / w, -u * x / w, -u * y / w],
+        [x / w, y / w, 1.0 / w, -v * x / w, -v * y / w],
+    )
+}
+
 /// Adds one correspondence's term to the Gauss–Newton normal equations of the transfer error:
-/// jtj += wᵢ (j_u j_uᵀ + j_v j_vᵀ) and jtr += wᵢ (j_u (u − b_x) + j_v (v − b_y)), where
-/// j_u = (x/w, y/w, 1/w, 0, 0, 0, −u x/w, −u y/w) and j_v = (0, 0, 0, x/w, y/w, 1/w, −v x/w,
-/// −v y/w), with `s` = (x/w, y/w, 1/w) and `uv` = (u, v). Only the entries that are not zero
-/// by construction are formed; each is the same expression the dense outer products give
-/// (a product plus an exact zero is the product), so the sums are the same bits.
+/// jtj += wᵢ (j_u j_uᵀ + j_v j_vᵀ) and jtr += wᵢ (j_u (u − b_x) + j_v (v − b_y)), from the
+/// rows' non-zero entries ([`jacobian_rows`]; j_u's sit at 0, 1, 2, 6, 7 and j_v's at 3, 4, 5,
+/// 6, 7). Only the entries that are not zero by construction are formed; each is the same
+/// expression the dense outer products give (a product plus an exact zero is the product), so
+/// the sums are the same bits.
 #[inline(always)]
 fn accumulate_normal(
     jtj: &mut SMatrix<f64, 8, 8>,
     jtr: &mut SVector<f64, 8>,
-    s: [f64; 3],
+    rows: (&[f64; 5], &[f64; 5]),
     uv: [f64; 2],
     b: &Vector2<f64>,
     wi: f64,
 ) {
     let [u, v] = uv;
-    let ju = [s[0], s[1], s[2], -u * s[0], -u * s[1]];
-    let jv = [s[0], s[1], s[2], -v * s[0], -v * s[1]];
+    let (ju, jv) = rows;
     // Where each of the five entries sits in the 8-vector.
     const U: [usize; 5] = [0, 1, 2, 6, 7];
     const V: [usize; 5] = [3, 4, 5, 6, 7];
@@ -188,7 +198,8 @@ pub fn refine_homography_weighted(
             }
             let u = (p[0] * x + p[1] * y + p[2]) / w;
             let v = (p[3] * x + p[4] * y + p[5]) / w;
-            accumulate_normal(&mut jtj, &mut jtr, [x / w, y / w, 1.0 / w], [u, v], b, wi);
+            let (ju, jv) = jacobian_rows(x, y, w, u, v);
+            accumulate_normal(&mut jtj, &mut jtr, (&ju, &jv), [u, v], b, wi);
         }
         let mut improved = false;
         for _ in 0..10 {
@@ -229,33 +240,22 @@ mod tests {
     #[test]
     fn the_normal_equations_are_the_dense_outer_products_bit_for_bit() {
         let mut rng = crate::rng::Rng::new(3);
-        let (mut sparse, mut sparse_r) =
-            (SMatrix::<f64, 8, 8>::zeros(), SVector::<f64, 8>::zeros());
-        let (mut dense, mut dense_r) = (SMatrix::<f64, 8, 8>::zeros(), SVector::<f64, 8>::zeros());
+        let zeros = || (SMatrix::<f64, 8, 8>::zeros(), SVector::<f64, 8>::zeros());
+        let ((mut sparse, mut sparse_r), (mut dense, mut dense_r)) = (zeros(), zeros());
         for _ in 0..50 {
-            let s = [0; 3].map(|_| rng.uniform_in(-3.0, 3.0));
-            let [u, v, bx, by, wi] = [0; 5].map(|_| rng.uniform_in(-500.0, 500.0));
+            let [x, y, u, v, bx, by] = [0; 6].map(|_| rng.uniform_in(-500.0, 500.0));
+            let (w, wi) = (rng.uniform_in(0.5, 2.0), rng.uniform_in(0.0, 3.0));
             let b = Vector2::new(bx, by);
-            accumulate_normal(&mut sparse, &mut sparse_r, s, [u, v], &b, wi);
+            let (ju, jv) = jacobian_rows(x, y, w, u, v);
+            accumulate_normal(&mut sparse, &mut sparse_r, (&ju, &jv), [u, v], &b, wi);
+            // The dense form, as the fit formed it before.
+            #[rustfmt::skip]
             let ju = SVector::<f64, 8>::from_row_slice(&[
-                s[0],
-                s[1],
-                s[2],
-                0.0,
-                0.0,
-                0.0,
-                -u * s[0],
-                -u * s[1],
+                x / w, y / w, 1.0 / w, 0.0, 0.0, 0.0, -u * x / w, -u * y / w,
             ]);
+            #[rustfmt::skip]
             let jv = SVector::<f64, 8>::from_row_slice(&[
-                0.0,
-                0.0,
-                0.0,
-                s[0],
-                s[1],
-                s[2],
-                -v * s[0],
-                -v * s[1],
+                0.0, 0.0, 0.0, x / w, y / w, 1.0 / w, -v * x / w, -v * y / w,
             ]);
             dense += (ju * ju.transpose() + jv * jv.transpose()) * wi;
             dense_r += (ju * (u - b.x) + jv * (v - b.y)) * wi;
