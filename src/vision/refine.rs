@@ -31,8 +31,8 @@ pub struct PhotometricParams {
     pub max_radius: i32,
     /// Largest patch radius sampled at every pixel; a larger patch is sampled every second
     /// pixel (every third past twice this radius, …), over the same extent and window. The
-    /// default, `max_radius`, samples every patch densely; 5 halves the refinement's cost, at
-    /// fewer arrivals in closed loop (BENCHMARKS.md).
+    /// default, `max_radius`, samples every patch densely; 5 halves the refinement's cost, with
+    /// the same accuracy and arrivals within noise (BENCHMARKS.md). Below 1 it is taken as 1.
     pub dense_radius: i32,
     /// Largest shift from H's prediction that an alignment may find, px (beyond it the point
     /// is dropped).
@@ -644,6 +644,22 @@ mod tests {
         let horizon = Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0 / 70.0, 0.0, 1.0);
         let grid = PatchGrid { radius: 9, step: 1 };
         assert!(patch(&a, &horizon, &Matrix2::identity(), &xa, grid, 3.0).is_none());
+    }
+
+    #[test]
+    fn a_grid_is_dense_up_to_the_dense_radius_and_coarser_past_it() {
+        let steps = |dense_radius| {
+            let p = PhotometricParams {
+                dense_radius,
+                ..PhotometricParams::default()
+            };
+            (4..=12)
+                .map(|r| PatchGrid::new(r, &p).step)
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(steps(12), vec![1; 9]);
+        assert_eq!(steps(5), vec![1, 1, 2, 2, 2, 2, 2, 3, 3]);
+        assert_eq!(steps(0), (4..=12).collect::<Vec<_>>());
     }
 
     #[test]
