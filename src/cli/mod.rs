@@ -211,7 +211,7 @@ struct VisionArgs {
     #[arg(long)]
     no_guided: bool,
     /// Refine the homography from its inliers' image patches (aligned under it, shift and
-    /// brightness): more accurate under noise, blur and compression, about 4 ms slower a
+    /// brightness): more accurate under noise, blur and compression, about 3 ms slower a
     /// frame; the report says whether it applied. Not with --camera (the patches are in the
     /// lens's image, the homography in the ideal one).
     #[arg(long)]

@@ -31,8 +31,8 @@ pub struct PhotometricParams {
     pub max_radius: i32,
     /// Largest patch radius sampled at every pixel; a larger patch is sampled every second
     /// pixel (every third past twice this radius, …), over the same extent and window. The
-    /// default, `max_radius`, samples every patch densely; 5 halves the refinement's cost, with
-    /// the same accuracy and arrivals within noise (BENCHMARKS.md). Below 1 it is taken as 1.
+    /// default, 5, costs half of sampling every patch densely (`max_radius`), with the same
+    /// accuracy and arrivals within noise (BENCHMARKS.md). Below 1 it is taken as 1.
     pub dense_radius: i32,
     /// Largest shift from H's prediction that an alignment may find, px (beyond it the point
     /// is dropped).
@@ -51,7 +51,7 @@ impl Default for PhotometricParams {
             radius_per_sigma: 2.0,
             min_radius: 4,
             max_radius: 12,
-            dense_radius: 12,
+            dense_radius: 5,
             max_shift_px: 3.0,
             iterations: 10,
             min_points: 20,
