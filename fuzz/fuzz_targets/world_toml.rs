@@ -27,6 +27,12 @@ fuzz_target!(|data: &[u8]| {
         supersampling: 1,
         ..RenderOptions::default()
     };
-    let img = render(&world, &Pose::from_degrees(0.0, -1.0, 0.0), &camera, &opts, &[]);
+    let img = render(
+        &world,
+        &Pose::from_degrees(0.0, -1.0, 0.0),
+        &camera,
+        &opts,
+        &[],
+    );
     assert!(img.data.iter().all(|v| v.is_finite()));
 });
