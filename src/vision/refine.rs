@@ -31,8 +31,8 @@ pub struct PhotometricParams {
     pub max_radius: i32,
     /// Largest patch radius sampled at every pixel; a larger patch is sampled every second
     /// pixel (every third past twice this radius, …), over the same extent and window. The
-    /// default, 5, costs half of sampling every patch densely (`max_radius`), with the same
-    /// accuracy and arrivals within noise (BENCHMARKS.md). Below 1 it is taken as 1.
+    /// default, 5, costs 55–65 % of sampling every patch densely (`max_radius`), with the
+    /// same accuracy and arrivals within noise (BENCHMARKS.md). Below 1 it is taken as 1.
     pub dense_radius: i32,
     /// Largest shift from H's prediction that an alignment may find, px (beyond it the point
     /// is dropped).
