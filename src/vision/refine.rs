@@ -8,14 +8,18 @@
 //! Both images are taken at the first octave's base blur (σ0 in input pixels,
 //! [`Features::base`](super::Features::base)). Where H enlarges (or shrinks) by a factor s, the
 //! image that is the sharper in the other's pixels is blurred to the same scale first, so
-//! that the two patches compare like with like.
+//! that the two patches compare like with like. The scale is rounded to a sixteenth of an
+//! octave, and the image keeps its last blurred copies ([`BaseImage`]): a cached target is
+//! blurred once for each step its scale passes through, not once a frame.
+
+use std::sync::Arc;
 
 use nalgebra::{Matrix2, Matrix3, Matrix4, Vector2, Vector4};
 use rayon::prelude::*;
 
 use super::alignment::{residual_sums, AlignmentPatch};
 use super::image::GrayImage;
-use super::scale_space::{blur, BufferPool};
+use super::scale_space::BaseImage;
 use super::simd::LANES;
 use crate::estimate::homography::refine_homography_weighted;
 use crate::estimate::{apply, transfer_error, Correspondence};
@@ -408,19 +412,19 @@ pub fn align_point(
     None
 }
 
-/// `img` blurred from σ0 to σ0 · `factor` (`factor` ≥ 1), or `None` when there is nothing to
-/// add.
-fn blurred_to(img: &GrayImage, factor: f64) -> Option<GrayImage> {
+/// Steps per octave to which the scale of the blur that matches the images is rounded: the
+/// blur's σ is then within 2.2 % of the exact one (half a step, 1/32 octave), and a target
+/// whose features are cached is blurred once for each step its scale passes through
+/// ([`BaseImage::blurred`]), not once a frame.
+const BLUR_STEPS_PER_OCTAVE: f64 = 16.0;
+
+/// `img` blurred from σ0 to about σ0 · `factor` (`factor` ≥ 1: the factor rounded to
+/// [`BLUR_STEPS_PER_OCTAVE`]), or `None` when there is nothing to add.
+fn blurred_to(img: &BaseImage, factor: f64) -> Option<Arc<GrayImage>> {
     (factor > BLUR_FROM).then(|| {
-        let extra = BASE_SIGMA * (factor * factor - 1.0).sqrt();
-        let data = blur(
-            &img.data,
-            img.width,
-            img.height,
-            extra as f32,
-            &BufferPool::default(),
-        );
-        GrayImage::new(img.width, img.height, data)
+        let steps = (factor.log2() * BLUR_STEPS_PER_OCTAVE).round();
+        let factor = (steps / BLUR_STEPS_PER_OCTAVE).exp2();
+        img.blurred((BASE_SIGMA * (factor * factor - 1.0).sqrt()) as f32)
     })
 }
 
@@ -453,8 +457,8 @@ pub enum PhotometricOutcome {
 /// no refinement: too few points, a scale change past 4×, or fewer than `p.min_points`
 /// aligned.
 pub fn refine_homography_photometric(
-    a: &GrayImage,
-    b: &GrayImage,
+    a: &BaseImage,
+    b: &BaseImage,
     h: &Matrix3<f64>,
     points: &[(Vector2<f64>, f64)],
     p: &PhotometricParams,
@@ -485,8 +489,8 @@ pub fn refine_homography_photometric(
     }
     let (a_blurred, b_blurred) = (blurred_to(a, 1.0 / scale), blurred_to(b, scale));
     let (a, b) = (
-        a_blurred.as_ref().unwrap_or(a),
-        b_blurred.as_ref().unwrap_or(b),
+        a_blurred.as_deref().unwrap_or(a.image()),
+        b_blurred.as_deref().unwrap_or(b.image()),
     );
     // Each point on its own (over the threads there are; the order, and so the fit, is the
     // same with any number).
@@ -700,6 +704,7 @@ mod tests {
             .map(|(x, y)| (Vector2::new(x + 0.3, y - 0.2), 2.5))
             .collect();
         let p = PhotometricParams::default();
+        let (a, b) = (BaseImage::new(a), BaseImage::new(b));
         let (refined, aligned) =
             refine_homography_photometric(&a, &b, &start, &points, &p).unwrap();
         assert!(aligned > 40 && aligned <= points.len(), "{aligned}");
@@ -714,5 +719,48 @@ mod tests {
             few,
             Err("only 10 inliers to align (at least 20 needed)".to_string())
         );
+    }
+
+    #[test]
+    fn a_zoomed_view_is_refined_against_its_blurred_copy() {
+        use crate::vision::scale_space::{blur, BufferPool};
+        // Both views at the base blur in their own pixels, as the features give them; B shows
+        // A enlarged 1.6 times, so B is the sharper and is blurred to A's scale first.
+        let tex = Texture::new(11, 160.0, 120.0);
+        let truth = Matrix3::new(1.6, 0.02, -40.0, -0.01, 1.6, -30.0, 0.0, 0.0, 1.0);
+        let at_base = |img: GrayImage| {
+            let data = blur(
+                &img.data,
+                img.width,
+                img.height,
+                BASE_SIGMA as f32,
+                &BufferPool::default(),
+            );
+            BaseImage::new(GrayImage::new(img.width, img.height, data))
+        };
+        let a = at_base(tex.image(&Matrix3::identity(), 1.0, 0.0, 0.002));
+        let b = at_base(tex.image(&truth, 0.9, 0.02, 0.002));
+        let start = Matrix3::new(1.0, 0.0, 0.5, 0.0, 1.0, -0.3, 0.0, 0.0, 1.0) * truth;
+        // Points whose patches stay inside B (A's central region, which B shows).
+        let points: Vec<(Vector2<f64>, f64)> = (0..7)
+            .flat_map(|i| (0..5).map(move |j| (38.0 + 14.0 * i as f64, 30.0 + 13.0 * j as f64)))
+            .map(|(x, y)| (Vector2::new(x + 0.3, y - 0.2), 2.0))
+            .collect();
+        let p = PhotometricParams::default();
+        let (refined, aligned) =
+            refine_homography_photometric(&a, &b, &start, &points, &p).unwrap();
+        assert!(aligned >= p.min_points, "{aligned}");
+        // The error over A's central region (the corners of A leave B).
+        let err = [(38.0, 30.0), (122.0, 30.0), (122.0, 82.0), (38.0, 82.0)]
+            .iter()
+            .map(|&(x, y)| {
+                let q = Vector2::new(x, y);
+                (apply(&(refined / refined[(2, 2)]), &q) - apply(&truth, &q)).norm()
+            })
+            .fold(0.0, f64::max);
+        assert!(err < 0.1, "{err}");
+        // A second refinement reads B's kept copy, with the same result.
+        let again = refine_homography_photometric(&a, &b, &start, &points, &p).unwrap();
+        assert_eq!(again, (refined, aligned));
     }
 }

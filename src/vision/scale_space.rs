@@ -67,6 +67,68 @@ impl BufferPool {
     }
 }
 
+/// How many further blurs of one image [`BaseImage`] keeps (the most recently used).
+const KEPT_BLURS: usize = 4;
+
+/// An image at the scale space's base blur (σ0 in input pixels; [`Features::base`]), with the
+/// copies of it blurred further that were asked for ([`BaseImage::blurred`]). The last few are
+/// kept, so that a target whose features are cached is blurred once for each blur asked of it,
+/// not once a frame.
+///
+/// [`Features::base`]: super::Features::base
+#[derive(Debug)]
+pub struct BaseImage {
+    image: GrayImage,
+    /// (the further σ's bits, the image blurred by it), the most recently used last.
+    blurred: std::sync::Mutex<Vec<(u32, std::sync::Arc<GrayImage>)>>,
+}
+
+impl BaseImage {
+    /// `image`, taken to be at the base blur.
+    pub fn new(image: GrayImage) -> Self {
+        BaseImage {
+            image,
+            blurred: std::sync::Mutex::new(Vec::new()),
+        }
+    }
+
+    /// The image.
+    pub fn image(&self) -> &GrayImage {
+        &self.image
+    }
+
+    /// The image blurred by a further Gaussian of `sigma` px ([`blur`]): from the kept copies
+    /// when it was asked for lately, else computed and kept.
+    pub fn blurred(&self, sigma: f32) -> std::sync::Arc<GrayImage> {
+        let key = sigma.to_bits();
+        if let Ok(mut kept) = self.blurred.lock() {
+            if let Some(i) = kept.iter().position(|(k, _)| *k == key) {
+                let entry = kept.remove(i);
+                let image = entry.1.clone();
+                kept.push(entry);
+                return image;
+            }
+        }
+        let (w, h) = (self.image.width, self.image.height);
+        let data = blur(&self.image.data, w, h, sigma, &BufferPool::default());
+        let image = std::sync::Arc::new(GrayImage::new(w, h, data));
+        if let Ok(mut kept) = self.blurred.lock() {
+            if kept.len() >= KEPT_BLURS {
+                kept.remove(0);
+            }
+            kept.push((key, image.clone()));
+        }
+        image
+    }
+}
+
+/// Equal when the images are: the kept blurs follow from the image.
+impl PartialEq for BaseImage {
+    fn eq(&self, other: &Self) -> bool {
+        self.image == other.image
+    }
+}
+
 /// A normalised 1-D Gaussian kernel of radius ⌈4σ⌉.
 pub fn gaussian_kernel(sigma: f32) -> Vec<f32> {
     let r = (4.0 * sigma).ceil().max(1.0) as i32;
@@ -263,6 +325,37 @@ pub fn recycle(octaves: Vec<Octave>, pool: &BufferPool) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_base_image_blurs_as_blur_does_and_keeps_its_last_blurs() {
+        let (w, h) = (41, 29);
+        let data: Vec<f32> = (0..w * h)
+            .map(|i| ((i * 7919) % 97) as f32 / 96.0)
+            .collect();
+        let base = BaseImage::new(GrayImage::new(w, h, data.clone()));
+        let pool = BufferPool::default();
+        let first = base.blurred(1.3);
+        assert_eq!(first.data, blur(&data, w, h, 1.3, &pool));
+        assert!(std::sync::Arc::ptr_eq(&first, &base.blurred(1.3)), "kept");
+        // Up to what is kept, other blurs leave it, and are what `blur` gives.
+        for s in 1..KEPT_BLURS {
+            let sigma = 1.0 + s as f32;
+            assert_eq!(base.blurred(sigma).data, blur(&data, w, h, sigma, &pool));
+        }
+        assert!(
+            std::sync::Arc::ptr_eq(&first, &base.blurred(1.3)),
+            "still kept"
+        );
+        // Then as many again: the least recently used goes, and is computed again.
+        for s in 1..=KEPT_BLURS {
+            base.blurred(10.0 + s as f32);
+        }
+        let recomputed = base.blurred(1.3);
+        assert!(!std::sync::Arc::ptr_eq(&first, &recomputed), "dropped");
+        assert_eq!(recomputed.data, first.data);
+        // Equality is the image's.
+        assert_eq!(base, BaseImage::new(GrayImage::new(w, h, data)));
+    }
 
     #[test]
     fn kernel_is_normalised_and_blur_keeps_the_mean() {

@@ -6,7 +6,7 @@
 use rayon::prelude::*;
 
 use super::image::GrayImage;
-use super::scale_space::{build, recycle, BufferPool, Octave, ScaleSpaceParams};
+use super::scale_space::{build, recycle, BaseImage, BufferPool, Octave, ScaleSpaceParams};
 use super::simd;
 
 /// Descriptor length, 4 × 4 × 8.
@@ -107,7 +107,7 @@ pub struct Features {
     /// The image at the first octave's base blur (σ0 = 1.6 input pixels, the input's size),
     /// which the photometric refinement of the homography reads ([`super::refine`]); `None`
     /// when the keypoints are not in this image's pixels (undistorted, or made up in a test).
-    pub base: Option<std::sync::Arc<GrayImage>>,
+    pub base: Option<std::sync::Arc<BaseImage>>,
 }
 
 impl Features {
@@ -254,7 +254,7 @@ fn detect_at_scales(img: &GrayImage, params: &SiftParams, pool: &BufferPool) -> 
     let base = octaves.iter().find(|o| o.index == 0).map(|o| {
         let mut data = Vec::with_capacity(o.width * o.height);
         data.extend_from_slice(&o.gauss[0]);
-        std::sync::Arc::new(GrayImage::new(o.width, o.height, data))
+        std::sync::Arc::new(BaseImage::new(GrayImage::new(o.width, o.height, data)))
     });
     let first_octave = octaves.first().map_or(0, |o| o.index);
     recycle(octaves, pool);
