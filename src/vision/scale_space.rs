@@ -97,8 +97,8 @@ impl BaseImage {
         &self.image
     }
 
-    /// The image blurred by a further Gaussian of `sigma` px ([`blur`]): from the kept copies
-    /// when it was asked for lately, else computed and kept.
+    /// The image blurred by a further Gaussian of `sigma` px (> 0; [`blur`]): from the kept
+    /// copies when it was asked for lately, else computed and kept.
     pub fn blurred(&self, sigma: f32) -> std::sync::Arc<GrayImage> {
         let key = sigma.to_bits();
         if let Ok(mut kept) = self.blurred.lock() {
