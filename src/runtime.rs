@@ -21,10 +21,13 @@ use crate::camera::Camera;
 use crate::control::{
     Case, ControlError, Controller, ControllerConfig, Desired, Estimator, Law, Limits,
 };
+use crate::estimate::transfer_error;
 use crate::geometry::transferred_margin;
 use crate::measurement::{FrameStats, MeasureError, Measurement, PlanarMotionCheck};
 use crate::robot::Command;
-use crate::vision::pipeline::{estimate_pair, FrontEndParams, FundamentalState};
+use crate::vision::pipeline::{
+    estimate_pair, estimate_pair_off_plane, FrontEndParams, FundamentalState,
+};
 use crate::vision::undistort::undistort_features;
 use crate::vision::{Detector, Features, GrayImage, PairEstimate};
 
@@ -92,6 +95,9 @@ pub struct VisualSensor {
     detector: Detector,
     params: FrontEndParams,
     check: PlanarMotionCheck,
+    /// Per target keypoint: seen off the plane by an earlier frame
+    /// ([`FrontEndParams::plane_memory`]).
+    off_plane: std::sync::Mutex<Vec<bool>>,
 }
 
 impl VisualSensor {
@@ -105,6 +111,7 @@ impl VisualSensor {
     ) -> Self {
         let (_, ideal_target) = undistort_features(target.features.clone(), &camera);
         VisualSensor {
+            off_plane: std::sync::Mutex::new(vec![false; ideal_target.len()]),
             target,
             ideal_target,
             camera,
@@ -124,8 +131,51 @@ impl VisualSensor {
         &self.params
     }
 
+    /// Flags in `flags` the target keypoints that `est` (of the frame whose ideal features are
+    /// `current`) shows off the plane: their match is an inlier of a determined F and lies more
+    /// than `off_plane_px` off H. Nothing is flagged from a frame where more matches would be
+    /// than H has inliers (an H gone astray, not points off its plane).
+    fn mark_off_plane(&self, est: &PairEstimate, current: &Features, flags: &mut [bool]) {
+        if est.fundamental.is_none()
+            || !matches!(est.fundamental_state, FundamentalState::Determined { .. })
+        {
+            return;
+        }
+        let limit = self.params.off_plane_px.powi(2);
+        let off: Vec<usize> = est
+            .matches
+            .iter()
+            .zip(&est.fundamental_inliers)
+            .filter(|&(m, &inlier)| {
+                let (ka, kb) = (&self.ideal_target.keypoints[m.a], &current.keypoints[m.b]);
+                let c = (
+                    Vector2::new(f64::from(ka.x), f64::from(ka.y)),
+                    Vector2::new(f64::from(kb.x), f64::from(kb.y)),
+                );
+                inlier && transfer_error(&est.homography, &c) > limit
+            })
+            .map(|(m, _)| m.a)
+            .collect();
+        if off.len() <= est.n_homography_inliers() {
+            for a in off {
+                if let Some(f) = flags.get_mut(a) {
+                    *f = true;
+                }
+            }
+        }
+    }
+
+    /// The target keypoints flagged off the plane so far ([`FrontEndParams::plane_memory`]).
+    pub fn off_plane_keypoints(&self) -> usize {
+        self.off_plane
+            .lock()
+            .map_or(0, |f| f.iter().filter(|&&o| o).count())
+    }
+
     /// Measures `image`: features, matching against the target, homography (with the guided
-    /// rounds), F, and the controller's measurement with the patch's margin.
+    /// rounds), F, and the controller's measurement with the patch's margin. With
+    /// [`FrontEndParams::plane_memory`], the target keypoints earlier frames showed off the
+    /// plane are left out of H, and this frame's are added to them.
     pub fn measure(&self, image: &GrayImage) -> Frame {
         let t1 = Instant::now();
         let detected = self.detector.detect(image);
@@ -141,7 +191,17 @@ impl VisualSensor {
             features_ms: t1.elapsed().as_secs_f64() * 1e3,
             ..FrameStats::default()
         };
-        let (measurement, estimate) = match estimate_pair(&self.ideal_target, ideal, &self.params) {
+        let estimate = if self.params.plane_memory {
+            let flags = self.off_plane.lock().map(|f| f.clone()).unwrap_or_default();
+            let est = estimate_pair_off_plane(&self.ideal_target, ideal, &self.params, &flags);
+            if let (Ok(est), Ok(mut flags)) = (&est, self.off_plane.lock()) {
+                self.mark_off_plane(est, ideal, &mut flags);
+            }
+            est
+        } else {
+            estimate_pair(&self.ideal_target, ideal, &self.params)
+        };
+        let (measurement, estimate) = match estimate {
             Err(e) => (Err(MeasureError::Vision(e)), None),
             Ok(est) => {
                 stats.matches = est.matches.len();

@@ -378,3 +378,70 @@ fn a_servo_run_written_as_a_bag_reads_back_in_python() {
     assert_eq!(again.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&again.stderr).contains("exists"));
 }
+
+#[test]
+fn the_plane_memory_keeps_the_boards_out_of_the_homography_near_the_goal() {
+    // The default world has boards in front of the wall. Frames from 2.8 m out to 0.55 m, the
+    // last where the boards' parallax is under the homography's threshold: without the memory
+    // their points are inliers of H, and its h33 is off (BENCHMARKS.md).
+    let s = Scenario::from_toml_str(homing::scenario::SERVO_DEFAULT, "servo-default").unwrap();
+    let exact = s.analytic_sensor();
+    let last_error = |plane_memory: bool| -> (f64, usize) {
+        let mut s = s.clone();
+        s.servo.plane_memory = plane_memory;
+        let (camera, sensor) = homing::servo::image_sensor(&s).unwrap();
+        let mut error = f64::NAN;
+        for k in 0..=8u64 {
+            let f = k as f64 / 8.0;
+            let q = Pose::from_degrees(-0.21 + 0.196 * f, -2.77 + 2.22 * f, -6.96 + 4.08 * f);
+            let img = camera.image(&q.compose_from(&s.target), 0.2 * k as f64, k);
+            let m = sensor.measure(&img).measurement.expect("a measurement");
+            error = (m.h33() - exact.exact(&q).unwrap().h33()).abs();
+        }
+        (error, sensor.off_plane_keypoints())
+    };
+    let ((without, none), (with, flagged)) = (last_error(false), last_error(true));
+    assert_eq!(none, 0);
+    assert!(flagged > 20, "{flagged} target keypoints flagged");
+    assert!(
+        without > 0.01 && with < without / 4.0,
+        "h33 error {without} without the memory, {with} with it"
+    );
+}
+
+#[test]
+fn keypoints_left_out_of_the_homography_are_none_of_its_inliers() {
+    use homing::vision::pipeline::estimate_pair_off_plane;
+    let s = Scenario::from_toml_str(homing::scenario::SERVO_DEFAULT, "servo-default").unwrap();
+    let (camera, sensor) = homing::servo::image_sensor(&s).unwrap();
+    let q = Pose::from_degrees(-0.1, -1.5, -4.0);
+    let img = camera.image(&q.compose_from(&s.target), 0.0, 0);
+    let p = s.servo.front_end();
+    let (a, b) = (
+        sensor.target().features(),
+        &detect_and_describe(&img, &p.sift),
+    );
+    let plain = estimate_pair(a, b, &p).unwrap();
+    // Every keypoint flagged leaves too few: the estimate is the plain one.
+    let all = vec![true; a.len()];
+    assert_eq!(
+        estimate_pair_off_plane(a, b, &p, &all).unwrap().homography,
+        plain.homography
+    );
+    // Every second one: none of them is an inlier of H, and H is still the plane's.
+    let every_second: Vec<bool> = (0..a.len()).map(|i| i % 2 == 0).collect();
+    let est = estimate_pair_off_plane(a, b, &p, &every_second).unwrap();
+    let (support, inliers) = est.homography_support();
+    let used: Vec<_> = support.iter().zip(inliers).filter(|(_, &i)| i).collect();
+    assert!(used.len() >= p.min_support, "{} inliers", used.len());
+    assert!(used.iter().all(|(m, _)| !every_second[m.a]));
+    let truth = homography_pixel(&q, &Plane::seed(), &s.camera);
+    let worst = [(0.0, 0.0), (639.0, 0.0), (639.0, 479.0), (0.0, 479.0)]
+        .iter()
+        .map(|&(x, y)| {
+            let c = Vector2::new(x, y);
+            (apply(&est.homography, &c) - apply(&truth, &c)).norm()
+        })
+        .fold(0.0, f64::max);
+    assert!(worst < 2.0, "corner error {worst} px");
+}

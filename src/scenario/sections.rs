@@ -978,6 +978,11 @@ pub struct ServoSettings {
     /// `homing servo --photometric`): more accurate, at a few ms a frame. Not with a lens
     /// model (the keypoints are undistorted, the patches are not).
     pub photometric: bool,
+    /// Remember the target keypoints a frame shows off the plane and leave them out of the
+    /// homography from then on (`FrontEndParams::plane_memory`; `homing servo
+    /// --plane-memory`): near the goal the parallax of points off the plane falls under the
+    /// homography's threshold and they would pull it off the plane. Off by default.
+    pub plane_memory: bool,
     /// A frame with fewer keypoints than this is detected again with the first octave doubled
     /// (`SiftParams::double_below`, 200 by default): four to five times the features' time on
     /// such frames. 0 never doubles it, for a frame time that does not depend on the view.
@@ -1060,6 +1065,7 @@ impl Default for ServoSettings {
             occluder: None,
             faults: FaultSettings::default(),
             photometric: false,
+            plane_memory: false,
             double_below: crate::vision::SiftParams::default().double_below,
         }
     }
@@ -1075,6 +1081,7 @@ impl ServoSettings {
         params.photometric = self
             .photometric
             .then(crate::vision::refine::PhotometricParams::default);
+        params.plane_memory = self.plane_memory;
         params
     }
 

@@ -51,6 +51,13 @@ pub struct FrontEndParams {
     /// (6: twice the homography's default threshold). Its own parameter, so that a tighter
     /// homography threshold does not make F count as determined on less parallax.
     pub off_plane_px: f64,
+    /// In a loop over frames ([`crate::runtime::VisualSensor`]): remember the target keypoints
+    /// that a frame shows off the plane (a match that is an inlier of a determined F and lies
+    /// more than `off_plane_px` off H), and leave them out of H from then on
+    /// ([`estimate_pair_off_plane`]). Near the goal the parallax of points off the plane falls
+    /// under the homography's threshold, and they would pull H off the plane (BENCHMARKS.md).
+    /// Off by default.
+    pub plane_memory: bool,
 }
 
 impl Default for FrontEndParams {
@@ -67,6 +74,7 @@ impl Default for FrontEndParams {
             min_support: 25,
             min_off_plane: 15,
             off_plane_px: 6.0,
+            plane_memory: false,
         }
     }
 }
@@ -216,6 +224,19 @@ pub fn estimate_pair(
     b: &Features,
     p: &FrontEndParams,
 ) -> Result<PairEstimate, VisionError> {
+    estimate_pair_off_plane(a, b, p, &[])
+}
+
+/// [`estimate_pair`] with the keypoints of A flagged in `off_plane` (indexed as `a.keypoints`;
+/// shorter or empty: the rest unflagged) left out of the homography: of its sample, its guided
+/// rounds and its refinement, and of its inliers. They are kept for F, which needs points off
+/// the plane. When fewer than `p.min_matches` matches are left, every match is used.
+pub fn estimate_pair_off_plane(
+    a: &Features,
+    b: &Features,
+    p: &FrontEndParams,
+    off_plane: &[bool],
+) -> Result<PairEstimate, VisionError> {
     let start = Instant::now();
     for (name, f) in [("image A", a), ("image B", b)] {
         if f.len() < p.min_matches {
@@ -231,13 +252,29 @@ pub fn estimate_pair(
     let t_match = ms(t);
     let (c, weights) = correspondences(a, b, &matches);
     let t = Instant::now();
-    let mut hfit = robust_homography(&c, Some(&weights), p)?;
+    let flagged = |i: usize| off_plane.get(i).copied().unwrap_or(false);
+    let kept: Vec<usize> = (0..matches.len())
+        .filter(|&i| !flagged(matches[i].a))
+        .collect();
+    // Left out only when some are flagged and enough are left for an estimate.
+    let excluding = kept.len() < matches.len() && kept.len() >= p.min_matches;
+    let on_plane = |i: usize| !excluding || !flagged(matches[i].a);
+    let mut hfit = if excluding {
+        let c_h: Vec<Correspondence> = kept.iter().map(|&i| c[i]).collect();
+        let w_h: Vec<f64> = kept.iter().map(|&i| weights[i]).collect();
+        let mut fit = robust_homography(&c_h, Some(&w_h), p)?;
+        fit.inliers = plane_inliers(&fit.model, &c, p, &on_plane);
+        fit
+    } else {
+        robust_homography(&c, Some(&weights), p)?
+    };
     let mut guided = (Vec::new(), Vec::new());
     if let Some(g) = &p.guided {
         let first = hfit.n_inliers;
-        if let Some((set, fit)) = guided_rounds(a, b, &hfit.model, first, p, g) {
+        let keep = |m: &Match| !excluding || !flagged(m.a);
+        if let Some((set, fit)) = guided_rounds(a, b, &hfit.model, first, p, g, &keep) {
             hfit.model = fit.model / fit.model[(2, 2)];
-            hfit.inliers = inlier_flags(&hfit.model, &c, p);
+            hfit.inliers = plane_inliers(&hfit.model, &c, p, &on_plane);
             hfit.rms_px = fit.rms_px;
             guided = (set, fit.inliers);
         }
@@ -247,7 +284,7 @@ pub fn estimate_pair(
             // The refined model replaces the keypoints' one: its inlier flags and RMS over the
             // set H is estimated from.
             hfit.model = refined;
-            hfit.inliers = inlier_flags(&refined, &c, p);
+            hfit.inliers = plane_inliers(&refined, &c, p, &on_plane);
             if guided.0.is_empty() {
                 hfit.rms_px = inlier_rms(&refined, &c, &hfit.inliers);
             } else {
@@ -280,6 +317,20 @@ pub fn estimate_pair(
     est.timing.homography = t_h;
     est.timing.total = ms(start);
     Ok(est)
+}
+
+/// [`inlier_flags`] of `c` under `h`, false where `on_plane` is (a point left out of H).
+fn plane_inliers(
+    h: &Matrix3<f64>,
+    c: &[Correspondence],
+    p: &FrontEndParams,
+    on_plane: &dyn Fn(usize) -> bool,
+) -> Vec<bool> {
+    let mut flags = inlier_flags(h, c, p);
+    for (i, f) in flags.iter_mut().enumerate() {
+        *f &= on_plane(i);
+    }
+    flags
 }
 
 /// Inlier flags of `c` under `h`: transfer error within the homography's threshold.
@@ -405,7 +456,8 @@ fn correspondences(
 /// number is taken and ends the rounds; one that loses inliers is dropped). From a homography
 /// fitted to a few, clustered inliers (a strong viewpoint change) the rounds spread the support
 /// over the image, which makes the result much less dependent on the sampler's seed
-/// (BENCHMARKS.md). `first` is the inlier count of `h` on the ratio-test matches; `None` when no
+/// (BENCHMARKS.md). Only the guided matches that `keep` accepts take part (the others are of
+/// keypoints left out of H). `first` is the inlier count of `h` on the ratio-test matches; `None` when no
 /// round reached it.
 fn guided_rounds(
     a: &Features,
@@ -414,12 +466,14 @@ fn guided_rounds(
     first: usize,
     p: &FrontEndParams,
     g: &GuidedParams,
+    keep: &dyn Fn(&Match) -> bool,
 ) -> Option<(Vec<Match>, RobustFit)> {
     let mut h = *h;
     let mut best: Option<(Vec<Match>, RobustFit)> = None;
     let mut n_best = first;
     for _ in 0..g.max_rounds {
-        let set = guided_matches(a, b, &h, p.homography.threshold_px, g);
+        let mut set = guided_matches(a, b, &h, p.homography.threshold_px, g);
+        set.retain(keep);
         if best.as_ref().is_some_and(|(prev, _)| *prev == set) {
             break;
         }
