@@ -21,12 +21,12 @@ use crate::camera::Camera;
 use crate::control::{
     Case, ControlError, Controller, ControllerConfig, Desired, Estimator, Law, Limits,
 };
-use crate::estimate::transfer_error;
 use crate::geometry::transferred_margin;
 use crate::measurement::{FrameStats, MeasureError, Measurement, PlanarMotionCheck};
 use crate::robot::Command;
 use crate::vision::pipeline::{
-    estimate_pair, estimate_pair_off_plane, FrontEndParams, FundamentalState,
+    correspondences, estimate_pair, estimate_pair_off_plane, lies_off_plane, FrontEndParams,
+    FundamentalState,
 };
 use crate::vision::undistort::undistort_features;
 use crate::vision::{Detector, Features, GrayImage, PairEstimate};
@@ -141,20 +141,14 @@ impl VisualSensor {
         {
             return;
         }
-        let limit = self.params.off_plane_px.powi(2);
+        let (c, _) = correspondences(&self.ideal_target, current, &est.matches);
         let off: Vec<usize> = est
             .matches
             .iter()
+            .zip(&c)
             .zip(&est.fundamental_inliers)
-            .filter(|&(m, &inlier)| {
-                let (ka, kb) = (&self.ideal_target.keypoints[m.a], &current.keypoints[m.b]);
-                let c = (
-                    Vector2::new(f64::from(ka.x), f64::from(ka.y)),
-                    Vector2::new(f64::from(kb.x), f64::from(kb.y)),
-                );
-                inlier && transfer_error(&est.homography, &c) > limit
-            })
-            .map(|(m, _)| m.a)
+            .filter(|&((_, c), &inlier)| inlier && lies_off_plane(&est.homography, c, &self.params))
+            .map(|((m, _), _)| m.a)
             .collect();
         if off.len() <= est.n_homography_inliers() {
             for a in off {

@@ -258,7 +258,8 @@ pub fn estimate_pair_off_plane(
         .collect();
     // Left out only when some are flagged and enough are left for an estimate.
     let excluding = kept.len() < matches.len() && kept.len() >= p.min_matches;
-    let on_plane = |i: usize| !excluding || !flagged(matches[i].a);
+    let keep = |m: &Match| !excluding || !flagged(m.a);
+    let on_plane = |i: usize| keep(&matches[i]);
     let mut hfit = if excluding {
         let c_h: Vec<Correspondence> = kept.iter().map(|&i| c[i]).collect();
         let w_h: Vec<f64> = kept.iter().map(|&i| weights[i]).collect();
@@ -271,7 +272,6 @@ pub fn estimate_pair_off_plane(
     let mut guided = (Vec::new(), Vec::new());
     if let Some(g) = &p.guided {
         let first = hfit.n_inliers;
-        let keep = |m: &Match| !excluding || !flagged(m.a);
         if let Some((set, fit)) = guided_rounds(a, b, &hfit.model, first, p, g, &keep) {
             hfit.model = fit.model / fit.model[(2, 2)];
             hfit.inliers = plane_inliers(&hfit.model, &c, p, &on_plane);
@@ -428,7 +428,7 @@ fn distinct_points(c: &[Correspondence], inliers: &[bool]) -> usize {
 /// The pixel correspondences of `matches` and their weights 2/(σ_A² + σ_B²): a keypoint's
 /// position is known to a fraction of its scale σ, so the inverse of the two keypoints'
 /// variances added.
-fn correspondences(
+pub(crate) fn correspondences(
     a: &Features,
     b: &Features,
     matches: &[Match],
@@ -544,6 +544,12 @@ fn robust_homography(
     }
 }
 
+/// Whether the correspondence `c` lies off the plane of the homography `h`: transfer error above
+/// `p.off_plane_px` (F's determination and the plane's memory both ask this).
+pub(crate) fn lies_off_plane(h: &Matrix3<f64>, c: &Correspondence, p: &FrontEndParams) -> bool {
+    transfer_error(h, c) > p.off_plane_px.powi(2)
+}
+
 /// The estimate with the homography `hfit` (h33 = 1) and the robust fundamental matrix of `c`
 /// (method §6), which counts as determined only when enough of its inliers lie off the plane of
 /// that homography (transfer error above `off_plane_px`). Times: the fundamental matrix.
@@ -552,7 +558,6 @@ fn with_fundamental(c: &[Correspondence], hfit: RobustFit, p: &FrontEndParams) -
     let t = Instant::now();
     let ffit = estimate_fundamental(c, &p.fundamental);
     let t_f = ms(t);
-    let ht2 = p.off_plane_px.powi(2);
     let (fundamental, fundamental_inliers, state, epipoles) = match ffit {
         None => (
             None,
@@ -566,7 +571,7 @@ fn with_fundamental(c: &[Correspondence], hfit: RobustFit, p: &FrontEndParams) -
             let off_plane = c
                 .iter()
                 .zip(&f.inliers)
-                .filter(|(m, &inl)| inl && transfer_error(&h, m) > ht2)
+                .filter(|(m, &inl)| inl && lies_off_plane(&h, m, p))
                 .count();
             let enough = off_plane >= p.min_off_plane && off_plane * 20 >= f.n_inliers;
             if enough {
