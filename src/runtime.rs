@@ -95,9 +95,54 @@ pub struct VisualSensor {
     detector: Detector,
     params: FrontEndParams,
     check: PlanarMotionCheck,
-    /// Per target keypoint: seen off the plane by an earlier frame
-    /// ([`FrontEndParams::plane_memory`]).
-    off_plane: std::sync::Mutex<Vec<bool>>,
+    /// What earlier frames showed of the target keypoints ([`FrontEndParams::plane_memory`]).
+    memory: std::sync::Mutex<PlaneMemory>,
+}
+
+/// The plane's memory ([`FrontEndParams::plane_memory`]): the target keypoints that frames
+/// showed off the plane, and the plane those frames' homographies were of.
+#[derive(Debug)]
+struct PlaneMemory {
+    /// Per target keypoint: seen off the plane.
+    off_plane: Vec<bool>,
+    /// The target keypoints among the homography's inliers in the last frame the memory learnt
+    /// from (sorted; empty before the first).
+    on_plane: Vec<usize>,
+}
+
+impl PlaneMemory {
+    fn new(keypoints: usize) -> Self {
+        PlaneMemory {
+            off_plane: vec![false; keypoints],
+            on_plane: Vec::new(),
+        }
+    }
+
+    /// Learns from a frame whose homography has the target keypoints `inliers` (sorted,
+    /// distinct) and shows `off` off its plane (`None`: F not determined, nothing to flag).
+    /// A frame whose homography shares fewer than half of its inliers with the last frame the
+    /// memory learnt from is of another plane (a board in front of the wall that took over
+    /// the consensus), and is not learnt from. Nor is one that would flag more keypoints than
+    /// its homography has inliers (an H gone astray, not points off its plane).
+    fn learn(&mut self, inliers: Vec<usize>, off: Option<Vec<usize>>) {
+        if !self.on_plane.is_empty() {
+            let shared = inliers
+                .iter()
+                .filter(|k| self.on_plane.binary_search(k).is_ok())
+                .count();
+            if 2 * shared < inliers.len().min(self.on_plane.len()) {
+                return;
+            }
+        }
+        if let Some(off) = off.filter(|off| off.len() <= inliers.len()) {
+            for a in off {
+                if let Some(f) = self.off_plane.get_mut(a) {
+                    *f = true;
+                }
+            }
+        }
+        self.on_plane = inliers;
+    }
 }
 
 impl VisualSensor {
@@ -111,7 +156,7 @@ impl VisualSensor {
     ) -> Self {
         let (_, ideal_target) = undistort_features(target.features.clone(), &camera);
         VisualSensor {
-            off_plane: std::sync::Mutex::new(vec![false; ideal_target.len()]),
+            memory: std::sync::Mutex::new(PlaneMemory::new(ideal_target.len())),
             target,
             ideal_target,
             camera,
@@ -131,39 +176,41 @@ impl VisualSensor {
         &self.params
     }
 
-    /// Flags in `flags` the target keypoints that `est` (of the frame whose ideal features are
-    /// `current`) shows off the plane: their match is an inlier of a determined F and lies more
-    /// than `off_plane_px` off H. Nothing is flagged from a frame where more matches would be
-    /// than H has inliers (an H gone astray, not points off its plane).
-    fn mark_off_plane(&self, est: &PairEstimate, current: &Features, flags: &mut [bool]) {
-        if est.fundamental.is_none()
-            || !matches!(est.fundamental_state, FundamentalState::Determined { .. })
-        {
-            return;
-        }
-        let (c, _) = correspondences(&self.ideal_target, current, &est.matches);
-        let off: Vec<usize> = est
-            .matches
+    /// What the plane's memory learns from `est`, of the frame whose ideal features are
+    /// `current` ([`PlaneMemory::learn`]): the target keypoints among H's inliers, and those
+    /// whose match is an inlier of a determined F and lies more than `off_plane_px` off H.
+    fn remember(&self, est: &PairEstimate, current: &Features, memory: &mut PlaneMemory) {
+        let (support, flags) = est.homography_support();
+        let mut inliers: Vec<usize> = support
             .iter()
-            .zip(&c)
-            .zip(&est.fundamental_inliers)
-            .filter(|&((_, c), &inlier)| inlier && lies_off_plane(&est.homography, c, &self.params))
-            .map(|((m, _), _)| m.a)
+            .zip(flags)
+            .filter(|(_, &inlier)| inlier)
+            .map(|(m, _)| m.a)
             .collect();
-        if off.len() <= est.n_homography_inliers() {
-            for a in off {
-                if let Some(f) = flags.get_mut(a) {
-                    *f = true;
-                }
-            }
-        }
+        inliers.sort_unstable();
+        inliers.dedup();
+        let determined = est.fundamental.is_some()
+            && matches!(est.fundamental_state, FundamentalState::Determined { .. });
+        let off = determined.then(|| {
+            let (c, _) = correspondences(&self.ideal_target, current, &est.matches);
+            est.matches
+                .iter()
+                .zip(&c)
+                .zip(&est.fundamental_inliers)
+                .filter(|&((_, c), &inlier)| {
+                    inlier && lies_off_plane(&est.homography, c, &self.params)
+                })
+                .map(|((m, _), _)| m.a)
+                .collect()
+        });
+        memory.learn(inliers, off);
     }
 
     /// The target keypoints flagged off the plane so far ([`FrontEndParams::plane_memory`]).
     pub fn off_plane_keypoints(&self) -> usize {
-        self.off_plane
+        self.memory
             .lock()
-            .map_or(0, |f| f.iter().filter(|&&o| o).count())
+            .map_or(0, |m| m.off_plane.iter().filter(|&&o| o).count())
     }
 
     /// Measures `image`: features, matching against the target, homography (with the guided
@@ -186,10 +233,14 @@ impl VisualSensor {
             ..FrameStats::default()
         };
         let estimate = if self.params.plane_memory {
-            let flags = self.off_plane.lock().map(|f| f.clone()).unwrap_or_default();
+            let flags = self
+                .memory
+                .lock()
+                .map(|m| m.off_plane.clone())
+                .unwrap_or_default();
             let est = estimate_pair_off_plane(&self.ideal_target, ideal, &self.params, &flags);
-            if let (Ok(est), Ok(mut flags)) = (&est, self.off_plane.lock()) {
-                self.mark_off_plane(est, ideal, &mut flags);
+            if let (Ok(est), Ok(mut memory)) = (&est, self.memory.lock()) {
+                self.remember(est, ideal, &mut memory);
             }
             est
         } else {
@@ -772,5 +823,40 @@ mod tests {
             &None,
         );
         assert!(cut && c == Command::STOP);
+    }
+
+    #[test]
+    fn the_plane_memory_learns_only_from_frames_of_its_plane() {
+        let flagged = |m: &PlaneMemory| -> Vec<usize> {
+            (0..m.off_plane.len()).filter(|&i| m.off_plane[i]).collect()
+        };
+        let mut m = PlaneMemory::new(20);
+        // The first frame is learnt from: its inliers are the plane, its off-plane points flagged.
+        m.learn((0..8).collect(), Some(vec![10, 11]));
+        assert_eq!(
+            (flagged(&m), m.on_plane.clone()),
+            (vec![10, 11], (0..8).collect())
+        );
+        // A frame of another plane (3 of its 8 inliers shared, fewer than half): nothing learnt.
+        m.learn(vec![5, 6, 7, 12, 13, 14, 15, 16], Some(vec![0, 1, 2]));
+        assert_eq!(
+            (flagged(&m), m.on_plane.clone()),
+            (vec![10, 11], (0..8).collect())
+        );
+        // Half shared: the same plane, seen from further on.
+        m.learn(vec![4, 5, 6, 7, 12, 13, 14, 15], Some(vec![18]));
+        assert_eq!(flagged(&m), vec![10, 11, 18]);
+        assert_eq!(m.on_plane, vec![4, 5, 6, 7, 12, 13, 14, 15]);
+        // F not determined: the plane followed, nothing flagged; more off the plane than H's
+        // inliers: the same.
+        m.learn(vec![4, 5, 6, 7], None);
+        m.learn(vec![4, 5, 6], Some(vec![0, 1, 2, 3]));
+        assert_eq!(
+            (flagged(&m), m.on_plane.clone()),
+            (vec![10, 11, 18], vec![4, 5, 6])
+        );
+        // An index past the target's keypoints is ignored.
+        m.learn(vec![4, 5, 6], Some(vec![25]));
+        assert_eq!(flagged(&m), vec![10, 11, 18]);
     }
 }

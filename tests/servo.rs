@@ -410,6 +410,48 @@ fn the_plane_memory_keeps_the_boards_out_of_the_homography_near_the_goal() {
 }
 
 #[test]
+fn the_plane_memory_learns_nothing_from_a_frame_whose_homography_is_a_boards() {
+    // Three frames of a Monte Carlo start 6.5 m out and 1.95 m to the side (BENCHMARKS.md): the
+    // second has too few keypoints at input resolution, is detected again with the first octave
+    // doubled, and its consensus is a board's in front of the wall (F determined, the wall's
+    // points "off the plane"). Had the memory learnt from it, the wall's keypoints would be
+    // flagged and the third frame's homography would be of what is left.
+    let s = Scenario::from_toml_str(homing::scenario::SERVO_SMOOTH, "servo-smooth").unwrap();
+    let mut with = s.clone();
+    with.servo.plane_memory = true;
+    let (camera, sensor) = homing::servo::image_sensor(&with).unwrap();
+    let exact = s.analytic_sensor();
+    let poses = [
+        (1.951130, -6.549247, -3.992945),
+        (1.967308, -6.498876, 25.661973),
+        (1.965315, -6.494683, 25.170361),
+    ]
+    .map(|(x, z, phi)| Pose::from_degrees(x, z, phi));
+    let frames: Vec<_> = poses
+        .iter()
+        .enumerate()
+        .map(|(k, q)| {
+            let img = camera.image(&q.compose_from(&s.target), 0.2 * k as f64, k as u64);
+            (sensor.measure(&img), sensor.off_plane_keypoints())
+        })
+        .collect();
+    let h33 = |k: usize| {
+        frames[k]
+            .0
+            .measurement
+            .as_ref()
+            .expect("a measurement")
+            .h33()
+    };
+    let truth = |k: usize| exact.exact(&poses[k]).unwrap().h33();
+    // The board's frame: a homography 20 % off in h33, F determined.
+    assert!((h33(1) - truth(1)).abs() > 0.2, "{} {}", h33(1), truth(1));
+    assert!(frames[1].0.stats.fundamental_determined);
+    assert_eq!(frames[1].1, frames[0].1, "flagged from the board's frame");
+    assert!((h33(2) - truth(2)).abs() < 0.01, "{} {}", h33(2), truth(2));
+}
+
+#[test]
 fn keypoints_left_out_of_the_homography_are_none_of_its_inliers() {
     use homing::vision::pipeline::estimate_pair_off_plane;
     let s = Scenario::from_toml_str(homing::scenario::SERVO_DEFAULT, "servo-default").unwrap();
@@ -426,6 +468,20 @@ fn keypoints_left_out_of_the_homography_are_none_of_its_inliers() {
     let all = vec![true; a.len()];
     assert_eq!(
         estimate_pair_off_plane(a, b, &p, &all).unwrap().homography,
+        plain.homography
+    );
+    // All but the keypoints of 20 matches: enough to try (12) but too few to support H (25),
+    // so the estimate without them fails and every match is taken back.
+    let mut all_but_20 = vec![true; a.len()];
+    for m in plain.matches.iter().take(20) {
+        all_but_20[m.a] = false;
+    }
+    let left = plain.matches.iter().filter(|m| !all_but_20[m.a]).count();
+    assert!(left >= p.min_matches && left < p.min_support, "{left} left");
+    assert_eq!(
+        estimate_pair_off_plane(a, b, &p, &all_but_20)
+            .unwrap()
+            .homography,
         plain.homography
     );
     // Every second one: none of them is an inlier of H, and H is still the plane's.

@@ -31,11 +31,11 @@ pub(crate) struct ServoArgs {
     /// servo.photometric): more accurate, a few ms a frame slower; not with a lens model.
     #[arg(long)]
     photometric: bool,
-    /// Remember the target keypoints a frame shows off the wall's plane and leave them out of
-    /// the homography from then on (sets servo.plane_memory): near the goal they would pull it
-    /// off the plane.
+    /// Forget the target keypoints frames show off the wall's plane (sets servo.plane_memory =
+    /// false): by default they are left out of the homography, which near the goal they would
+    /// pull off the plane.
     #[arg(long)]
-    plane_memory: bool,
+    no_plane_memory: bool,
     /// The camera's calibration file (ROS, OpenCV or Kalibr YAML): the rendering camera and
     /// the controller's model, in place of the scenario's [camera].
     #[arg(long)]
@@ -122,7 +122,7 @@ pub(crate) fn run_servo(args: ServoArgs) -> Result<ExitCode, Failure> {
         gain,
         occluder,
         photometric,
-        plane_memory,
+        no_plane_memory,
         camera,
         mcap,
         law,
@@ -142,7 +142,7 @@ pub(crate) fn run_servo(args: ServoArgs) -> Result<ExitCode, Failure> {
         s.servo.occluder = Some(homing::scenario::OccluderSettings::left_half_of_the_wall());
     }
     s.servo.photometric |= photometric;
-    s.servo.plane_memory |= plane_memory;
+    s.servo.plane_memory &= !no_plane_memory;
     if let Some(c) = &camera {
         use_camera_file(&mut s, c)?;
     }

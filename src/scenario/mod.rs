@@ -607,11 +607,11 @@ mod tests {
             Scenario::from_toml_str(&format!("{START}[servo]\ndouble_below = 0\n"), "t").unwrap();
         assert_eq!(never.servo.front_end().sift.double_below, 0);
         assert_ne!(sift.double_below, 0);
-        assert!(!s.servo.front_end().plane_memory);
-        let memory =
-            Scenario::from_toml_str(&format!("{START}[servo]\nplane_memory = true\n"), "t")
+        assert!(s.servo.front_end().plane_memory);
+        let forget =
+            Scenario::from_toml_str(&format!("{START}[servo]\nplane_memory = false\n"), "t")
                 .unwrap();
-        assert!(memory.servo.front_end().plane_memory);
+        assert!(!forget.servo.front_end().plane_memory);
     }
 
     #[test]

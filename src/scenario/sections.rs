@@ -979,9 +979,9 @@ pub struct ServoSettings {
     /// model (the keypoints are undistorted, the patches are not).
     pub photometric: bool,
     /// Remember the target keypoints a frame shows off the plane and leave them out of the
-    /// homography from then on (`FrontEndParams::plane_memory`; `homing servo
-    /// --plane-memory`): near the goal the parallax of points off the plane falls under the
-    /// homography's threshold and they would pull it off the plane. Off by default.
+    /// homography from then on (`FrontEndParams::plane_memory`; off with `homing servo
+    /// --no-plane-memory`): near the goal the parallax of points off the plane falls under the
+    /// homography's threshold and they would pull it off the plane. On by default.
     pub plane_memory: bool,
     /// A frame with fewer keypoints than this is detected again with the first octave doubled
     /// (`SiftParams::double_below`, 200 by default): four to five times the features' time on
@@ -1065,7 +1065,7 @@ impl Default for ServoSettings {
             occluder: None,
             faults: FaultSettings::default(),
             photometric: false,
-            plane_memory: false,
+            plane_memory: crate::vision::FrontEndParams::default().plane_memory,
             double_below: crate::vision::SiftParams::default().double_below,
         }
     }

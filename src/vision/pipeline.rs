@@ -56,7 +56,9 @@ pub struct FrontEndParams {
     /// more than `off_plane_px` off H), and leave them out of H from then on
     /// ([`estimate_pair_off_plane`]). Near the goal the parallax of points off the plane falls
     /// under the homography's threshold, and they would pull H off the plane (BENCHMARKS.md).
-    /// Off by default.
+    /// A frame whose H shares fewer than half of its inliers with the last frame learnt from is
+    /// of another plane, and nothing is learnt from it (method §11). On by default: in the
+    /// Monte Carlo on images more starts arrive, and closer (BENCHMARKS.md).
     pub plane_memory: bool,
 }
 
@@ -74,7 +76,7 @@ impl Default for FrontEndParams {
             min_support: 25,
             min_off_plane: 15,
             off_plane_px: 6.0,
-            plane_memory: false,
+            plane_memory: true,
         }
     }
 }
@@ -230,7 +232,8 @@ pub fn estimate_pair(
 /// [`estimate_pair`] with the keypoints of A flagged in `off_plane` (indexed as `a.keypoints`;
 /// shorter or empty: the rest unflagged) left out of the homography: of its sample, its guided
 /// rounds and its refinement, and of its inliers. They are kept for F, which needs points off
-/// the plane. When fewer than `p.min_matches` matches are left, every match is used.
+/// the plane. When fewer than `p.min_matches` matches are left, or the estimate without them
+/// fails (too few inliers or support points), every match is used.
 pub fn estimate_pair_off_plane(
     a: &Features,
     b: &Features,
@@ -252,41 +255,86 @@ pub fn estimate_pair_off_plane(
     let t_match = ms(t);
     let (c, weights) = correspondences(a, b, &matches);
     let t = Instant::now();
-    let flagged = |i: usize| off_plane.get(i).copied().unwrap_or(false);
-    let kept: Vec<usize> = (0..matches.len())
-        .filter(|&i| !flagged(matches[i].a))
-        .collect();
-    // Left out only when some are flagged and enough are left for an estimate.
-    let excluding = kept.len() < matches.len() && kept.len() >= p.min_matches;
-    let keep = |m: &Match| !excluding || !flagged(m.a);
+    let flagged = |m: &Match| off_plane.get(m.a).copied().unwrap_or(false);
+    let kept = matches.iter().filter(|m| !flagged(m)).count();
+    // Left out only when some are flagged and enough are left for an estimate; when the
+    // estimate without them fails, they are taken back (the memory is a hint, not a limit).
+    let none = |_: &Match| false;
+    let matched = Matched {
+        a,
+        b,
+        matches: &matches,
+        c: &c,
+        weights: &weights,
+    };
+    let mut est = if kept < matches.len() && kept >= p.min_matches {
+        estimate_matched(&matched, p, &flagged).or_else(|_| estimate_matched(&matched, p, &none))
+    } else {
+        estimate_matched(&matched, p, &none)
+    }?;
+    est.matches = matches;
+    est.timing.matching = t_match;
+    est.timing.homography = ms(t) - est.timing.fundamental;
+    est.timing.total = ms(start);
+    Ok(est)
+}
+
+/// Two images' features, their ratio-test matches and the matches' correspondences and
+/// weights ([`correspondences`]).
+struct Matched<'a> {
+    a: &'a Features,
+    b: &'a Features,
+    matches: &'a [Match],
+    c: &'a [Correspondence],
+    weights: &'a [f64],
+}
+
+/// The estimate of [`estimate_pair_off_plane`] from the matches of `m`, with the matches
+/// `left_out` accepts kept out of H (of its sample, guided rounds, refinement and inliers), or
+/// why there is none. Its `matches` are left empty and only the fundamental matrix is timed.
+fn estimate_matched(
+    m: &Matched,
+    p: &FrontEndParams,
+    left_out: &dyn Fn(&Match) -> bool,
+) -> Result<PairEstimate, VisionError> {
+    let Matched {
+        a,
+        b,
+        matches,
+        c,
+        weights,
+    } = *m;
+    let keep = |m: &Match| !left_out(m);
     let on_plane = |i: usize| keep(&matches[i]);
+    let excluding = matches.iter().any(left_out);
     let mut hfit = if excluding {
+        let kept: Vec<usize> = (0..matches.len()).filter(|&i| on_plane(i)).collect();
         let c_h: Vec<Correspondence> = kept.iter().map(|&i| c[i]).collect();
         let w_h: Vec<f64> = kept.iter().map(|&i| weights[i]).collect();
         let mut fit = robust_homography(&c_h, Some(&w_h), p)?;
-        fit.inliers = plane_inliers(&fit.model, &c, p, &on_plane);
+        fit.inliers = plane_inliers(&fit.model, c, p, &on_plane);
         fit
     } else {
-        robust_homography(&c, Some(&weights), p)?
+        robust_homography(c, Some(weights), p)?
     };
     let mut guided = (Vec::new(), Vec::new());
     if let Some(g) = &p.guided {
         let first = hfit.n_inliers;
         if let Some((set, fit)) = guided_rounds(a, b, &hfit.model, first, p, g, &keep) {
             hfit.model = fit.model / fit.model[(2, 2)];
-            hfit.inliers = plane_inliers(&hfit.model, &c, p, &on_plane);
+            hfit.inliers = plane_inliers(&hfit.model, c, p, &on_plane);
             hfit.rms_px = fit.rms_px;
             guided = (set, fit.inliers);
         }
     }
-    let photometric = match photometric(a, b, &hfit.model, &matches, &hfit.inliers, &guided, p) {
+    let photometric = match photometric(a, b, &hfit.model, matches, &hfit.inliers, &guided, p) {
         Ok(Some((refined, aligned, points))) => {
             // The refined model replaces the keypoints' one: its inlier flags and RMS over the
             // set H is estimated from.
             hfit.model = refined;
-            hfit.inliers = plane_inliers(&refined, &c, p, &on_plane);
+            hfit.inliers = plane_inliers(&refined, c, p, &on_plane);
             if guided.0.is_empty() {
-                hfit.rms_px = inlier_rms(&refined, &c, &hfit.inliers);
+                hfit.rms_px = inlier_rms(&refined, c, &hfit.inliers);
             } else {
                 let set = correspondences(a, b, &guided.0).0;
                 guided.1 = inlier_flags(&refined, &set, p);
@@ -297,13 +345,11 @@ pub fn estimate_pair_off_plane(
         Ok(None) => PhotometricOutcome::Off,
         Err(reason) => PhotometricOutcome::Declined { reason },
     };
-    let t_h = ms(t);
-    let mut est = with_fundamental(&c, hfit, p);
+    let mut est = with_fundamental(c, hfit, p);
     if !guided.0.is_empty() {
         est.support_points = distinct_points(&correspondences(a, b, &guided.0).0, &guided.1);
     }
     (est.guided, est.guided_inliers) = guided;
-    est.matches = matches;
     let points = est.support_points;
     if points < p.min_support {
         return Err(VisionError::TooFewSupportPoints {
@@ -313,9 +359,6 @@ pub fn estimate_pair_off_plane(
         });
     }
     est.photometric = photometric;
-    est.timing.matching = t_match;
-    est.timing.homography = t_h;
-    est.timing.total = ms(start);
     Ok(est)
 }
 
