@@ -26,7 +26,7 @@ use crate::measurement::{FrameStats, MeasureError, Measurement, PlanarMotionChec
 use crate::robot::Command;
 use crate::vision::pipeline::{
     correspondences, estimate_pair, estimate_pair_off_plane, lies_off_plane, FrontEndParams,
-    FundamentalState,
+    FundamentalState, VisionError,
 };
 use crate::vision::undistort::undistort_features;
 use crate::vision::{Detector, Features, GrayImage, PairEstimate};
@@ -125,14 +125,8 @@ impl PlaneMemory {
     /// the consensus), and is not learnt from. Nor is one that would flag more keypoints than
     /// its homography has inliers (an H gone astray, not points off its plane).
     fn learn(&mut self, inliers: Vec<usize>, off: Option<Vec<usize>>) {
-        if !self.on_plane.is_empty() {
-            let shared = inliers
-                .iter()
-                .filter(|k| self.on_plane.binary_search(k).is_ok())
-                .count();
-            if 2 * shared < inliers.len().min(self.on_plane.len()) {
-                return;
-            }
+        if !self.is_of_its_plane(&inliers) {
+            return;
         }
         if let Some(off) = off.filter(|off| off.len() <= inliers.len()) {
             for a in off {
@@ -143,6 +137,31 @@ impl PlaneMemory {
         }
         self.on_plane = inliers;
     }
+
+    /// Whether a homography with the target keypoints `inliers` (sorted, distinct) as its
+    /// inliers is of the plane the memory knows: it shares at least half of its inliers with
+    /// the last frame learnt from (or there was none).
+    fn is_of_its_plane(&self, inliers: &[usize]) -> bool {
+        let shared = inliers
+            .iter()
+            .filter(|k| self.on_plane.binary_search(k).is_ok())
+            .count();
+        self.on_plane.is_empty() || 2 * shared >= inliers.len().min(self.on_plane.len())
+    }
+}
+
+/// The target keypoints among the homography's inliers of `est` (sorted, distinct).
+fn inlier_keypoints(est: &PairEstimate) -> Vec<usize> {
+    let (support, flags) = est.homography_support();
+    let mut inliers: Vec<usize> = support
+        .iter()
+        .zip(flags)
+        .filter(|(_, &inlier)| inlier)
+        .map(|(m, _)| m.a)
+        .collect();
+    inliers.sort_unstable();
+    inliers.dedup();
+    inliers
 }
 
 impl VisualSensor {
@@ -180,15 +199,7 @@ impl VisualSensor {
     /// `current` ([`PlaneMemory::learn`]): the target keypoints among H's inliers, and those
     /// whose match is an inlier of a determined F and lies more than `off_plane_px` off H.
     fn remember(&self, est: &PairEstimate, current: &Features, memory: &mut PlaneMemory) {
-        let (support, flags) = est.homography_support();
-        let mut inliers: Vec<usize> = support
-            .iter()
-            .zip(flags)
-            .filter(|(_, &inlier)| inlier)
-            .map(|(m, _)| m.a)
-            .collect();
-        inliers.sort_unstable();
-        inliers.dedup();
+        let inliers = inlier_keypoints(est);
         let determined = est.fundamental.is_some()
             && matches!(est.fundamental_state, FundamentalState::Determined { .. });
         let off = determined.then(|| {
@@ -204,6 +215,37 @@ impl VisualSensor {
                 .collect()
         });
         memory.learn(inliers, off);
+    }
+
+    /// The estimate of the frame whose ideal features are `current` with the plane's memory
+    /// ([`FrontEndParams::plane_memory`]): its flagged keypoints left out of H. When the
+    /// consensus is of another plane than the memory's (a board in front of the wall), the
+    /// estimate is made again with that consensus's keypoints left out too, and taken if it is
+    /// of the memory's plane; otherwise the first one stands. The memory learns from the
+    /// estimate taken.
+    fn estimate_with_memory(&self, current: &Features) -> Result<PairEstimate, VisionError> {
+        let (target, p) = (&self.ideal_target, &self.params);
+        let Ok(mut memory) = self.memory.lock() else {
+            return estimate_pair(target, current, p);
+        };
+        let est = estimate_pair_off_plane(target, current, p, &memory.off_plane)?;
+        let inliers = inlier_keypoints(&est);
+        let est = if memory.is_of_its_plane(&inliers) {
+            est
+        } else {
+            let mut left_out = memory.off_plane.clone();
+            for &k in &inliers {
+                if let Some(f) = left_out.get_mut(k) {
+                    *f = true;
+                }
+            }
+            match estimate_pair_off_plane(target, current, p, &left_out) {
+                Ok(e) if memory.is_of_its_plane(&inlier_keypoints(&e)) => e,
+                _ => est,
+            }
+        };
+        self.remember(&est, current, &mut memory);
+        Ok(est)
     }
 
     /// The target keypoints flagged off the plane so far ([`FrontEndParams::plane_memory`]).
@@ -233,16 +275,7 @@ impl VisualSensor {
             ..FrameStats::default()
         };
         let estimate = if self.params.plane_memory {
-            let flags = self
-                .memory
-                .lock()
-                .map(|m| m.off_plane.clone())
-                .unwrap_or_default();
-            let est = estimate_pair_off_plane(&self.ideal_target, ideal, &self.params, &flags);
-            if let (Ok(est), Ok(mut memory)) = (&est, self.memory.lock()) {
-                self.remember(est, ideal, &mut memory);
-            }
-            est
+            self.estimate_with_memory(ideal)
         } else {
             estimate_pair(&self.ideal_target, ideal, &self.params)
         };

@@ -410,45 +410,50 @@ fn the_plane_memory_keeps_the_boards_out_of_the_homography_near_the_goal() {
 }
 
 #[test]
-fn the_plane_memory_learns_nothing_from_a_frame_whose_homography_is_a_boards() {
-    // Three frames of a Monte Carlo start 6.5 m out and 1.95 m to the side (BENCHMARKS.md): the
-    // second has too few keypoints at input resolution, is detected again with the first octave
+fn the_plane_memory_keeps_to_the_wall_when_a_board_takes_the_consensus() {
+    // Seven frames of a Monte Carlo start 6.5 m out and 1.95 m to the side, turning by 30°
+    // (BENCHMARKS.md): the sixth has too few keypoints at input resolution, is detected again with the first octave
     // doubled, and its consensus is a board's in front of the wall (F determined, the wall's
-    // points "off the plane"). Had the memory learnt from it, the wall's keypoints would be
-    // flagged and the third frame's homography would be of what is left.
+    // points "off the plane"). With the memory, that consensus is not of the plane it knows:
+    // the estimate is made again without it and finds the wall, and the wall's keypoints are
+    // not flagged, so the last frame's homography is the wall's too.
     let s = Scenario::from_toml_str(homing::scenario::SERVO_SMOOTH, "servo-smooth").unwrap();
-    let mut with = s.clone();
-    with.servo.plane_memory = true;
-    let (camera, sensor) = homing::servo::image_sensor(&with).unwrap();
     let exact = s.analytic_sensor();
     let poses = [
         (1.951130, -6.549247, -3.992945),
+        (1.951601, -6.518160, 1.692974),
+        (1.944079, -6.452744, 11.956226),
+        (1.941899, -6.442740, 21.501034),
+        (1.960661, -6.485032, 25.630958),
         (1.967308, -6.498876, 25.661973),
         (1.965315, -6.494683, 25.170361),
     ]
     .map(|(x, z, phi)| Pose::from_degrees(x, z, phi));
-    let frames: Vec<_> = poses
-        .iter()
-        .enumerate()
-        .map(|(k, q)| {
-            let img = camera.image(&q.compose_from(&s.target), 0.2 * k as f64, k as u64);
-            (sensor.measure(&img), sensor.off_plane_keypoints())
-        })
-        .collect();
-    let h33 = |k: usize| {
-        frames[k]
-            .0
-            .measurement
-            .as_ref()
-            .expect("a measurement")
-            .h33()
+    let h33_errors = |plane_memory: bool| -> Vec<f64> {
+        let mut s = s.clone();
+        s.servo.plane_memory = plane_memory;
+        let (camera, sensor) = homing::servo::image_sensor(&s).unwrap();
+        poses
+            .iter()
+            .enumerate()
+            .map(|(k, q)| {
+                let img = camera.image(&q.compose_from(&s.target), 0.2 * k as f64, k as u64);
+                let frame = sensor.measure(&img);
+                let m = frame.measurement.expect("a measurement");
+                (m.h33() - exact.exact(q).unwrap().h33()).abs()
+            })
+            .collect()
     };
-    let truth = |k: usize| exact.exact(&poses[k]).unwrap().h33();
-    // The board's frame: a homography 20 % off in h33, F determined.
-    assert!((h33(1) - truth(1)).abs() > 0.2, "{} {}", h33(1), truth(1));
-    assert!(frames[1].0.stats.fundamental_determined);
-    assert_eq!(frames[1].1, frames[0].1, "flagged from the board's frame");
-    assert!((h33(2) - truth(2)).abs() < 0.01, "{} {}", h33(2), truth(2));
+    let (without, with) = (h33_errors(false), h33_errors(true));
+    assert!(
+        without[5] > 0.2,
+        "the board's frame: h33 {} off",
+        without[5]
+    );
+    assert!(
+        with.iter().all(|&e| e < 0.01),
+        "h33 errors with the memory {with:?}"
+    );
 }
 
 #[test]

@@ -56,8 +56,9 @@ pub struct FrontEndParams {
     /// more than `off_plane_px` off H), and leave them out of H from then on
     /// ([`estimate_pair_off_plane`]). Near the goal the parallax of points off the plane falls
     /// under the homography's threshold, and they would pull H off the plane (BENCHMARKS.md).
-    /// A frame whose H shares fewer than half of its inliers with the last frame learnt from is
-    /// of another plane, and nothing is learnt from it (method §11). On by default: in the
+    /// An H that shares fewer than half of its inliers with the last frame learnt from is of
+    /// another plane: the estimate is made again without its inliers, and nothing is learnt
+    /// from a frame whose H stays of another plane (method §11). On by default: in the
     /// Monte Carlo on images more starts arrive, and closer (BENCHMARKS.md).
     pub plane_memory: bool,
 }
