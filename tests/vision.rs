@@ -256,6 +256,41 @@ fn scene(pose: &Pose, plane: &Plane, off_plane: usize) -> Vec<Correspondence> {
     c
 }
 
+/// Whether F is of the form [e]× H for the estimate's H: then Hᵀ F is antisymmetric (e's
+/// cross product conjugated by H), which the 8-point F of noisy or non-planar data is not.
+fn is_of_plane_and_parallax(est: &homing::vision::pipeline::PairEstimate) -> bool {
+    let htf = est.homography.transpose() * est.fundamental.expect("F");
+    (htf + htf.transpose()).norm() < 1e-9 * htf.norm()
+}
+
+#[test]
+fn the_epipoles_come_from_the_plane_and_the_parallax_where_asked_and_long() {
+    // Far from the goal the points off the plane lie tens of pixels off H. Asked for, the
+    // epipoles and F are those of H and the parallax (method §6), and ψ is the pose's to H's
+    // accuracy (the off-plane points within H's threshold pull it a little: 5 · 10⁻⁶ rad
+    // here). By default, or where the parallax is shorter than asked, they are the 8-point
+    // F's, exact on exact data.
+    let cam = Camera::seed();
+    let plane = Plane::seed();
+    let pose = Pose::from_degrees(-1.0, -4.0, 5.0);
+    let c = scene(&pose, &plane, 150);
+    for (plane_parallax_px, plane_and_parallax, bound) in [
+        (Some(15.0), true, 2e-5),
+        (None, false, 1e-6),
+        (Some(1e6), false, 1e-6),
+    ] {
+        let p = FrontEndParams {
+            plane_parallax_px,
+            ..FrontEndParams::default()
+        };
+        let est = estimate_from_correspondences(&c, &p).expect("estimate");
+        assert_eq!(is_of_plane_and_parallax(&est), plane_and_parallax);
+        let m = Measurement::from_estimate(&est, &cam, &PlanarMotionCheck::default()).unwrap();
+        let psi = m.psi.expect("ψ");
+        assert!((psi - psi_from_pose(&pose)).abs() < bound, "{psi}");
+    }
+}
+
 #[test]
 fn homing_measurement_from_two_views_agrees_with_spec() {
     let cam = Camera::seed();

@@ -612,6 +612,11 @@ mod tests {
             Scenario::from_toml_str(&format!("{START}[servo]\nplane_memory = false\n"), "t")
                 .unwrap();
         assert!(!forget.servo.front_end().plane_memory);
+        assert_eq!(s.servo.front_end().plane_parallax_px, None);
+        let pp =
+            Scenario::from_toml_str(&format!("{START}[servo]\nplane_parallax_px = 15.0\n"), "t")
+                .unwrap();
+        assert_eq!(pp.servo.front_end().plane_parallax_px, Some(15.0));
     }
 
     #[test]
@@ -632,6 +637,14 @@ mod tests {
             (
                 &format!("{START}[servo]\nplane_memory = \"yes\"\n"),
                 &["plane_memory", "boolean"],
+            ),
+            (
+                &format!("{START}[servo]\nplane_parallax_px = -1.0\n"),
+                &["servo.plane_parallax_px", "> 0"],
+            ),
+            (
+                &format!("{START}[servo]\nplane_parallax_px = inf\n"),
+                &["servo.plane_parallax_px"],
             ),
             (
                 &format!("{START}[plane]\nd = nan\n"),

@@ -983,6 +983,10 @@ pub struct ServoSettings {
     /// --no-plane-memory`): near the goal the parallax of points off the plane falls under the
     /// homography's threshold and they would pull it off the plane. On by default.
     pub plane_memory: bool,
+    /// The epipoles from the homography and the parallax where the median parallax of F's
+    /// inliers off the plane is at least this many pixels (`FrontEndParams::plane_parallax_px`,
+    /// method §6); absent (the default): from the 8-point F.
+    pub plane_parallax_px: Option<f64>,
     /// A frame with fewer keypoints than this is detected again with the first octave doubled
     /// (`SiftParams::double_below`, 200 by default): four to five times the features' time on
     /// such frames. 0 never doubles it, for a frame time that does not depend on the view.
@@ -1066,6 +1070,7 @@ impl Default for ServoSettings {
             faults: FaultSettings::default(),
             photometric: false,
             plane_memory: crate::vision::FrontEndParams::default().plane_memory,
+            plane_parallax_px: crate::vision::FrontEndParams::default().plane_parallax_px,
             double_below: crate::vision::SiftParams::default().double_below,
         }
     }
@@ -1082,6 +1087,7 @@ impl ServoSettings {
             .photometric
             .then(crate::vision::refine::PhotometricParams::default);
         params.plane_memory = self.plane_memory;
+        params.plane_parallax_px = self.plane_parallax_px;
         params
     }
 
@@ -1121,6 +1127,9 @@ impl ServoSettings {
         check_ratio(self.ratio).map_err(|cause| c.invalid("servo.ratio", cause))?;
         check_threshold(self.threshold_px)
             .map_err(|cause| c.invalid("servo.threshold_px", cause))?;
+        if let Some(px) = self.plane_parallax_px {
+            c.positive_finite("servo.plane_parallax_px", px)?;
+        }
         self.faults.check(c)?;
         c.positive("servo.max_h21", self.max_h21)?;
         c.positive("servo.max_h23_px", self.max_h23_px)?;

@@ -11,6 +11,7 @@ use serde::Serialize;
 use super::matching::{guided_matches, match_features, GuidedParams, Match, MatchParams};
 use super::refine::{refine_homography_photometric, PhotometricOutcome, PhotometricParams};
 use super::sift::{Features, SiftParams};
+use crate::estimate::fundamental::plane_parallax_epipoles;
 use crate::estimate::ransac::{estimate_homography_weighted, RobustFit};
 use crate::estimate::{estimate_fundamental, transfer_error, Correspondence, RansacParams};
 
@@ -51,6 +52,14 @@ pub struct FrontEndParams {
     /// (6: twice the homography's default threshold). Its own parameter, so that a tighter
     /// homography threshold does not make F count as determined on less parallax.
     pub off_plane_px: f64,
+    /// `Some(m)`: where F is determined and the median parallax of its inliers off the plane
+    /// (their distance from H) is at least m px, the epipoles and F come from H and that
+    /// parallax ([`plane_parallax_epipoles`], method §6) instead of the 8-point F. With shorter
+    /// parallax (near the goal) H's own error is a large part of each parallax line's, and the
+    /// 8-point F, which does not use H, is the better. Off (`None`) by default: with 15 px, ψ is
+    /// several times closer to the truth from 0.5 m out, but in the Monte Carlo on images the
+    /// final distances have a longer tail (BENCHMARKS.md).
+    pub plane_parallax_px: Option<f64>,
     /// In a loop over frames ([`crate::runtime::VisualSensor`]): remember the target keypoints
     /// that a frame shows off the plane (a match that is an inlier of a determined F and lies
     /// more than `off_plane_px` off H), and leave them out of H from then on
@@ -77,6 +86,7 @@ impl Default for FrontEndParams {
             min_support: 25,
             min_off_plane: 15,
             off_plane_px: 6.0,
+            plane_parallax_px: None,
             plane_memory: true,
         }
     }
@@ -590,18 +600,27 @@ fn robust_homography(
 
 /// Whether the correspondence `c` lies off the plane of the homography `h`: transfer error above
 /// `p.off_plane_px` (F's determination and the plane's memory both ask this).
+/// The median distance of the correspondences `c` from the homography `h`, px (None for none).
+fn median_parallax(h: &Matrix3<f64>, c: &[Correspondence]) -> Option<f64> {
+    let mut d: Vec<f64> = c.iter().map(|m| transfer_error(h, m).sqrt()).collect();
+    d.sort_by(f64::total_cmp);
+    d.get(d.len() / 2).copied()
+}
+
 pub(crate) fn lies_off_plane(h: &Matrix3<f64>, c: &Correspondence, p: &FrontEndParams) -> bool {
     transfer_error(h, c) > p.off_plane_px.powi(2)
 }
 
 /// The estimate with the homography `hfit` (h33 = 1) and the robust fundamental matrix of `c`
 /// (method §6), which counts as determined only when enough of its inliers lie off the plane of
-/// that homography (transfer error above `off_plane_px`). Times: the fundamental matrix.
+/// that homography (transfer error above `off_plane_px`); with
+/// [`FrontEndParams::plane_parallax_px`] its epipoles and F are then those of H and the
+/// parallax of those inliers where it is long ([`plane_parallax_epipoles`]). Times: the
+/// fundamental matrix.
 fn with_fundamental(c: &[Correspondence], hfit: RobustFit, p: &FrontEndParams) -> PairEstimate {
     let h = hfit.model;
     let t = Instant::now();
     let ffit = estimate_fundamental(c, &p.fundamental);
-    let t_f = ms(t);
     let (fundamental, fundamental_inliers, state, epipoles) = match ffit {
         None => (
             None,
@@ -612,16 +631,27 @@ fn with_fundamental(c: &[Correspondence], hfit: RobustFit, p: &FrontEndParams) -
             None,
         ),
         Some(f) => {
-            let off_plane = c
+            let off: Vec<Correspondence> = c
                 .iter()
                 .zip(&f.inliers)
                 .filter(|(m, &inl)| inl && lies_off_plane(&h, m, p))
-                .count();
+                .map(|(m, _)| *m)
+                .collect();
+            let off_plane = off.len();
             let enough = off_plane >= p.min_off_plane && off_plane * 20 >= f.n_inliers;
             if enough {
-                let e = crate::estimate::epipoles(&f.model);
+                // The epipoles from H and the parallax of F's inliers off its plane where asked
+                // and it is long (method §6); the 8-point F's null vectors otherwise, or where
+                // the parallax lines do not fix a point.
+                let long = p
+                    .plane_parallax_px
+                    .is_some_and(|min| median_parallax(&h, &off).is_some_and(|m| m >= min));
+                let (fm, e) = match long.then(|| plane_parallax_epipoles(&h, &off)).flatten() {
+                    Some((ea, eb, fm)) => (fm, Some((ea, eb))),
+                    None => (f.model, crate::estimate::epipoles(&f.model)),
+                };
                 (
-                    Some(f.model),
+                    Some(fm),
                     f.inliers,
                     FundamentalState::Determined {
                         inliers: f.n_inliers,
@@ -642,6 +672,7 @@ fn with_fundamental(c: &[Correspondence], hfit: RobustFit, p: &FrontEndParams) -
             }
         }
     };
+    let t_f = ms(t);
     let fundamental_points = if fundamental.is_some() {
         c.iter()
             .zip(&fundamental_inliers)
