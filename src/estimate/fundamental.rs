@@ -112,7 +112,7 @@ fn smallest_line_residual<'a>(
         .then(|| eig.eigenvectors.column(order[0]).into_owned())
 }
 
-/// The epipoles of two views and their fundamental matrix F = [e_b]× H, given the homography
+/// The epipoles of two views and their fundamental matrix F = \[e_b\]× H, given the homography
 /// `h` induced by a plane (x_b ≈ H x_a) and correspondences `c` off that plane (plane and
 /// parallax, Hartley and Zisserman 2004, §13.3; method §6). A point off the plane, mapped by H,
 /// lands on the line through its match and the epipole e_b: its parallax line
