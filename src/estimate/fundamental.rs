@@ -173,12 +173,7 @@ pub fn plane_parallax_epipoles(
     }
     let e_b = (tb_inv * e).normalize();
     let e_a = (h.try_inverse()? * e_b).normalize();
-    let skew = Matrix3::new(
-        0.0, -e_b.z, e_b.y, //
-        e_b.z, 0.0, -e_b.x, //
-        -e_b.y, e_b.x, 0.0,
-    );
-    let f = skew * h;
+    let f = e_b.cross_matrix() * h;
     let n = f.norm();
     (n > 0.0 && e_a.iter().chain(e_b.iter()).all(|v| v.is_finite())).then(|| (e_a, e_b, f / n))
 }

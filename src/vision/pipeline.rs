@@ -598,8 +598,6 @@ fn robust_homography(
     }
 }
 
-/// Whether the correspondence `c` lies off the plane of the homography `h`: transfer error above
-/// `p.off_plane_px` (F's determination and the plane's memory both ask this).
 /// The median distance of the correspondences `c` from the homography `h`, px (None for none).
 fn median_parallax(h: &Matrix3<f64>, c: &[Correspondence]) -> Option<f64> {
     let mut d: Vec<f64> = c.iter().map(|m| transfer_error(h, m).sqrt()).collect();
@@ -607,6 +605,8 @@ fn median_parallax(h: &Matrix3<f64>, c: &[Correspondence]) -> Option<f64> {
     d.get(d.len() / 2).copied()
 }
 
+/// Whether the correspondence `c` lies off the plane of the homography `h`: transfer error above
+/// `p.off_plane_px` (F's determination and the plane's memory both ask this).
 pub(crate) fn lies_off_plane(h: &Matrix3<f64>, c: &Correspondence, p: &FrontEndParams) -> bool {
     transfer_error(h, c) > p.off_plane_px.powi(2)
 }
