@@ -56,17 +56,60 @@ impl Rng {
     }
 }
 
-/// The noise seed of run `r` at value index `i`: distinct, and fixed by the scenario's seed.
-pub fn run_seed(base: u64, value_index: usize, run: usize) -> u64 {
+/// The seed of item `run` at value index `i` under `base`, for items of one base: distinct
+/// for distinct (i, run) with run < 2³², but not across bases (base ^ run is what is mixed, so
+/// bases s and s' give the same seeds to runs r and r' where s ^ r = s' ^ r'). The
+/// generalisation set's pairs are defined by it; draws a user reseeds use [`run_seed`].
+pub fn index_seed(base: u64, value_index: usize, run: usize) -> u64 {
     let mut z = base ^ ((value_index as u64) << 32) ^ run as u64;
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z ^ (z >> 27)
 }
 
+/// The seed of run `run` at value index `i` of a study seeded by `base` (a Monte Carlo's starts
+/// and noise, a sweep's noise): [`index_seed`] under the base first spread over all 64 bits by
+/// one SplitMix64 step, so that studies of different seeds draw independent runs (seeds 7 and
+/// 8 shared 192 of 200 Monte Carlo starts when the base was mixed in as it is).
+pub fn run_seed(base: u64, value_index: usize, run: usize) -> u64 {
+    index_seed(Rng::new(base).next_u64(), value_index, run)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::collections::HashSet;
+
+    /// Seeds whose bits differ only low down share no run seed, at either value index; under
+    /// one base, (i, run) pairs stay distinct.
+    #[test]
+    fn studies_of_different_seeds_draw_different_runs() {
+        let runs = 1000;
+        for (a, b) in [(7u64, 8u64), (1, 2), (0, 1), (7, 7 + 4096)] {
+            for i in 0..2 {
+                let sa: HashSet<u64> = (0..runs).map(|r| run_seed(a, i, r)).collect();
+                let shared = (0..runs)
+                    .filter(|&r| sa.contains(&run_seed(b, i, r)))
+                    .count();
+                assert_eq!(
+                    shared, 0,
+                    "seeds {a} and {b} share {shared} runs at index {i}"
+                );
+            }
+        }
+        let all: HashSet<u64> = (0..3)
+            .flat_map(|i| (0..runs).map(move |r| run_seed(7, i, r)))
+            .collect();
+        assert_eq!(all.len(), 3 * runs);
+        // What the spreading is for: index_seed alone gives seeds 7 and 8 common runs.
+        let s7: HashSet<u64> = (0..200).map(|r| index_seed(7, 0, r)).collect();
+        assert!(
+            (0..200)
+                .filter(|&r| s7.contains(&index_seed(8, 0, r)))
+                .count()
+                > 150
+        );
+    }
 
     #[test]
     fn gaussian_moments() {

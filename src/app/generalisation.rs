@@ -487,7 +487,7 @@ pub fn generalisation_set(textures: &[(String, GrayImage)], seed: u64) -> Vec<Pa
                     other,
                     c,
                     s,
-                    crate::rng::run_seed(seed, 0, i),
+                    crate::rng::index_seed(seed, 0, i),
                 ));
             }
         }
