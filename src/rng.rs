@@ -70,7 +70,7 @@ pub fn index_seed(base: u64, value_index: usize, run: usize) -> u64 {
 /// The seed of run `run` at value index `i` of a study seeded by `base` (a Monte Carlo's starts
 /// and noise, a sweep's noise): [`index_seed`] under the base first spread over all 64 bits by
 /// one SplitMix64 step, so that studies of different seeds draw independent runs (seeds 7 and
-/// 8 shared 192 of 200 Monte Carlo starts when the base was mixed in as it is).
+/// 8 shared 192 of 200 Monte Carlo starts under `index_seed` alone).
 pub fn run_seed(base: u64, value_index: usize, run: usize) -> u64 {
     index_seed(Rng::new(base).next_u64(), value_index, run)
 }
