@@ -252,7 +252,9 @@ fn sigint_during_servo_keeps_the_run_so_far() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(std::time::Duration::from_secs(4));
+    // Well inside the default run (about 4.5 s on a quiet machine, which 4 s here sometimes
+    // outlasted), and well past its start, when the loop has written rows.
+    std::thread::sleep(std::time::Duration::from_secs(2));
     // SAFETY: a signal to our own child.
     unsafe {
         libc::kill(child.id() as libc::pid_t, libc::SIGINT);
