@@ -90,8 +90,8 @@ fn main() {
     let set = generalisation_set(&textures(), 1);
     let target = target_sift(&params);
     println!(
-        "{:<36} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9}",
-        "pair", "kp B", "inliers", "ours px", "cv best", "cv MAGSAC", "cv ACC"
+        "{:<36} {:>6} {:>7} {:>7} {:>9} {:>9} {:>9} {:>9}",
+        "pair", "kp B", "inliers", "rms px", "ours px", "cv best", "cv MAGSAC", "cv ACC"
     );
     // (condition, strength index) → (ours, OpenCV's best) per texture.
     let mut table: BTreeMap<(usize, usize), (Vec<f64>, Vec<f64>)> = BTreeMap::new();
@@ -115,12 +115,13 @@ fn main() {
         }
         let (fa, _) = timed_features(&a, &target);
         let (fb, _) = timed_features(&b, &params.sift);
-        let (err, inliers) = match estimate_pair(&fa, &fb, &params) {
+        let (err, inliers, rms) = match estimate_pair(&fa, &fb, &params) {
             Ok(e) => (
                 corner_error(&e.homography, &p.h, SIZE.0 as f64, SIZE.1 as f64),
                 e.n_homography_inliers(),
+                e.homography_rms_px,
             ),
-            Err(_) => (f64::INFINITY, 0),
+            Err(_) => (f64::INFINITY, 0, f64::NAN),
         };
         if err.is_infinite() {
             refused += 1;
@@ -144,10 +145,11 @@ fn main() {
             ""
         };
         println!(
-            "{:<36} {:>6} {:>7} {:>9.3} {:>9.3} {:>9.3} {:>9.3}{}",
+            "{:<36} {:>6} {:>7} {:>7.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3}{}",
             p.name,
             fb.len(),
             inliers,
+            rms,
             err,
             best,
             get("magsac"),

@@ -32,13 +32,14 @@ fn main() {
     let params = front_end_params();
     let target = target_sift(&params);
     println!(
-        "{:<8} {:<6} {:>7} {:>7} {:>7} {:>8} {:>9} {:>9} {:>9} {:>9}  F",
+        "{:<8} {:<6} {:>7} {:>7} {:>7} {:>8} {:>7} {:>9} {:>9} {:>9} {:>9}  F",
         "seq",
         "pair",
         "kp A",
         "matches",
         "guided",
         "inliers",
+        "rms px",
         "ours px",
         "cv RANSAC",
         "cv MAGSAC",
@@ -59,12 +60,13 @@ fn main() {
         let magsac = p["corner_err_px"]["opencv_magsac_3px"]
             .as_f64()
             .unwrap_or(f64::NAN);
-        let (err, nm, ng, ni, fstate) = match estimate_pair(&fa, &fb, &params) {
+        let (err, nm, ng, ni, rms, fstate) = match estimate_pair(&fa, &fb, &params) {
             Ok(e) => (
                 corner_error(&e.homography, &gt, a.width as f64, a.height as f64),
                 e.matches.len(),
                 e.guided.len(),
                 e.n_homography_inliers(),
+                e.homography_rms_px,
                 match e.fundamental_state {
                     FundamentalState::Determined { .. } => "DETERMINED".to_string(),
                     FundamentalState::Planar { off_plane, inliers } => {
@@ -73,7 +75,7 @@ fn main() {
                     FundamentalState::Failed { reason } => reason,
                 },
             ),
-            Err(e) => (f64::INFINITY, 0, 0, 0, e.to_string()),
+            Err(e) => (f64::INFINITY, 0, 0, 0, f64::NAN, e.to_string()),
         };
         let name = format!(
             "{}-{}",
@@ -95,13 +97,14 @@ fn main() {
             ""
         };
         println!(
-            "{:<8} {:<6} {:>7} {:>7} {:>7} {:>8} {:>9.3} {:>9.3} {:>9.3} {:>9.1}  {}{}",
+            "{:<8} {:<6} {:>7} {:>7} {:>7} {:>8} {:>7.3} {:>9.3} {:>9.3} {:>9.3} {:>9.1}  {}{}",
             seq,
             name,
             fa.len(),
             nm,
             ng,
             ni,
+            rms,
             err,
             ransac,
             magsac,
