@@ -407,6 +407,11 @@ impl ControlLoop {
         self.controller.as_ref()
     }
 
+    /// What the filter's innovation gate has done so far (nothing without a filter).
+    pub fn gate_tally(&self) -> crate::control::GateTally {
+        self.estimator.gate_tally()
+    }
+
     /// Whether the controller has started.
     pub fn started(&self) -> bool {
         self.controller.is_some()

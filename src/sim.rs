@@ -265,6 +265,8 @@ pub struct RunSummary {
     /// Control updates at which the robot stood stopped for want of usable frames (past the
     /// hold time).
     pub safety_stops: usize,
+    /// What the filter's innovation gate did (`[filter] gate`).
+    pub gate: crate::control::GateTally,
     /// How the run ended.
     pub status: Status,
 }
@@ -739,6 +741,7 @@ impl Observer for RunRecorder {
                 self.held.h = m.h;
             }
         }
+        self.summary.gate = c.gate_tally();
         if self.samples.is_some() {
             self.held.cmd = c.command();
             self.held.desired = c.desired();
@@ -867,6 +870,7 @@ impl RunSummary {
             rejected_frames: 0,
             last_rejection: None,
             safety_stops: 0,
+            gate: crate::control::GateTally::default(),
             status: Status::Ok,
         }
     }

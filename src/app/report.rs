@@ -78,6 +78,10 @@ pub struct Summary {
     pub last_rejection: Option<String>,
     /// Control updates at which the robot stood stopped for want of usable frames.
     pub safety_stops: usize,
+    /// Measurements of (h13, h33) the filter's innovation gate refused.
+    pub gate_refused: usize,
+    /// Times the filter started again from a measurement after refusing for the reset time.
+    pub gate_restarts: usize,
     /// Length of the path driven, m.
     pub path_length_m: f64,
     /// Commands the limit guard changed (0 without `[limits]`).
@@ -132,6 +136,8 @@ impl Summary {
             rejected_frames: s.rejected_frames,
             last_rejection: s.last_rejection.clone(),
             safety_stops: s.safety_stops,
+            gate_refused: s.gate.refused,
+            gate_restarts: s.gate.restarts,
             path_length_m: s.path_length,
             limits_clipped: s.clipped_commands,
             min_trajectory_rate: s.min_rate,
@@ -232,6 +238,13 @@ impl Summary {
                 "rejected      {} frames held through (last: {})",
                 self.rejected_frames,
                 self.last_rejection.as_deref().unwrap_or("-")
+            );
+        }
+        if self.gate_refused > 0 {
+            let _ = writeln!(
+                o,
+                "filter gate   {} measurements refused as too far from the prediction, {} restarts from the measurement",
+                self.gate_refused, self.gate_restarts
             );
         }
         if self.safety_stops > 0 {

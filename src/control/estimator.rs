@@ -39,7 +39,9 @@ impl Default for EstimatorConfig {
 }
 
 /// The Kalman filter's noise: standard deviations of a measurement and of the model's drift
-/// per √s (what the model leaves out: a wrong nz/d, wheel slip).
+/// per √s (what the model leaves out: a wrong nz/d, wheel slip); and its innovation gate, which
+/// refuses a measurement of (h13, h33) too far from the prediction to be noise (a frame whose
+/// consensus is of another plane).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct FilterNoise {
     /// σ of a measured h13, px.
@@ -54,11 +56,19 @@ pub struct FilterNoise {
     pub drift_h33: f64,
     /// Drift of ψ per √s, rad.
     pub drift_psi: f64,
+    /// The gate: a measurement of (h13, h33) whose Mahalanobis distance from the prediction
+    /// (under the prediction's covariance plus the measurement's) exceeds this is refused, and
+    /// the prediction stands in for it (ψ is not gated). 0: no gate.
+    pub gate: f64,
+    /// After refusing for this long without a break, s, the filter starts again from the
+    /// measurement (the prediction, not the images, may be what went wrong).
+    pub gate_reset_s: f64,
 }
 
 impl Default for FilterNoise {
     /// What the image loop measures (RMS against the truth, BENCHMARKS.md: about 0.15 px,
-    /// 0.007, 0.3°), with drifts of 1 px, 0.002 and 0.1° per √s.
+    /// 0.007, 0.3°), with drifts of 1 px, 0.002 and 0.1° per √s; the gate at 4 σ, reset after
+    /// 1 s of refusals.
     fn default() -> Self {
         FilterNoise {
             h13_px: 0.5,
@@ -67,6 +77,8 @@ impl Default for FilterNoise {
             drift_h13_px: 1.0,
             drift_h33: 0.002,
             drift_psi: 0.1f64.to_radians(),
+            gate: 4.0,
+            gate_reset_s: 1.0,
         }
     }
 }
@@ -222,6 +234,40 @@ struct FilterState {
     p: Matrix2<f64>,
     /// Variance of ψ.
     p_psi: f64,
+    /// Since when the gate has refused every measurement of (u, h33).
+    refused_since: Option<f64>,
+}
+
+/// What the gate makes of a measurement whose squared distance from the prediction, in standard
+/// deviations, is `d2`, at `t`, when it has refused every one since `since`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Gated {
+    /// Within the gate: the measurement corrects the prediction.
+    Taken,
+    /// Beyond it: the prediction stands, refused since the time held.
+    Refused(f64),
+    /// Beyond it, but refused for `gate_reset_s` already: the filter starts again from it.
+    Restart,
+}
+
+fn gated(d2: f64, t: f64, since: Option<f64>, noise: &FilterNoise) -> Gated {
+    if noise.gate <= 0.0 || d2 <= noise.gate * noise.gate {
+        return Gated::Taken;
+    }
+    match since {
+        Some(t0) if t - t0 >= noise.gate_reset_s - 1e-9 => Gated::Restart,
+        Some(t0) => Gated::Refused(t0),
+        None => Gated::Refused(t),
+    }
+}
+
+/// What the filter's innovation gate did over a run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct GateTally {
+    /// Measurements of (h13, h33) refused (the prediction stood for them).
+    pub refused: usize,
+    /// Times the filter started again from a measurement after refusing for the reset time.
+    pub restarts: usize,
 }
 
 /// The estimator: the command log, and the filter's state if filtering.
@@ -231,6 +277,7 @@ pub struct Estimator {
     model: LawModel,
     log: CommandLog,
     state: Option<FilterState>,
+    gate: GateTally,
     /// The largest latency (now − stamp) seen, s: how far back the log must reach.
     latency: f64,
 }
@@ -243,8 +290,14 @@ impl Estimator {
             model,
             log: CommandLog::default(),
             state: None,
+            gate: GateTally::default(),
             latency: 0.0,
         }
+    }
+
+    /// What the innovation gate has done so far.
+    pub fn gate_tally(&self) -> GateTally {
+        self.gate
     }
 
     /// Whether it changes anything: a filter, or a prediction over a latency.
@@ -309,6 +362,7 @@ impl Estimator {
                 x: *z,
                 p: r,
                 p_psi: r_psi,
+                refused_since: None,
             });
             return *z;
         };
@@ -325,10 +379,30 @@ impl Estimator {
         ));
         let p = f * s.p * f.transpose() + q * dt;
         let p_psi = s.p_psi + noise.drift_psi.powi(2) * dt;
-        // Correct with the measurement (H = I): K = P (P + R)⁻¹, x += K (z − x), P = (I − K) P.
-        let gain = p * (p + r).try_inverse().unwrap_or_else(Matrix2::zeros);
-        let x = Vector2::new(predicted.u, predicted.h33)
-            + gain * Vector2::new(z.u - predicted.u, z.h33 - predicted.h33);
+        // Correct with the measurement (H = I): K = P (P + R)⁻¹, x += K (z − x), P = (I − K) P,
+        // if the innovation y = z − x passes the gate (yᵀ (P + R)⁻¹ y within its square).
+        let s_inv = (p + r).try_inverse().unwrap_or_else(Matrix2::zeros);
+        let y = Vector2::new(z.u - predicted.u, z.h33 - predicted.h33);
+        let (x, p, since_uv) = match gated(y.dot(&(s_inv * y)), t, s.refused_since, noise) {
+            Gated::Taken => {
+                let gain = p * s_inv;
+                (
+                    Vector2::new(predicted.u, predicted.h33) + gain * y,
+                    (Matrix2::identity() - gain) * p,
+                    None,
+                )
+            }
+            Gated::Refused(t0) => {
+                self.gate.refused += 1;
+                (Vector2::new(predicted.u, predicted.h33), p, Some(t0))
+            }
+            Gated::Restart => {
+                self.gate.restarts += 1;
+                (Vector2::new(z.u, z.h33), r, None)
+            }
+        };
+        // ψ is not gated: its model leaves it as measured near the goal, where it turns fastest
+        // (a gate there refuses the true ψ; BENCHMARKS.md).
         let (psi, p_psi) = match (predicted.psi, z.psi) {
             (Some(pp), Some(zp)) => {
                 let g = p_psi / (p_psi + r_psi);
@@ -345,8 +419,9 @@ impl Estimator {
                 h33: x.y,
                 psi,
             },
-            p: (Matrix2::identity() - gain) * p,
+            p,
             p_psi,
+            refused_since: since_uv,
         };
         self.state = Some(state);
         state.x
@@ -462,6 +537,7 @@ mod tests {
             drift_h13_px: 0.0,
             drift_h33: 0.0,
             drift_psi: 0.0,
+            ..FilterNoise::default()
         };
         let mut e = Estimator::new(
             EstimatorConfig {
@@ -492,5 +568,98 @@ mod tests {
         assert!((m.h[(0, 2)] - truth.0).abs() < 0.5, "{}", m.h[(0, 2)]);
         assert!((m.h[(2, 2)] - truth.1).abs() < 0.0125, "{}", m.h[(2, 2)]);
         assert!((m.psi.unwrap() - truth.2).abs() < 0.0025);
+    }
+
+    /// A measurement of (h13, h33) far from the prediction is refused, one that persists past
+    /// the reset time is taken whole, and without the gate the same measurement pulls the
+    /// estimate.
+    #[test]
+    fn the_gate_refuses_a_stray_measurement_and_takes_a_lasting_one() {
+        let model = LawModel {
+            alpha_x: 800.0,
+            nz_over_d: -0.1,
+        };
+        let measurement = |h13: f64, h33: f64, psi: f64| {
+            let mut h = nalgebra::Matrix3::identity();
+            h[(0, 2)] = h13;
+            h[(2, 2)] = h33;
+            Measurement {
+                h,
+                e_target: None,
+                e_current: None,
+                psi: Some(psi),
+                plane_margin: None,
+            }
+        };
+        let run = |gate: f64, strays: usize| {
+            let noise = FilterNoise {
+                gate,
+                gate_reset_s: 1.0,
+                ..FilterNoise::default()
+            };
+            let mut e = Estimator::new(
+                EstimatorConfig {
+                    predict: true,
+                    filter: Some(noise),
+                },
+                model,
+            );
+            e.commanded(0.0, Command::STOP);
+            let mut out = Vec::new();
+            for i in 0..30 {
+                let t = 0.2 * i as f64;
+                // From frame 10 on, `strays` frames of another plane (h33 25 % off, h13 40 px
+                // off) with a ψ 5° off; the truth again after them.
+                let m = if (10..10 + strays).contains(&i) {
+                    measurement(60.0, 1.625, 0.2 + 5f64.to_radians())
+                } else {
+                    measurement(20.0, 1.3, 0.2)
+                };
+                out.push(e.estimate(t, t, &m));
+            }
+            (out, e.gate_tally())
+        };
+        // One stray frame: refused with the gate; without it, a pull of a tenth of its error.
+        let ((gated, one), (open, none)) = (run(4.0, 1), run(0.0, 1));
+        assert_eq!(
+            (one, none),
+            (
+                GateTally {
+                    refused: 1,
+                    restarts: 0
+                },
+                GateTally::default()
+            )
+        );
+        let (g, o) = (&gated[10], &open[10]);
+        assert!((g.h[(2, 2)] - 1.3).abs() < 1e-9, "{}", g.h[(2, 2)]);
+        assert!((g.h[(0, 2)] - 20.0).abs() < 1e-9, "{}", g.h[(0, 2)]);
+        assert!((o.h[(2, 2)] - 1.3).abs() > 0.03, "{}", o.h[(2, 2)]);
+        assert!((o.h[(0, 2)] - 20.0).abs() > 4.0, "{}", o.h[(0, 2)]);
+        // ψ is not gated: the same pull either way.
+        assert!(
+            (g.psi.unwrap() - 0.2).abs() > 0.5f64.to_radians(),
+            "{:?}",
+            g.psi
+        );
+        assert!((g.psi.unwrap() - o.psi.unwrap()).abs() < 1e-12);
+        // Strays that last 2 s (frames 10–19): refused for the first second (frames 10–14),
+        // taken whole at 1 s; then the truth, refused for a second as well, taken at frame 25.
+        let (lasting, tally) = run(4.0, 10);
+        assert_eq!(
+            tally,
+            GateTally {
+                refused: 10,
+                restarts: 2
+            }
+        );
+        let h33 = |i: usize| lasting[i].h[(2, 2)];
+        for i in (10..15).chain(25..30) {
+            assert!((h33(i) - 1.3).abs() < 1e-9, "frame {i}: {}", h33(i));
+        }
+        for i in 15..25 {
+            assert!((h33(i) - 1.625).abs() < 1e-9, "frame {i}: {}", h33(i));
+        }
+        assert!((lasting[15].h[(0, 2)] - 60.0).abs() < 1e-9);
     }
 }

@@ -18,7 +18,7 @@ pub mod trajectory;
 pub use controller::{
     ControlError, Controller, ControllerConfig, LawKind, Limits, Timing, TrajectoryKind,
 };
-pub use estimator::{Estimator, EstimatorConfig, FilterNoise};
+pub use estimator::{Estimator, EstimatorConfig, FilterNoise, GateTally};
 pub use ibvs::{IbvsConfig, IbvsParams, Interaction};
 pub use law::{control_law, decoupling_matrix, Gains, LawError, LawModel};
 pub use pbvs::{PbvsConfig, PbvsGains};

@@ -699,6 +699,14 @@ mod tests {
                 &["filter.h33", "> 0"],
             ),
             (
+                &format!("{START}[filter]\ngate = -1.0\n"),
+                &["filter.gate", "-1"],
+            ),
+            (
+                &format!("{START}[filter]\ngate_reset_s = nan\n"),
+                &["filter.gate_reset_s", "finite"],
+            ),
+            (
                 &format!("{START}[filter]\ndrift_psi_deg = -1.0\n"),
                 &["filter.drift_psi_deg", "-1"],
             ),

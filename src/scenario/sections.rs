@@ -831,6 +831,8 @@ pub struct FilterSection {
     drift_h13_px: f64,
     drift_h33: f64,
     drift_psi_deg: f64,
+    gate: f64,
+    gate_reset_s: f64,
 }
 
 impl Default for FilterSection {
@@ -846,6 +848,8 @@ impl Default for FilterSection {
             drift_h13_px: n.drift_h13_px,
             drift_h33: n.drift_h33,
             drift_psi_deg: n.drift_psi.to_degrees(),
+            gate: n.gate,
+            gate_reset_s: n.gate_reset_s,
         }
     }
 }
@@ -864,6 +868,8 @@ impl FilterSection {
             ("filter.drift_h13_px", self.drift_h13_px),
             ("filter.drift_h33", self.drift_h33),
             ("filter.drift_psi_deg", self.drift_psi_deg),
+            ("filter.gate", self.gate),
+            ("filter.gate_reset_s", self.gate_reset_s),
         ] {
             c.finite(key, v)?;
             c.at_least(key, v, 0.0)?;
@@ -877,6 +883,8 @@ impl FilterSection {
                 drift_h13_px: self.drift_h13_px,
                 drift_h33: self.drift_h33,
                 drift_psi: self.drift_psi_deg.to_radians(),
+                gate: self.gate,
+                gate_reset_s: self.gate_reset_s,
             }),
         })
     }
