@@ -526,10 +526,6 @@ mod tests {
     /// measurement's (σ/√n for a model without drift).
     #[test]
     fn the_filter_averages_noise_out() {
-        let model = LawModel {
-            alpha_x: 800.0,
-            nz_over_d: -0.1,
-        };
         let noise = FilterNoise {
             h13_px: 2.0,
             h33: 0.05,
@@ -539,29 +535,17 @@ mod tests {
             drift_psi: 0.0,
             ..FilterNoise::default()
         };
-        let mut e = Estimator::new(
-            EstimatorConfig {
-                predict: true,
-                filter: Some(noise),
-            },
-            model,
-        );
-        e.commanded(0.0, Command::STOP);
+        let mut e = still_filter(noise);
         let mut rng = crate::rng::Rng::new(5);
         let truth = (40.0, 1.3, 0.2);
         let mut last = None;
         for i in 0..400 {
             let t = 0.1 * i as f64;
-            let mut h = nalgebra::Matrix3::identity();
-            h[(0, 2)] = truth.0 + noise.h13_px * rng.gaussian();
-            h[(2, 2)] = truth.1 + noise.h33 * rng.gaussian();
-            let m = Measurement {
-                h,
-                e_target: None,
-                e_current: None,
-                psi: Some(truth.2 + noise.psi * rng.gaussian()),
-                plane_margin: None,
-            };
+            let m = measured(
+                truth.0 + noise.h13_px * rng.gaussian(),
+                truth.1 + noise.h33 * rng.gaussian(),
+                truth.2 + noise.psi * rng.gaussian(),
+            );
             last = Some(e.estimate(t, t, &m));
         }
         let m = last.unwrap();
@@ -570,50 +554,55 @@ mod tests {
         assert!((m.psi.unwrap() - truth.2).abs() < 0.0025);
     }
 
+    /// A filter with `noise` for a robot that stands still (αx = 800 px, nz/d = −0.1 /m).
+    fn still_filter(noise: FilterNoise) -> Estimator {
+        let model = LawModel {
+            alpha_x: 800.0,
+            nz_over_d: -0.1,
+        };
+        let config = EstimatorConfig {
+            predict: true,
+            filter: Some(noise),
+        };
+        let mut e = Estimator::new(config, model);
+        e.commanded(0.0, Command::STOP);
+        e
+    }
+
+    /// A measurement of h13 (px), h33 and ψ (rad), the rest of H the identity.
+    fn measured(h13: f64, h33: f64, psi: f64) -> Measurement {
+        let mut h = nalgebra::Matrix3::identity();
+        h[(0, 2)] = h13;
+        h[(2, 2)] = h33;
+        Measurement {
+            h,
+            e_target: None,
+            e_current: None,
+            psi: Some(psi),
+            plane_margin: None,
+        }
+    }
+
     /// A measurement of (h13, h33) far from the prediction is refused, one that persists past
     /// the reset time is taken whole, and without the gate the same measurement pulls the
     /// estimate.
     #[test]
     fn the_gate_refuses_a_stray_measurement_and_takes_a_lasting_one() {
-        let model = LawModel {
-            alpha_x: 800.0,
-            nz_over_d: -0.1,
-        };
-        let measurement = |h13: f64, h33: f64, psi: f64| {
-            let mut h = nalgebra::Matrix3::identity();
-            h[(0, 2)] = h13;
-            h[(2, 2)] = h33;
-            Measurement {
-                h,
-                e_target: None,
-                e_current: None,
-                psi: Some(psi),
-                plane_margin: None,
-            }
-        };
         let run = |gate: f64, strays: usize| {
-            let noise = FilterNoise {
+            let mut e = still_filter(FilterNoise {
                 gate,
                 gate_reset_s: 1.0,
                 ..FilterNoise::default()
-            };
-            let mut e = Estimator::new(
-                EstimatorConfig {
-                    predict: true,
-                    filter: Some(noise),
-                },
-                model,
-            );
-            e.commanded(0.0, Command::STOP);
+            });
             let mut out = Vec::new();
             for i in 0..30 {
                 let t = 0.2 * i as f64;
                 // From frame 10 on, `strays` frames of another plane (h33 25 % off, h13 40 px
                 // off) with a ψ 5° off; the truth again after them.
                 let m = if (10..10 + strays).contains(&i) {
-                    measurement(60.0, 1.625, 0.2 + 5f64.to_radians())
+                    measured(60.0, 1.625, 0.2 + 5f64.to_radians())
                 } else {
-                    measurement(20.0, 1.3, 0.2)
+                    measured(20.0, 1.3, 0.2)
                 };
                 out.push(e.estimate(t, t, &m));
             }
