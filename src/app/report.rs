@@ -80,6 +80,8 @@ pub struct Summary {
     pub safety_stops: usize,
     /// Measurements of (h13, h33) the filter's innovation gate refused.
     pub gate_refused: usize,
+    /// Measurements of ψ it refused.
+    pub gate_refused_psi: usize,
     /// Times the filter started again from a measurement after refusing for the reset time.
     pub gate_restarts: usize,
     /// Length of the path driven, m.
@@ -137,6 +139,7 @@ impl Summary {
             last_rejection: s.last_rejection.clone(),
             safety_stops: s.safety_stops,
             gate_refused: s.gate.refused,
+            gate_refused_psi: s.gate.refused_psi,
             gate_restarts: s.gate.restarts,
             path_length_m: s.path_length,
             limits_clipped: s.clipped_commands,
@@ -240,11 +243,11 @@ impl Summary {
                 self.last_rejection.as_deref().unwrap_or("-")
             );
         }
-        if self.gate_refused > 0 {
+        if self.gate_refused + self.gate_refused_psi > 0 {
             let _ = writeln!(
                 o,
-                "filter gate   {} measurements refused as too far from the prediction, {} restarts from the measurement",
-                self.gate_refused, self.gate_restarts
+                "filter gate   {} measurements of (h13, h33) and {} of ψ refused as too far from the prediction, {} restarts from the measurement",
+                self.gate_refused, self.gate_refused_psi, self.gate_restarts
             );
         }
         if self.safety_stops > 0 {

@@ -40,8 +40,8 @@ impl Default for EstimatorConfig {
 
 /// The Kalman filter's noise: standard deviations of a measurement and of the model's drift
 /// per √s (what the model leaves out: a wrong nz/d, wheel slip); and its innovation gate, which
-/// refuses a measurement of (h13, h33) too far from the prediction to be noise (a frame whose
-/// consensus is of another plane).
+/// refuses a measurement too far from the prediction to be noise (a frame whose consensus is of
+/// another plane, a ψ from a poor F).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct FilterNoise {
     /// σ of a measured h13, px.
@@ -58,10 +58,12 @@ pub struct FilterNoise {
     pub drift_psi: f64,
     /// The gate: a measurement of (h13, h33) whose Mahalanobis distance from the prediction
     /// (under the prediction's covariance plus the measurement's) exceeds this is refused, and
-    /// the prediction stands in for it (ψ is not gated). 0: no gate.
+    /// the prediction stands in for it; so is a ψ this many standard deviations off, from
+    /// [`PSI_GATE_MIN_DISTANCE_M`] out. 0: no gate.
     pub gate: f64,
     /// After refusing for this long without a break, s, the filter starts again from the
-    /// measurement (the prediction, not the images, may be what went wrong).
+    /// measurement (the prediction, not the images, may be what went wrong); (h13, h33) and ψ
+    /// each on their own.
     pub gate_reset_s: f64,
 }
 
@@ -106,6 +108,13 @@ pub const PSI_STEP_S: f64 = 0.01;
 /// A = u sin φ + h33 cos φ = 1 + k z and B = u cos φ − h33 sin φ = k x give ρ. `None` where ρ
 /// is below [`PSI_MODEL_MIN_DISTANCE_M`] or the outputs admit no line of sight.
 pub fn psi_rate(o: &Outputs, v: f64, k: f64) -> Option<f64> {
+    let (beta, rho) = line_of_sight(o, k)?;
+    (rho >= PSI_MODEL_MIN_DISTANCE_M).then(|| -v * beta.sin() / rho)
+}
+
+/// φ − ψ and the distance ρ to the target, m, from the outputs ([`psi_rate`]); `None` where
+/// ψ is unknown or the outputs admit no line of sight.
+fn line_of_sight(o: &Outputs, k: f64) -> Option<(f64, f64)> {
     let psi = o.psi?;
     let r = o.u.hypot(o.h33);
     let ratio = psi.sin() / r;
@@ -118,8 +127,13 @@ pub fn psi_rate(o: &Outputs, v: f64, k: f64) -> Option<f64> {
     let a = o.u * s + o.h33 * c;
     let b = o.u * c - o.h33 * s;
     let rho = b.hypot(a - 1.0) / k.abs();
-    (rho >= PSI_MODEL_MIN_DISTANCE_M && rho.is_finite()).then(|| -v * beta.sin() / rho)
+    rho.is_finite().then_some((beta, rho))
 }
+
+/// Closest to the target, m, at which a measured ψ is gated: five times the distance below
+/// which the model stops moving ψ ([`PSI_MODEL_MIN_DISTANCE_M`]), where ψ turns slowly enough
+/// for the model to follow it.
+pub const PSI_GATE_MIN_DISTANCE_M: f64 = 5.0 * PSI_MODEL_MIN_DISTANCE_M;
 
 /// The outputs after `dt` seconds under the constant command `cmd` (the exact solution for u and
 /// h33, ψ by steps of at most [`PSI_STEP_S`]).
@@ -234,8 +248,8 @@ struct FilterState {
     p: Matrix2<f64>,
     /// Variance of ψ.
     p_psi: f64,
-    /// Since when the gate has refused every measurement of (u, h33).
-    refused_since: Option<f64>,
+    /// Since when the gate has refused every measurement of (u, h33), and of ψ.
+    refused_since: (Option<f64>, Option<f64>),
 }
 
 /// What the gate makes of a measurement whose squared distance from the prediction, in standard
@@ -266,6 +280,8 @@ fn gated(d2: f64, t: f64, since: Option<f64>, noise: &FilterNoise) -> Gated {
 pub struct GateTally {
     /// Measurements of (h13, h33) refused (the prediction stood for them).
     pub refused: usize,
+    /// Measurements of ψ refused.
+    pub refused_psi: usize,
     /// Times the filter started again from a measurement after refusing for the reset time.
     pub restarts: usize,
 }
@@ -362,7 +378,7 @@ impl Estimator {
                 x: *z,
                 p: r,
                 p_psi: r_psi,
-                refused_since: None,
+                refused_since: (None, None),
             });
             return *z;
         };
@@ -383,7 +399,7 @@ impl Estimator {
         // if the innovation y = z − x passes the gate (yᵀ (P + R)⁻¹ y within its square).
         let s_inv = (p + r).try_inverse().unwrap_or_else(Matrix2::zeros);
         let y = Vector2::new(z.u - predicted.u, z.h33 - predicted.h33);
-        let (x, p, since_uv) = match gated(y.dot(&(s_inv * y)), t, s.refused_since, noise) {
+        let (x, p, since_uv) = match gated(y.dot(&(s_inv * y)), t, s.refused_since.0, noise) {
             Gated::Taken => {
                 let gain = p * s_inv;
                 (
@@ -401,16 +417,36 @@ impl Estimator {
                 (Vector2::new(z.u, z.h33), r, None)
             }
         };
-        // ψ is not gated: its model leaves it as measured near the goal, where it turns fastest
-        // (a gate there refuses the true ψ; BENCHMARKS.md).
-        let (psi, p_psi) = match (predicted.psi, z.psi) {
+        // ψ is gated only from PSI_GATE_MIN_DISTANCE_M out: nearer, its model leaves it as
+        // measured while it turns fastest, and a gate refuses the true ψ (BENCHMARKS.md).
+        let far = line_of_sight(&predicted, self.model.nz_over_d)
+            .is_some_and(|(_, rho)| rho >= PSI_GATE_MIN_DISTANCE_M);
+        let (psi, p_psi, since_psi) = match (predicted.psi, z.psi) {
             (Some(pp), Some(zp)) => {
-                let g = p_psi / (p_psi + r_psi);
-                (Some(pp + g * (zp - pp)), p_psi * (1.0 - g))
+                let d2 = (zp - pp).powi(2) / (p_psi + r_psi);
+                let since = s.refused_since.1;
+                match if far {
+                    gated(d2, t, since, noise)
+                } else {
+                    Gated::Taken
+                } {
+                    Gated::Taken => {
+                        let g = p_psi / (p_psi + r_psi);
+                        (Some(pp + g * (zp - pp)), p_psi * (1.0 - g), None)
+                    }
+                    Gated::Refused(t0) => {
+                        self.gate.refused_psi += 1;
+                        (Some(pp), p_psi, Some(t0))
+                    }
+                    Gated::Restart => {
+                        self.gate.restarts += 1;
+                        (Some(zp), r_psi, None)
+                    }
+                }
             }
-            (None, Some(zp)) => (Some(zp), r_psi),
+            (None, Some(zp)) => (Some(zp), r_psi, None),
             // ψ undetermined in this image: the model's, as the hold of the trajectories would.
-            (pp, None) => (pp, p_psi),
+            (pp, None) => (pp, p_psi, s.refused_since.1),
         };
         let state = FilterState {
             t,
@@ -421,7 +457,7 @@ impl Estimator {
             },
             p,
             p_psi,
-            refused_since: since_uv,
+            refused_since: (since_uv, since_psi),
         };
         self.state = Some(state);
         state.x
@@ -615,6 +651,7 @@ mod tests {
             (
                 GateTally {
                     refused: 1,
+                    refused_psi: 1,
                     restarts: 0
                 },
                 GateTally::default()
@@ -625,13 +662,12 @@ mod tests {
         assert!((g.h[(0, 2)] - 20.0).abs() < 1e-9, "{}", g.h[(0, 2)]);
         assert!((o.h[(2, 2)] - 1.3).abs() > 0.03, "{}", o.h[(2, 2)]);
         assert!((o.h[(0, 2)] - 20.0).abs() > 4.0, "{}", o.h[(0, 2)]);
-        // ψ is not gated: the same pull either way.
+        assert!((g.psi.unwrap() - 0.2).abs() < 1e-9, "{:?}", g.psi);
         assert!(
-            (g.psi.unwrap() - 0.2).abs() > 0.5f64.to_radians(),
+            (o.psi.unwrap() - 0.2).abs() > 0.5f64.to_radians(),
             "{:?}",
-            g.psi
+            o.psi
         );
-        assert!((g.psi.unwrap() - o.psi.unwrap()).abs() < 1e-12);
         // Strays that last 2 s (frames 10–19): refused for the first second (frames 10–14),
         // taken whole at 1 s; then the truth, refused for a second as well, taken at frame 25.
         let (lasting, tally) = run(4.0, 10);
@@ -639,7 +675,8 @@ mod tests {
             tally,
             GateTally {
                 refused: 10,
-                restarts: 2
+                refused_psi: 10,
+                restarts: 4
             }
         );
         let h33 = |i: usize| lasting[i].h[(2, 2)];
@@ -650,5 +687,27 @@ mod tests {
             assert!((h33(i) - 1.625).abs() < 1e-9, "frame {i}: {}", h33(i));
         }
         assert!((lasting[15].h[(0, 2)] - 60.0).abs() < 1e-9);
+    }
+
+    /// Within [`PSI_GATE_MIN_DISTANCE_M`] of the target a ψ far off is taken, not refused: the
+    /// model no longer follows ψ there.
+    #[test]
+    fn near_the_target_psi_is_not_gated() {
+        // The robot 0.1 m to the side and 0.05 m short of the target, facing it (nz/d = −0.1):
+        // u = k x, h33 = 1 + k z, tan ψ = x / (−z); ρ = 0.11 m.
+        let (u, h33, psi) = (-0.01, 1.005, 0.1f64.atan2(0.05));
+        let mut e = still_filter(FilterNoise::default());
+        let truth = measured(800.0 * u, h33, psi);
+        for i in 0..10 {
+            e.estimate(0.2 * i as f64, 0.2 * i as f64, &truth);
+        }
+        let off = measured(800.0 * u, h33, psi + 5f64.to_radians());
+        let m = e.estimate(2.0, 2.0, &off);
+        assert!(
+            (m.psi.unwrap() - psi).abs() > 0.5f64.to_radians(),
+            "{:?}",
+            m.psi
+        );
+        assert_eq!(e.gate_tally(), GateTally::default());
     }
 }
