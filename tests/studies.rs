@@ -397,21 +397,32 @@ fn image_studies_shard_merge_and_carry_their_analytic_twins() {
         &path("analytic"),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let rows = |d: &str| -> Vec<Vec<String>> {
-        std::fs::read_to_string(dir.join(d).join("runs.csv"))
-            .unwrap()
-            .lines()
-            .skip(1)
-            .map(csv_fields)
-            .collect()
+    // The header, and the rows' fields.
+    let table = |d: &str| -> (Vec<String>, Vec<Vec<String>>) {
+        let text = std::fs::read_to_string(dir.join(d).join("runs.csv")).unwrap();
+        let mut lines = text.lines().map(csv_fields);
+        (lines.next().unwrap(), lines.collect())
     };
-    let (img, ana) = (rows("whole"), rows("analytic"));
+    let ((img_head, img), (ana_head, ana)) = (table("whole"), table("analytic"));
+    let col = |head: &[String], name: &str| {
+        head.iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("no column {name} in {head:?}"))
+    };
     assert_eq!(img.len(), 4);
     for (i, a) in img.iter().zip(&ana) {
         // Same start; the twin's distance and heading are the analytic run's.
         assert_eq!(i[1..4], a[1..4]);
-        assert_eq!(i[18], a[9], "distance");
-        assert_eq!(i[19], a[8], "heading");
+        assert_eq!(
+            i[col(&img_head, "analytic_distance_m")],
+            a[col(&ana_head, "distance_m")],
+            "distance"
+        );
+        assert_eq!(
+            i[col(&img_head, "analytic_phi_deg")],
+            a[col(&ana_head, "phi_deg")],
+            "heading"
+        );
     }
     // An image shard and an analytic shard are different studies.
     let o = homing(&[

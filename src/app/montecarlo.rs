@@ -205,6 +205,10 @@ pub struct McRun {
     pub plane_left_view: bool,
     /// Length of the path driven, m (0 for a run that could not start).
     pub path_length_m: f64,
+    /// What the filter's innovation gate refused (nothing without `[filter]`; absent from a
+    /// shard written before it was counted).
+    #[serde(default)]
+    pub gate: crate::control::GateTally,
     /// For a study on images: the analytic run from the same start.
     pub analytic: Option<AnalyticTwin>,
 }
@@ -290,6 +294,7 @@ pub fn montecarlo_runs(
                 visible_at_start,
                 plane_left_view: !visible_at_start,
                 path_length_m: 0.0,
+                gate: crate::control::GateTally::default(),
                 analytic: None,
             };
             match s.validate() {
@@ -314,6 +319,7 @@ pub fn montecarlo_runs(
                     out.max_abs_omega_dps = r.max_abs_omega.to_degrees();
                     out.plane_left_view = r.left_view_at.is_some();
                     out.path_length_m = r.path_length;
+                    out.gate = r.gate;
                     if r.status.ran_to_end() {
                         out.final_error = Some(r.final_error.into());
                         out.final_distance_m = Some(r.final_error.x.hypot(r.final_error.z));

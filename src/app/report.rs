@@ -415,7 +415,7 @@ pub fn write_montecarlo_outputs(
 ) -> anyhow::Result<String> {
     let images = summary.sensor == crate::app::montecarlo::SensorKind::Images;
     let mut csv = String::from(
-        "run,x0_m,z0_m,phi0_deg,status,case,x_m,z_m,phi_deg,distance_m,arrival_time_s,time_lower_bound_s,max_abs_v_mps,max_abs_omega_dps,visible_at_start,plane_left_view,path_length_m",
+        "run,x0_m,z0_m,phi0_deg,status,case,x_m,z_m,phi_deg,distance_m,arrival_time_s,time_lower_bound_s,max_abs_v_mps,max_abs_omega_dps,visible_at_start,plane_left_view,path_length_m,gate_refused,gate_refused_psi,gate_restarts",
     );
     // A study on images also gives the analytic run from each start.
     csv.push_str(if images {
@@ -430,7 +430,7 @@ pub fn write_montecarlo_outputs(
             .unwrap_or_default();
         let _ = write!(
             csv,
-            "{},{},{},{},{},{},{x},{z},{phi},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{x},{z},{phi},{},{},{},{},{},{},{},{},{},{},{}",
             r.index,
             r.start.x_m,
             r.start.z_m,
@@ -446,7 +446,10 @@ pub fn write_montecarlo_outputs(
             r.max_abs_omega_dps,
             r.visible_at_start,
             r.plane_left_view,
-            r.path_length_m
+            r.path_length_m,
+            r.gate.refused,
+            r.gate.refused_psi,
+            r.gate.restarts
         );
         if images {
             let a = r.analytic;

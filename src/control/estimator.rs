@@ -276,7 +276,7 @@ fn gated(d2: f64, t: f64, since: Option<f64>, noise: &FilterNoise) -> Gated {
 }
 
 /// What the filter's innovation gate did over a run.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct GateTally {
     /// Measurements of (h13, h33) refused (the prediction stood for them).
     pub refused: usize,
