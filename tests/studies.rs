@@ -308,7 +308,21 @@ fn shards_merge_into_the_unsharded_study_byte_for_byte() {
     let text = text.replacen("\"k\":1,", "\"k\":0,", 1);
     assert!(text.contains("\"k\":0,"));
     std::fs::write(forged.join("shard.json"), text).unwrap();
+    // A shard from before the gate was counted: its runs lack the tally, which is not made up.
+    let old = dir.join("old");
+    std::fs::create_dir_all(&old).unwrap();
+    let mut shard: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("s1").join("shard.json")).unwrap())
+            .unwrap();
+    for r in shard["results"].as_array_mut().unwrap() {
+        assert!(r.as_object_mut().unwrap().remove("gate").is_some());
+    }
+    std::fs::write(old.join("shard.json"), shard.to_string()).unwrap();
     for (args, expect) in [
+        (
+            vec![path("old"), path("s2"), path("s3")],
+            "missing field `gate`",
+        ),
         (
             vec![path("forged"), path("s2"), path("s3")],
             "is not a shard",

@@ -205,9 +205,8 @@ pub struct McRun {
     pub plane_left_view: bool,
     /// Length of the path driven, m (0 for a run that could not start).
     pub path_length_m: f64,
-    /// What the filter's innovation gate refused (nothing without `[filter]`; absent from a
-    /// shard written before it was counted).
-    #[serde(default)]
+    /// What the filter's innovation gate refused (nothing without `[filter]`). A shard written
+    /// before it was counted has none, and is refused by the merge rather than read as zeros.
     pub gate: crate::control::GateTally,
     /// For a study on images: the analytic run from the same start.
     pub analytic: Option<AnalyticTwin>,

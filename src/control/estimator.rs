@@ -417,19 +417,20 @@ impl Estimator {
                 (Vector2::new(z.u, z.h33), r, None)
             }
         };
-        // ψ is gated only from PSI_GATE_MIN_DISTANCE_M out: nearer, its model leaves it as
-        // measured while it turns fastest, and a gate refuses the true ψ (BENCHMARKS.md).
-        let far = line_of_sight(&predicted, self.model.nz_over_d)
-            .is_some_and(|(_, rho)| rho >= PSI_GATE_MIN_DISTANCE_M);
         let (psi, p_psi, since_psi) = match (predicted.psi, z.psi) {
             (Some(pp), Some(zp)) => {
+                // Gated only from PSI_GATE_MIN_DISTANCE_M out: nearer, the model leaves ψ as
+                // measured while it turns fastest, and a gate refuses the true ψ
+                // (BENCHMARKS.md).
+                let far = line_of_sight(&predicted, self.model.nz_over_d)
+                    .is_some_and(|(_, rho)| rho >= PSI_GATE_MIN_DISTANCE_M);
                 let d2 = (zp - pp).powi(2) / (p_psi + r_psi);
-                let since = s.refused_since.1;
-                match if far {
-                    gated(d2, t, since, noise)
+                let verdict = if far {
+                    gated(d2, t, s.refused_since.1, noise)
                 } else {
                     Gated::Taken
-                } {
+                };
+                match verdict {
                     Gated::Taken => {
                         let g = p_psi / (p_psi + r_psi);
                         (Some(pp + g * (zp - pp)), p_psi * (1.0 - g), None)
