@@ -2,7 +2,8 @@
 //! environment: `HOMING_UPSAMPLE=1` (the doubled first octave), `HOMING_DOUBLE_BELOW`
 //! (keypoints: the doubled first octave for an image with fewer), `HOMING_RATIO`,
 //! `HOMING_THRESHOLD` (the homography's, px), `HOMING_CONTRAST`, `HOMING_NO_GUIDED=1`,
-//! `HOMING_SEED` (the sampler's), `HOMING_MIN_SUPPORT` (points), `HOMING_PHOTOMETRIC=1` (the
+//! `HOMING_SEED` (the sampler's), `HOMING_MIN_SUPPORT` (points), `HOMING_COARSE_SIGMA` (σ from which descriptors are sampled on
+//! every second pixel), `HOMING_PHOTOMETRIC=1` (the
 //! photometric refinement of the homography); and `HOMING_UPSAMPLE_TARGET=1`,
 //! the doubled first octave for the target image only ([`target_sift`]); `HOMING_RUNS` ([`runs`]).
 
@@ -52,6 +53,9 @@ pub fn front_end_params() -> FrontEndParams {
     }
     if let Some(n) = parsed("HOMING_DOUBLE_BELOW") {
         params.sift.double_below = n;
+    }
+    if let Some(s) = parsed("HOMING_COARSE_SIGMA") {
+        params.sift.coarse_sigma = s;
     }
     if let Some(n) = parsed("HOMING_MIN_SUPPORT") {
         params.min_support = n;

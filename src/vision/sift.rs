@@ -42,6 +42,13 @@ pub struct SiftParams {
     /// nothing more. Not for images over 3 MP, whose doubled octave would be larger than the
     /// largest image accepted.
     pub double_below: usize,
+    /// Keypoints of at least this σ in their octave's pixels take their descriptor from every
+    /// second pixel of every second row of their layer's gradients, the window centred on the
+    /// keypoint's sub-pixel position: a quarter of the samples. A layer that carries keypoints
+    /// is blurred by σ ≥ 1.8 px and a descriptor's cells are 3 σ wide, so the halved grid still
+    /// has 2.7 or more samples a cell. 0 (the default, [`COARSE_SIGMA`]): every keypoint;
+    /// `f32::INFINITY`: none, every pixel about the nearest pixel, as Lowe and OpenCV sample.
+    pub coarse_sigma: f32,
 }
 
 /// The default of [`SiftParams::double_below`]. Tuned on the generalisation set
@@ -50,6 +57,12 @@ pub struct SiftParams {
 /// pairs' images (580 and more); 200 leaves the fewest pairs worse than OpenCV and doubles the
 /// fewest frames (BENCHMARKS.md).
 pub const DOUBLE_BELOW: usize = 200;
+
+/// The default of [`SiftParams::coarse_sigma`]: every keypoint's descriptor on the halved grid.
+/// On the Oxford pairs (held out) the median corner error goes from 0.983 to 0.992 px, none
+/// worse than OpenCV's RANSAC; on the generalisation set 33 → 34 pairs worse than OpenCV's best,
+/// the median 0.157 px either way; the features take about 0.8 of their time (BENCHMARKS.md).
+pub const COARSE_SIGMA: f32 = 0.0;
 
 impl Default for SiftParams {
     fn default() -> Self {
@@ -64,6 +77,7 @@ impl Default for SiftParams {
             edge_threshold: 10.0,
             max_keypoints: 0,
             double_below: DOUBLE_BELOW,
+            coarse_sigma: COARSE_SIGMA,
         }
     }
 }
@@ -122,38 +136,95 @@ impl Features {
     }
 }
 
-/// Gradient magnitude and orientation of one Gaussian image.
+/// Gradient magnitude and orientation of one Gaussian image, at every pixel or at every
+/// `step`-th pixel of every `step`-th row (`width` × `height` samples).
 struct Gradients {
     mag: Vec<f32>,
     ori: Vec<f32>,
+    width: usize,
+    height: usize,
+    step: usize,
 }
 
-fn gradients(g: &[f32], w: usize, h: usize, pool: &BufferPool) -> Gradients {
+/// The smallest side of a layer whose gradients are also kept on every second pixel: the
+/// halved grid keeps 8 samples a side, as an octave does.
+const MIN_COARSE_SIDE: usize = 16;
+
+/// Gradients of the Gaussian image `g` (`w` × `h`) at every pixel, and with `coarse` also at
+/// every second pixel of every second row ([`SiftParams::coarse_sigma`]), picked from each
+/// even row while it is in cache: None for a layer smaller than [`MIN_COARSE_SIDE`].
+fn gradients(
+    g: &[f32],
+    (w, h): (usize, usize),
+    coarse: bool,
+    pool: &BufferPool,
+) -> (Gradients, Option<Gradients>) {
     let mut mag = pool.take(w * h);
     let mut ori = pool.take(w * h);
-    mag.par_chunks_mut(w)
-        .zip(ori.par_chunks_mut(w))
+    let row = |y: usize, m: &mut [f32], o: &mut [f32]| {
+        // The border has no central difference; its values are set, never used.
+        if y == 0 || y + 1 == h {
+            m.fill(0.0);
+            o.fill(0.0);
+            return;
+        }
+        for i in [0, w - 1] {
+            m[i] = 0.0;
+            o[i] = 0.0;
+        }
+        simd::gradient_row(
+            m,
+            o,
+            &g[(y - 1) * w..y * w],
+            &g[y * w..(y + 1) * w],
+            &g[(y + 1) * w..(y + 2) * w],
+        );
+    };
+    let full = |mag, ori| Gradients {
+        mag,
+        ori,
+        width: w,
+        height: h,
+        step: 1,
+    };
+    if !coarse || w.min(h) < MIN_COARSE_SIDE {
+        mag.par_chunks_mut(w)
+            .zip(ori.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(y, (m, o))| row(y, m, o));
+        return (full(mag, ori), None);
+    }
+    let (cw, ch) = (w / 2, h / 2);
+    let (mut cmag, mut cori) = (pool.take(cw * ch), pool.take(cw * ch));
+    // Rows 2Y and 2Y + 1, and coarse row Y from row 2Y.
+    mag[..2 * ch * w]
+        .par_chunks_mut(2 * w)
+        .zip(ori[..2 * ch * w].par_chunks_mut(2 * w))
+        .zip(cmag.par_chunks_mut(cw).zip(cori.par_chunks_mut(cw)))
         .enumerate()
-        .for_each(|(y, (m, o))| {
-            // The border has no central difference; its values are set, never used.
-            if y == 0 || y + 1 == h {
-                m.fill(0.0);
-                o.fill(0.0);
-                return;
+        .for_each(|(y, ((m, o), (cm, co)))| {
+            let (m0, m1) = m.split_at_mut(w);
+            let (o0, o1) = o.split_at_mut(w);
+            row(2 * y, m0, o0);
+            row(2 * y + 1, m1, o1);
+            for (x, (a, b)) in cm.iter_mut().zip(co.iter_mut()).enumerate() {
+                *a = m0[2 * x];
+                *b = o0[2 * x];
             }
-            for i in [0, w - 1] {
-                m[i] = 0.0;
-                o[i] = 0.0;
-            }
-            simd::gradient_row(
-                m,
-                o,
-                &g[(y - 1) * w..y * w],
-                &g[y * w..(y + 1) * w],
-                &g[(y + 1) * w..(y + 2) * w],
-            );
         });
-    Gradients { mag, ori }
+    // An odd height's last row: the border.
+    if h % 2 == 1 {
+        let (m, o) = (&mut mag[(h - 1) * w..], &mut ori[(h - 1) * w..]);
+        row(h - 1, m, o);
+    }
+    let coarse = Gradients {
+        mag: cmag,
+        ori: cori,
+        width: cw,
+        height: ch,
+        step: 2,
+    };
+    (full(mag, ori), Some(coarse))
 }
 
 /// A SIFT detector that keeps its image buffers from one frame to the next (for a control
@@ -214,14 +285,23 @@ fn detect_at_scales(img: &GrayImage, params: &SiftParams, pool: &BufferPool) -> 
     let jobs: Vec<(usize, usize)> = (0..octaves.len())
         .flat_map(|o| (1..=layers).map(move |l| (o, l)))
         .collect();
-    let grads: Vec<Gradients> = jobs
+    // With coarse descriptors, the same on every second pixel as well.
+    let (grads, coarse): (Vec<Gradients>, Vec<Option<Gradients>>) = jobs
         .par_iter()
         .map(|&(o, l)| {
             let oc = &octaves[o];
-            gradients(&oc.gauss[l], oc.width, oc.height, pool)
+            let coarse = params.coarse_sigma.is_finite();
+            gradients(&oc.gauss[l], (oc.width, oc.height), coarse, pool)
         })
-        .collect();
+        .unzip();
     let grad = |o: usize, l: usize| &grads[o * layers + (l - 1)];
+    let descriptor_grid = |kp: &Keypoint, o: usize| {
+        let on_coarse = kp.octave_sigma >= params.coarse_sigma;
+        match coarse.get(o * layers + (kp.layer - 1)) {
+            Some(Some(g)) if on_coarse => g,
+            _ => grad(o, kp.layer),
+        }
+    };
 
     let mut candidates: Vec<Keypoint> = jobs
         .par_iter()
@@ -235,18 +315,20 @@ fn detect_at_scales(img: &GrayImage, params: &SiftParams, pool: &BufferPool) -> 
         .par_iter()
         .flat_map_iter(|kp| {
             let o = octave_slot(&octaves, kp.octave);
-            let oc = &octaves[o];
-            orientations(kp, grad(o, kp.layer), oc)
+            orientations(kp, grad(o, kp.layer), octaves[o].scale())
         })
         .collect();
     let descriptors: Vec<[f32; DESCRIPTOR_LEN]> = oriented
         .par_iter()
         .map(|kp| {
             let o = octave_slot(&octaves, kp.octave);
-            let oc = &octaves[o];
-            descriptor(kp, grad(o, kp.layer), oc)
+            descriptor(kp, descriptor_grid(kp, o), octaves[o].scale())
         })
         .collect();
+    for g in coarse.into_iter().flatten() {
+        pool.give(g.mag);
+        pool.give(g.ori);
+    }
     for g in grads {
         pool.give(g.mag);
         pool.give(g.ori);
@@ -434,9 +516,9 @@ fn solve3(a: &[[f32; 3]; 3], b: &[f32; 3]) -> Option<[f32; 3]> {
 /// Dominant orientations (Lowe §5): a 36-bin histogram of gradient orientations weighted by
 /// magnitude and a Gaussian of σ = 1.5 σ_kp, smoothed; every peak within 80 % of the highest
 /// gives a keypoint, its angle interpolated by a parabola.
-fn orientations(kp: &Keypoint, g: &Gradients, oc: &Octave) -> Vec<Keypoint> {
-    let (w, h) = (oc.width as i64, oc.height as i64);
-    let scale = oc.scale();
+fn orientations(kp: &Keypoint, g: &Gradients, scale: f32) -> Vec<Keypoint> {
+    debug_assert_eq!(g.step, 1, "orientations are sampled at every pixel");
+    let (w, h) = (g.width as i64, g.height as i64);
     let cx = (kp.x / scale).round() as i64;
     let cy = (kp.y / scale).round() as i64;
     let sigma_w = ORI_SIGMA_FACTOR * kp.octave_sigma;
@@ -468,7 +550,7 @@ fn orientations(kp: &Keypoint, g: &Gradients, oc: &Octave) -> Vec<Keypoint> {
             &wtab[(x0 - cx + radius) as usize..],
         );
         for (&b, &v) in bins.iter().zip(&weights) {
-            hist[b as usize % ORI_BINS] += v;
+            hist[b as usize] += v;
         }
     }
     let n = ORI_BINS;
@@ -508,43 +590,61 @@ fn orientations(kp: &Keypoint, g: &Gradients, oc: &Octave) -> Vec<Keypoint> {
 
 /// The 4×4×8 descriptor (Lowe §6): gradients in a window of 4 × 4 cells of 3 σ each, rotated
 /// to the keypoint's orientation, Gaussian-weighted, distributed by trilinear interpolation;
-/// normalised, clipped at 0.2 and renormalised.
-fn descriptor(kp: &Keypoint, g: &Gradients, oc: &Octave) -> [f32; DESCRIPTOR_LEN] {
+/// normalised, clipped at 0.2 and renormalised. `g` is the keypoint's layer's gradients, on
+/// every pixel or every second one; `scale` is its octave's ([`Octave::scale`]). On every
+/// pixel the window is centred on the keypoint's nearest pixel, as Lowe and OpenCV have it; on
+/// a coarser grid, on the keypoint itself (the nearest grid point may be a pixel away).
+fn descriptor(kp: &Keypoint, g: &Gradients, scale: f32) -> [f32; DESCRIPTOR_LEN] {
     let d = DESCR_WIDTH;
-    let (w, h) = (oc.width as i64, oc.height as i64);
-    let scale = oc.scale();
-    let cx = (kp.x / scale).round() as i64;
-    let cy = (kp.y / scale).round() as i64;
+    let (w, h) = (g.width as i64, g.height as i64);
+    let step = g.step as f32;
+    // The keypoint in grid samples, its nearest grid point and its offset from it.
+    let (xg, yg) = (kp.x / scale / step, kp.y / scale / step);
+    let (cx, cy) = (xg.round() as i64, yg.round() as i64);
+    let (fx, fy) = if g.step == 1 {
+        (0.0, 0.0)
+    } else {
+        (xg - cx as f32, yg - cy as f32)
+    };
     let hist_width = DESCR_SCALE_FACTOR * kp.octave_sigma;
-    let diag = ((w * w + h * h) as f32).sqrt();
-    let radius =
-        ((hist_width * std::f32::consts::SQRT_2 * (d as f32 + 1.0) * 0.5).round()).min(diag) as i64;
+    let diag = ((w * w + h * h) as f32).sqrt() * step;
+    let radius_px = (hist_width * std::f32::consts::SQRT_2 * (d as f32 + 1.0) * 0.5)
+        .round()
+        .min(diag);
+    // In samples; on a coarser grid one more, for the keypoint's offset from its grid point.
+    let radius = if g.step == 1 {
+        radius_px as i64
+    } else {
+        (radius_px / step).ceil() as i64 + 1
+    };
     let (sin_t, cos_t) = kp.angle.sin_cos();
-    let (cos_t, sin_t) = (cos_t / hist_width, sin_t / hist_width);
+    let (cos_t, sin_t) = (cos_t * step / hist_width, sin_t * step / hist_width);
     let exp_scale = -1.0 / (d as f32 * d as f32 * 0.5);
-    // The Gaussian weight depends on i² + j² only: separable, tabulated per offset.
-    // Padded with zeros to a whole vector past the window: rows are padded to whole vectors.
-    let wtab: Vec<f32> = (-radius..=radius)
-        .map(|i| (((i * i) as f32) / (hist_width * hist_width) * exp_scale).exp())
+    // The Gaussian weight is separable in the offsets from the keypoint, tabulated per row and
+    // per column. The columns' table is padded with zeros to a whole vector past the window:
+    // rows are padded to whole vectors.
+    let gauss = |i: i64, f: f32| {
+        let t = (i as f32 - f) * step;
+        ((t * t) / (hist_width * hist_width) * exp_scale).exp()
+    };
+    let wrow: Vec<f32> = (-radius..=radius).map(|i| gauss(i, fy)).collect();
+    let wcol: Vec<f32> = (-radius..=radius)
+        .map(|j| gauss(j, fx))
         .chain([0.0; simd::LANES])
         .collect();
     let mut hist = simd::AnchorHistogram::default();
-    let frame = simd::DescriptorFrame {
-        cos_t,
-        sin_t,
-        angle: kp.angle,
-    };
+    let frame = simd::DescriptorFrame::new(cos_t, sin_t, kp.angle, (fx, fy));
     let span = (2 * radius + 1) as usize + simd::LANES;
     let (mut at0, mut at1) = (vec![0u32; span], vec![0u32; span]);
     let mut fo = vec![0.0f32; span];
     let mut corner = vec![[0.0f32; 4]; span];
     for i in -radius..=radius {
         let y = cy + i;
-        prefetch_row(g, cx, y + PREFETCH_ROWS, radius, (w, h));
+        prefetch_row(g, cx, y + PREFETCH_ROWS, radius);
         if y <= 0 || y >= h - 1 {
             continue;
         }
-        let Some((j0, j1)) = window_columns(i, cx, radius, (cos_t, sin_t), w) else {
+        let Some((j0, j1)) = window_columns(i, cx, radius, &frame, w) else {
             continue;
         };
         let valid = (j1 - j0 + 1) as usize;
@@ -563,10 +663,10 @@ fn descriptor(kp: &Keypoint, g: &Gradients, oc: &Octave) -> [f32; DESCRIPTOR_LEN
                 i: i as f32,
                 j0,
                 valid,
-                wi: wtab[(i + radius) as usize],
+                wi: wrow[(i + radius) as usize],
                 mag: &g.mag[row..row + len],
                 ori: &g.ori[row..row + len],
-                wcol: &wtab[(j0 + radius) as usize..],
+                wcol: &wcol[(j0 + radius) as usize..],
             },
         );
         simd::descriptor_scatter(
@@ -585,7 +685,8 @@ fn descriptor(kp: &Keypoint, g: &Gradients, oc: &Octave) -> [f32; DESCRIPTOR_LEN
 
 /// Asks for window row `y`'s gradients ahead of their use (rows far apart in memory, which the
 /// CPU's own prefetching does not foresee).
-fn prefetch_row(g: &Gradients, cx: i64, y: i64, radius: i64, (w, h): (i64, i64)) {
+fn prefetch_row(g: &Gradients, cx: i64, y: i64, radius: i64) {
+    let (w, h) = (g.width as i64, g.height as i64);
     if y > 0 && y < h - 1 {
         let (x0, x1) = ((cx - radius).max(0), (cx + radius + 1).min(w));
         let range = (y * w + x0) as usize..(y * w + x1) as usize;
@@ -595,18 +696,23 @@ fn prefetch_row(g: &Gradients, cx: i64, y: i64, radius: i64, (w, h): (i64, i64))
 }
 
 /// The columns j of window row `i` whose rotated coordinates both stay inside the d × d cells
-/// (|·| < d/2 + 0.5): an interval per constraint, intersected with the window and the image's
-/// interior (where gradients are defined). None when empty.
+/// (bins in (−1, d), [`simd::DescriptorFrame`]): an interval per constraint, intersected with
+/// the window and the grid's interior (where gradients are defined). None when empty.
 fn window_columns(
     i: i64,
     cx: i64,
     radius: i64,
-    (cos_t, sin_t): (f32, f32),
+    f: &simd::DescriptorFrame,
     w: i64,
 ) -> Option<(i64, i64)> {
     let lim = DESCR_WIDTH as f32 / 2.0 + 0.5;
+    let half = DESCR_WIDTH as f32 / 2.0 - 0.5;
+    let (cos_t, sin_t) = (f.cos_t, f.sin_t);
     let (mut jlo, mut jhi) = (-radius as f32, radius as f32);
-    for (a, b) in [(cos_t, i as f32 * sin_t), (-sin_t, i as f32 * cos_t)] {
+    for (a, b) in [
+        (cos_t, i as f32 * sin_t + (f.c_half - half)),
+        (-sin_t, i as f32 * cos_t + (f.r_half - half)),
+    ] {
         // Need |a j + b| < lim.
         if a.abs() < 1e-12 {
             if b.abs() >= lim {
@@ -737,23 +843,40 @@ mod tests {
     }
 
     /// Lowe's descriptor as written (Lowe §6, OpenCV's calcSIFTDescriptor), in f64, sample by
-    /// sample over the whole square window, with its own gradients and `atan2`.
-    fn reference_descriptor(g: &[f32], w: usize, h: usize, kp: &Keypoint) -> Vec<f64> {
+    /// sample over the whole square window, with its own gradients and `atan2`. With `step` 2,
+    /// the samples are the pixels (2X, 2Y) of the grid points (X, Y) inside the halved grid's
+    /// interior, and their offsets are taken from the keypoint itself, not from a pixel.
+    fn reference_descriptor(g: &[f32], w: usize, h: usize, kp: &Keypoint, step: i64) -> Vec<f64> {
         let (d, n) = (DESCR_WIDTH as i64, simd::CELL_BINS as i64);
         let hw = 3.0 * kp.octave_sigma as f64;
         let radius = (hw * std::f64::consts::SQRT_2 * (d as f64 + 1.0) * 0.5).round() as i64;
-        let (cx, cy) = (kp.x.round() as i64, kp.y.round() as i64);
+        let (cx, cy) = (
+            (kp.x as f64 / step as f64).round() as i64,
+            (kp.y as f64 / step as f64).round() as i64,
+        );
+        let (ox, oy) = if step == 1 {
+            (cx as f64, cy as f64)
+        } else {
+            (kp.x as f64, kp.y as f64)
+        };
+        let (gw, gh) = (w as i64 / step, h as i64 / step);
         let (sin_t, cos_t) = (kp.angle as f64).sin_cos();
         let at = |x: i64, y: i64| g[y as usize * w + x as usize] as f64;
         let mut hist = vec![0.0f64; (d * d * n) as usize];
-        for i in -radius..=radius {
-            for j in -radius..=radius {
-                let (x, y) = (cx + j, cy + i);
-                if x < 1 || y < 1 || x >= w as i64 - 1 || y >= h as i64 - 1 {
+        let reach = radius / step + 2;
+        for gi in -reach..=reach {
+            for gj in -reach..=reach {
+                let (gx, gy) = (cx + gj, cy + gi);
+                if gx < 1 || gy < 1 || gx >= gw - 1 || gy >= gh - 1 {
                     continue;
                 }
-                let c_rot = (j as f64 * cos_t + i as f64 * sin_t) / hw;
-                let r_rot = (-(j as f64) * sin_t + i as f64 * cos_t) / hw;
+                let (x, y) = (gx * step, gy * step);
+                let (j, i) = (x as f64 - ox, y as f64 - oy);
+                if step == 1 && (j.abs() > radius as f64 || i.abs() > radius as f64) {
+                    continue;
+                }
+                let c_rot = (j * cos_t + i * sin_t) / hw;
+                let r_rot = (-j * sin_t + i * cos_t) / hw;
                 let (rbin, cbin) = (r_rot + d as f64 / 2.0 - 0.5, c_rot + d as f64 / 2.0 - 0.5);
                 if !(rbin > -1.0 && rbin < d as f64 && cbin > -1.0 && cbin < d as f64) {
                     continue;
@@ -801,17 +924,19 @@ mod tests {
             })
             .collect();
         let pool = BufferPool::default();
-        let grads = gradients(&g, w, h, &pool);
-        let oc = Octave {
-            index: 0,
-            width: w,
-            height: h,
-            gauss: Vec::new(),
-            dog: Vec::new(),
-        };
-        let mut worst: f64 = 0.0;
-        // Centred and clipped by the border; angles on and off the axes; small and large σ.
-        for (x, y) in [(60.0, 50.0), (8.0, 50.0), (113.0, 94.0), (40.0, 3.0)] {
+        let (grads, coarse) = gradients(&g, (w, h), true, &pool);
+        let coarse = coarse.expect("a layer of 120 × 100 has coarse gradients");
+        let mut worst = [0.0f64; 2];
+        // Centred and clipped by the border; angles on and off the axes; small and large σ; on
+        // and off the grid's points.
+        for (x, y) in [
+            (60.0, 50.0),
+            (8.0, 50.0),
+            (113.0, 94.0),
+            (40.0, 3.0),
+            (61.3, 48.6),
+            (57.8, 51.1),
+        ] {
             for angle in [0.0f32, 0.7, -1.9, std::f32::consts::FRAC_PI_2, 3.1] {
                 for octave_sigma in [1.6f32, 2.3, 3.2] {
                     let kp = Keypoint {
@@ -824,17 +949,57 @@ mod tests {
                         layer: 1,
                         octave_sigma,
                     };
-                    let ours = descriptor(&kp, &grads, &oc);
-                    let want = reference_descriptor(&g, w, h, &kp);
-                    for (a, b) in ours.iter().zip(&want) {
-                        worst = worst.max((*a as f64 - b).abs());
+                    for (k, (grid, step)) in [(&grads, 1), (&coarse, 2)].into_iter().enumerate() {
+                        let ours = descriptor(&kp, grid, 1.0);
+                        let want = reference_descriptor(&g, w, h, &kp, step);
+                        for (a, b) in ours.iter().zip(&want) {
+                            worst[k] = worst[k].max((*a as f64 - b).abs());
+                        }
                     }
                 }
             }
         }
         // Values are up to 0.2 (the clip) in a unit vector; single precision, a polynomial
         // atan2 and sums in another order differ by far less than this.
-        assert!(worst < 1e-5, "largest difference {worst}");
+        assert!(
+            worst[0] < 1e-5,
+            "every pixel: largest difference {}",
+            worst[0]
+        );
+        assert!(
+            worst[1] < 1e-5,
+            "every second: largest difference {}",
+            worst[1]
+        );
+    }
+
+    #[test]
+    fn the_coarse_gradients_are_the_full_ones_at_even_pixels() {
+        for (w, h) in [(40usize, 33usize), (41, 32), (16, 16)] {
+            let g: Vec<f32> = (0..w * h)
+                .map(|k| ((k * 7919) % 101) as f32 / 100.0)
+                .collect();
+            let pool = BufferPool::default();
+            let (alone, none) = gradients(&g, (w, h), false, &pool);
+            assert!(none.is_none());
+            let (full, coarse) = gradients(&g, (w, h), true, &pool);
+            let coarse = coarse.expect("coarse gradients");
+            assert_eq!((full.mag.clone(), full.ori.clone()), (alone.mag, alone.ori));
+            assert_eq!(
+                (coarse.width, coarse.height, coarse.step),
+                (w / 2, h / 2, 2)
+            );
+            for y in 0..h / 2 {
+                for x in 0..w / 2 {
+                    let (c, f) = (y * (w / 2) + x, 2 * y * w + 2 * x);
+                    assert_eq!(coarse.mag[c], full.mag[f], "{w} × {h} at ({x}, {y})");
+                    assert_eq!(coarse.ori[c], full.ori[f], "{w} × {h} at ({x}, {y})");
+                }
+            }
+        }
+        let small = vec![0.5; 15 * 20];
+        let (_, none) = gradients(&small, (20, 15), true, &BufferPool::default());
+        assert!(none.is_none(), "a side under 16 px has none");
     }
 
     #[test]

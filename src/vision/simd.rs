@@ -249,14 +249,20 @@ fn orientation_samples_row_impl(
         // truncation rounds ori · bins/rad to the nearest bin, n too many.
         // SAFETY: the value is finite and between 18 and 55, inside i32's range.
         let b = unsafe { (ori[k] * bin_per_rad + nb + 0.5).to_int_unchecked::<i32>() };
+        // Brought into [0, n) by a select (b < 2n), not a division.
+        let b = if b >= ORIENTATION_BINS as i32 {
+            b - ORIENTATION_BINS as i32
+        } else {
+            b
+        };
         bins[k] = b as u32;
         weights[k] = wy * wcol[k] * mag[k];
     }
 }
 
 multiversion! {
-    /// One row of a keypoint's orientation window: each pixel's histogram bin plus
-    /// `ORIENTATION_BINS` (reduce it modulo the bins) and its gradient magnitude times the
+    /// One row of a keypoint's orientation window: each pixel's histogram bin, the nearest to
+    /// its orientation (in 0 .. `ORIENTATION_BINS`), and its gradient magnitude times the
     /// Gaussian window `wy · wcol`; as many as `bins` is long.
     pub fn orientation_samples_row(bins: &mut [u32], weights: &mut [f32], ori: &[f32], mag: &[f32], wy: f32, wcol: &[f32]) => orientation_samples_row_impl / orientation_samples_row_avx2
 }
@@ -265,12 +271,34 @@ multiversion! {
 /// angle over the cell width, and the angle.
 #[derive(Debug, Clone, Copy)]
 pub struct DescriptorFrame {
-    /// cos θ / cell width.
+    /// cos θ · sample spacing / cell width.
     pub cos_t: f32,
-    /// sin θ / cell width.
+    /// sin θ · sample spacing / cell width.
     pub sin_t: f32,
     /// The keypoint's angle θ, radians.
     pub angle: f32,
+    /// Added to a sample's rotated row coordinate, in cells, to give its row bin: d/2 − 1/2
+    /// with the window centred on a grid point, plus the rotated offset of the keypoint from
+    /// the grid point the rows are counted from.
+    pub r_half: f32,
+    /// The same for the column coordinate.
+    pub c_half: f32,
+}
+
+impl DescriptorFrame {
+    /// The frame for a keypoint of angle `angle` whose offset from the grid point the window's
+    /// rows and columns are counted from is (`fx`, `fy`) samples, with `cos_t`, `sin_t` as in
+    /// the fields.
+    pub fn new(cos_t: f32, sin_t: f32, angle: f32, (fx, fy): (f32, f32)) -> Self {
+        let half = DESCRIPTOR_CELLS as f32 / 2.0 - 0.5;
+        DescriptorFrame {
+            cos_t,
+            sin_t,
+            angle,
+            r_half: half + (fx * sin_t - fy * cos_t),
+            c_half: half - (fx * cos_t + fy * sin_t),
+        }
+    }
 }
 
 /// Where one row of a descriptor's window falls, per pixel: the weights of the 2 × 2 cells
@@ -323,7 +351,6 @@ fn descriptor_samples_row_impl(
     } = *row;
     let n = out.fo.len();
     let (d, nb) = (DESCRIPTOR_CELLS as f32, CELL_BINS as f32);
-    let half = d / 2.0 - 0.5;
     let bins_per_rad = nb / std::f32::consts::TAU;
     let (mag, ori, wcol) = (&mag[..n], &ori[..n], &wcol[..n]);
     let [at0, at1] = &mut out.at;
@@ -336,8 +363,8 @@ fn descriptor_samples_row_impl(
         // Offset (j, i) in the keypoint's rotated frame, in cell units.
         let c_rot = j * f.cos_t + i * f.sin_t;
         let r_rot = -j * f.sin_t + i * f.cos_t;
-        let rbin = r_rot + half;
-        let cbin = c_rot + half;
+        let rbin = r_rot + f.r_half;
+        let cbin = c_rot + f.c_half;
         // `&`, not `&&`, and a product, not a select: with either, the compiler masked the
         // loads of `mag` and `wcol`. m ≥ 0 and finite, so m · 1 = m and m · 0 = +0.
         let inside = (rbin > -1.0) & (rbin < d) & (cbin > -1.0) & (cbin < d);
@@ -776,13 +803,10 @@ mod tests {
             let want = (ori[k] / std::f32::consts::TAU * 36.0)
                 .round()
                 .rem_euclid(36.0) as u32;
-            assert_eq!(b1[k] % 36, want, "{k}");
+            assert_eq!(b1[k], want, "{k}");
         }
-        let f = DescriptorFrame {
-            cos_t: 0.8 / 5.0,
-            sin_t: 0.6 / 5.0,
-            angle: 0.6435,
-        };
+        // Off the grid point, as a window on every second pixel is.
+        let f = DescriptorFrame::new(0.8 / 5.0, 0.6 / 5.0, 0.6435, (0.3, -0.45));
         let valid = 21;
         let row = DescriptorRow {
             i: -4.0,
