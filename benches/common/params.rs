@@ -2,10 +2,11 @@
 //! environment: `HOMING_UPSAMPLE=1` (the doubled first octave), `HOMING_DOUBLE_BELOW`
 //! (keypoints: the doubled first octave for an image with fewer), `HOMING_RATIO`,
 //! `HOMING_THRESHOLD` (the homography's, px), `HOMING_CONTRAST`, `HOMING_NO_GUIDED=1`,
-//! `HOMING_SEED` (the sampler's), `HOMING_MIN_SUPPORT` (points), `HOMING_COARSE_SIGMA` (σ from which descriptors are sampled on
-//! every second pixel), `HOMING_PHOTOMETRIC=1` (the
-//! photometric refinement of the homography); and `HOMING_UPSAMPLE_TARGET=1`,
-//! the doubled first octave for the target image only ([`target_sift`]); `HOMING_RUNS` ([`runs`]).
+//! `HOMING_SEED` (the sampler's), `HOMING_MIN_SUPPORT` (points), `HOMING_COARSE_SIGMA` (the σ
+//! from which descriptors are sampled on every second pixel; `inf`: none),
+//! `HOMING_PHOTOMETRIC=1` (the photometric refinement of the homography); and
+//! `HOMING_UPSAMPLE_TARGET=1`, the doubled first octave for the target image only
+//! ([`target_sift`]); `HOMING_RUNS` ([`runs`]).
 
 use homing::vision::{FrontEndParams, SiftParams};
 

@@ -47,7 +47,8 @@ pub struct SiftParams {
     /// keypoint's sub-pixel position: a quarter of the samples. A layer that carries keypoints
     /// is blurred by σ ≥ 1.8 px and a descriptor's cells are 3 σ wide, so the halved grid still
     /// has 2.7 or more samples a cell. 0 (the default, [`COARSE_SIGMA`]): every keypoint;
-    /// `f32::INFINITY`: none, every pixel about the nearest pixel, as Lowe and OpenCV sample.
+    /// `f32::INFINITY` (or NaN): none, every pixel about the nearest pixel, as Lowe and OpenCV
+    /// sample.
     pub coarse_sigma: f32,
 }
 
